@@ -1,0 +1,40 @@
+# cloudaae_ros: set-up, tests and the demo. `make demo` runs the main job, `make test` the suite.
+SHELL := /bin/bash
+PYTHON_BASE ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+APT_STAMP := $(VENV)/.apt
+
+.PHONY: all setup test demo lint benchmarks clean
+
+all: test
+
+$(APT_STAMP):
+	@mkdir -p $(VENV)
+	@if ! ldconfig -p | grep -q libusb-1.0.so.0; then \
+	  echo "installing libusb-1.0-0 (needed by Open3D)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0; \
+	fi
+	@touch $@
+
+$(STAMP): requirements.txt $(APT_STAMP)
+	@test -x $(PY) || $(PYTHON_BASE) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements.txt
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	@touch $@
+
+setup: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q test
+
+demo: $(STAMP)
+	$(PY) -m cloudaae_ros demo
+
+benchmarks: $(STAMP)
+	for b in benchmarks/*.py; do $(PY) $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache

@@ -1,0 +1,305 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Object models and the class table: loading, surface sampling, diameter, symmetry."""
+
+from dataclasses import dataclass
+from pathlib import Path
+import re
+
+import numpy as np
+import yaml
+
+from cloudaae_ros.resources import share_directory
+
+_NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
+MODEL_SUFFIXES = ('.ply', '.obj', '.pcd', '.npz')
+
+
+@dataclass(frozen=True)
+class ClassInfo:
+    """One row of the class table.
+
+    Attributes:
+        class_id: network class index, 0 .. C-1.
+        name: class name, usable as a ROS topic token.
+        model: path of the model file (mesh, point cloud, or ``object_models.npz``).
+        symmetric: whether the object is scored with ADD-S.
+
+    """
+
+    class_id: int
+    name: str
+    model: str
+    symmetric: bool
+
+
+@dataclass(frozen=True)
+class ClassTable:
+    """Ordered class table; ``classes[i].class_id == i``."""
+
+    classes: tuple
+    points_file: str = ''
+
+    def __post_init__(self):
+        """Validate ids (0..C-1 in order) and names (unique topic tokens)."""
+        if not self.classes:
+            raise ValueError('class table is empty')
+        for i, info in enumerate(self.classes):
+            if info.class_id != i:
+                raise ValueError(f'class ids must be 0..C-1 in order; row {i} has id '
+                                 f'{info.class_id}')
+            if not _NAME_RE.match(info.name):
+                raise ValueError(f'class name {info.name!r} is not a valid ROS topic token')
+        names = [c.name for c in self.classes]
+        if len(set(names)) != len(names):
+            raise ValueError('class names must be unique')
+
+    @property
+    def names(self):
+        """Class names in id order."""
+        return [c.name for c in self.classes]
+
+    def __len__(self):
+        """Return the number of classes."""
+        return len(self.classes)
+
+    def id_of(self, name):
+        """Return the class id of ``name``; raise ``KeyError`` naming the known classes."""
+        for info in self.classes:
+            if info.name == name:
+                return info.class_id
+        raise KeyError(f'unknown class {name!r}; known: {", ".join(self.names)}')
+
+    def to_dict(self):
+        """Return a JSON/YAML-serialisable dict."""
+        return {'points_file': self.points_file, 'classes': [
+            {'id': c.class_id, 'name': c.name, 'model': c.model, 'symmetric': c.symmetric}
+            for c in self.classes]}
+
+    @classmethod
+    def from_dict(cls, data, base_dir=None):
+        """Build a table from a dict as written by :meth:`to_dict` or the YAML file.
+
+        Relative model paths are resolved against ``base_dir`` (default: share directory).
+        """
+        if not isinstance(data, dict) or not isinstance(data.get('classes'), list):
+            raise ValueError('class table needs a "classes" list')
+        base = Path(base_dir) if base_dir is not None else share_directory()
+
+        def resolve(p):
+            return str(p if Path(p).is_absolute() else base / p) if p else ''
+        rows = []
+        for row in data['classes']:
+            try:
+                rows.append(ClassInfo(int(row['id']), str(row['name']),
+                                      resolve(str(row.get('model', ''))),
+                                      bool(row.get('symmetric', False))))
+            except (KeyError, TypeError) as exc:
+                raise ValueError(f'bad class table row {row!r}: {exc}') from exc
+        rows.sort(key=lambda r: r.class_id)
+        return cls(tuple(rows), resolve(data.get('points_file', '')))
+
+
+def load_class_table(path):
+    """Read a class table YAML file (see ``config/ycbv_classes.yaml``).
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        ValueError: the YAML is malformed or the table invalid.
+
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f'class table not found: {path}')
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f'bad YAML in {path}: {exc}') from exc
+    return ClassTable.from_dict(data)
+
+
+def default_class_table():
+    """Return the bundled YCB-Video class table."""
+    return load_class_table(share_directory() / 'config' / 'ycbv_classes.yaml')
+
+
+@dataclass(frozen=True)
+class ObjectModel:
+    """An object model as a point set in the object frame.
+
+    Attributes:
+        name: class name.
+        class_id: class index.
+        points: (N, 3) float32, metres, object frame.
+        symmetric: scored with ADD-S.
+
+    """
+
+    name: str
+    class_id: int
+    points: np.ndarray
+    symmetric: bool
+
+    @property
+    def diameter(self):
+        """Largest distance between two model points, metres."""
+        return model_diameter(self.points)
+
+
+def model_diameter(points):
+    """Return the diameter (largest pairwise distance) of ``points``.
+
+    Args:
+        points: (N, 3) float, metres.
+
+    Returns:
+        float, metres. Exact: computed over the convex hull vertices.
+
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise ValueError(f'points must have shape (N, 3) with N > 0, got {points.shape}')
+    if len(points) > 64:
+        from scipy.spatial import ConvexHull
+        try:
+            points = points[ConvexHull(points).vertices]
+        except Exception:  # noqa: BLE001 - degenerate (flat) sets: use all points
+            pass
+    d2 = ((points[:, None, :] - points[None, :, :]) ** 2).sum(-1)  # (V, V)
+    return float(np.sqrt(d2.max()))
+
+
+def sample_mesh_surface(vertices, triangles, count, rng):
+    """Sample points uniformly on a triangle mesh surface.
+
+    Args:
+        vertices: (V, 3) float, metres.
+        triangles: (T, 3) int vertex indices.
+        count: number of points.
+        rng: numpy.random.Generator.
+
+    Returns:
+        (count, 3) float32, metres.
+
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError('rng must be a numpy.random.Generator')
+    vertices = np.asarray(vertices, dtype=np.float64)
+    triangles = np.asarray(triangles, dtype=np.int64)
+    if triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) == 0:
+        raise ValueError('mesh has no triangles to sample')
+    if count <= 0:
+        raise ValueError(f'count must be positive, got {count}')
+    tri = vertices[triangles]  # (T, 3, 3)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    if area.sum() <= 0:
+        raise ValueError('mesh has zero surface area')
+    idx = rng.choice(len(tri), size=count, p=area / area.sum())
+    u, v = rng.random(count), rng.random(count)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = tri[idx]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    return pts.astype(np.float32)
+
+
+def load_model_points(path, count=2048, rng=None, index=0, scale=1.0):
+    """Load a model file as an object-frame point set.
+
+    Args:
+        path: ``.ply``/``.obj`` mesh (surface-sampled), ``.ply``/``.pcd`` point cloud, or an
+            ``object_models.npz`` file (``index`` picks the object).
+        count: points to sample from a mesh.
+        rng: numpy.random.Generator for mesh sampling (default: seeded with 0).
+        index: object index into an ``.npz`` file.
+        scale: multiply coordinates (e.g. 0.001 for BOP models in millimetres).
+
+    Returns:
+        (N, 3) float32, metres, object frame.
+
+    """
+    path = Path(path)
+    if path.suffix.lower() not in MODEL_SUFFIXES:
+        raise ValueError(f'unsupported model file type {path.suffix!r} ({path}); '
+                         f'use one of {", ".join(MODEL_SUFFIXES)}')
+    if not path.is_file():
+        raise FileNotFoundError(f'model file not found: {path}')
+    rng = np.random.default_rng(0) if rng is None else rng
+    if path.suffix.lower() == '.npz':
+        pts = _load_npz_points(path, index)
+    else:
+        pts = _load_open3d_points(path, count, rng)
+    if len(pts) == 0 or not np.all(np.isfinite(pts)):
+        raise ValueError(f'model file {path} holds no finite points')
+    return (pts * float(scale)).astype(np.float32)
+
+
+def _load_npz_points(path, index):
+    with np.load(path) as data:
+        if 'points' not in data:
+            raise ValueError(f'{path} has no "points" array')
+        pts = data['points']
+    if pts.ndim != 3 or pts.shape[2] < 3:
+        raise ValueError(f'{path}: "points" must be (K, N, >=3), got {pts.shape}')
+    if not 0 <= index < len(pts):
+        raise ValueError(f'{path}: object index {index} out of range 0..{len(pts) - 1}')
+    return pts[index, :, :3].astype(np.float32)
+
+
+def _load_open3d_points(path, count, rng):
+    import open3d as o3d
+    if path.suffix.lower() in ('.ply', '.obj'):
+        mesh = o3d.io.read_triangle_mesh(str(path))
+        if len(mesh.triangles) > 0:
+            return sample_mesh_surface(np.asarray(mesh.vertices), np.asarray(mesh.triangles),
+                                       count, rng)
+    cloud = o3d.io.read_point_cloud(str(path))
+    return np.asarray(cloud.points, dtype=np.float32)
+
+
+def load_object_models(table, count=2048, rng=None):
+    """Load every class's model points.
+
+    Uses the table's ``points_file`` (an ``object_models.npz``) where set, else each row's
+    model file.
+
+    Args:
+        table: ClassTable.
+        count: points per mesh-sampled model.
+        rng: numpy.random.Generator for mesh sampling.
+
+    Returns:
+        list of ObjectModel in class-id order.
+
+    """
+    if not isinstance(table, ClassTable):
+        raise TypeError('table must be a ClassTable')
+    rng = np.random.default_rng(0) if rng is None else rng
+    models = []
+    for info in table.classes:
+        if table.points_file:
+            pts = load_model_points(table.points_file, index=info.class_id)
+        else:
+            pts = load_model_points(info.model, count=count, rng=rng)
+        models.append(ObjectModel(info.name, info.class_id, pts, info.symmetric))
+    return models
+
+
+def stack_model_points(models, count=None):
+    """Stack model points to one array, resampling each to ``count`` points.
+
+    Args:
+        models: list of ObjectModel.
+        count: points per model (default: the smallest model's count).
+
+    Returns:
+        (C, count, 3) float32, metres. Subsampling is deterministic (evenly spaced).
+
+    """
+    count = min(len(m.points) for m in models) if count is None else int(count)
+    out = np.empty((len(models), count, 3), dtype=np.float32)
+    for i, m in enumerate(models):
+        idx = np.linspace(0, len(m.points) - 1, count).round().astype(np.int64) \
+            if len(m.points) >= count else np.arange(count) % len(m.points)
+        out[i] = m.points[idx]
+    return out

@@ -1,0 +1,49 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Build script of the cloudaae_ros ament_python package."""
+
+from glob import glob
+import os
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'cloudaae_ros'
+
+
+def _tree(src, dst):
+    """List (install dir, files) pairs for every folder under ``src``."""
+    pairs = []
+    for root, _dirs, files in os.walk(src):
+        if files:
+            rel = os.path.relpath(root, src)
+            target = os.path.normpath(os.path.join(dst, rel))
+            pairs.append((target, [os.path.join(root, f) for f in files]))
+    return pairs
+
+
+share = os.path.join('share', PACKAGE)
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        (share, ['package.xml']),
+        (os.path.join(share, 'config'), glob('config/*.yaml')),
+    ] + _tree('data', os.path.join(share, 'data')) + _tree('models', os.path.join(share, 'models')),
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='cloudaae_ros maintainers',
+    maintainer_email='maintainers@cloudaae-ros.invalid',
+    description='CloudAAE 6D object pose estimation for ROS 2 Jazzy.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'pose_estimator = cloudaae_ros.ros.pose_estimator:main',
+            'trainer = cloudaae_ros.ros.trainer:main',
+            'scene_player = cloudaae_ros.ros.scene_player:main',
+            'cloudaae = cloudaae_ros.cli:main',
+        ],
+    },
+)
