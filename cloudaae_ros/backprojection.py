@@ -1,0 +1,385 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Depth back-projection and segment preparation for inference (SPEC section 5).
+
+Camera frame is OpenCV's: x right, y down, z forward, metres. Pixel ``(u, v)`` is column
+``u``, row ``v``; integer pixel coordinates are pixel centres, so a point ``(x, y, z)``
+projects to ``u = fx x / z + cx``, ``v = fy y / z + cy``.
+
+Depth encodings: integer images (uint16, e.g. millimetres) need ``depth_scale`` in metres
+per unit (0.001 for millimetres); floating images are metres already. Invalid depth (0,
+NaN, +-inf, negative) becomes 0 after :func:`depth_to_metres`, as in BOP's depth PNGs.
+
+Pipeline: :func:`prepare_segment` = :func:`backproject` -> :func:`clean_segment` (radius
+filter around the segment median, then statistical outlier removal) -> minimum point count
+-> :func:`resample` to ``n`` points. Rejections raise :class:`SegmentRejected`.
+"""
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+REASONS = frozenset({'size_mismatch', 'empty_mask', 'no_valid_depth', 'too_few_points'})
+
+
+class SegmentRejected(ValueError):
+    """A segment that cannot be turned into a network input.
+
+    Attributes:
+        reason: machine-readable reason, one of :data:`REASONS`.
+        count: number of points (or mask pixels) left at the stage that rejected it.
+
+    """
+
+    def __init__(self, reason, count, message):
+        """Create the exception.
+
+        Args:
+            reason: str, one of :data:`REASONS`.
+            count: int, points or pixels left when rejected.
+            message: str, human-readable explanation.
+
+        """
+        assert reason in REASONS, reason
+        super().__init__(f'{reason}: {message}')
+        self.reason = reason
+        self.count = int(count)
+
+
+def _check_range(depth_range):
+    try:
+        near, far = (float(v) for v in depth_range)
+    except (TypeError, ValueError):
+        raise ValueError(f'depth_range must be a pair (near, far) of metres, got {depth_range!r}')
+    if not (np.isfinite(near) and np.isfinite(far) and 0 <= near < far):
+        raise ValueError(f'depth_range must satisfy 0 <= near < far (finite), got {depth_range}')
+    return near, far
+
+
+@dataclass(frozen=True)
+class SegmentConfig:
+    """Parameters of segment preparation.
+
+    Attributes:
+        min_points: minimum number of cleaned points, else ``too_few_points``.
+        depth_range: (near, far) metres; depth outside is invalid.
+        max_radius: metres; points farther than this from the segment centre are dropped
+            (choose about the object diameter).
+        centre: 'median' (robust, default) or 'mean' (the paper's reference).
+        outlier_k: neighbours used by statistical outlier removal (0 disables it).
+        outlier_std_ratio: a point is an outlier if its mean neighbour distance exceeds
+            mean + ratio * std over the segment.
+        n: number of points after resampling (256 in the paper).
+
+    """
+
+    min_points: int = 50
+    depth_range: tuple = (0.1, 5.0)
+    max_radius: float = 0.3
+    centre: str = 'median'
+    outlier_k: int = 16
+    outlier_std_ratio: float = 2.0
+    n: int = 256
+
+    def __post_init__(self):
+        """Validate the fields."""
+        for name in ('min_points', 'outlier_k', 'n'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise TypeError(f'SegmentConfig.{name} must be an int, got {value!r}')
+        if self.min_points < 1 or self.n < 1 or self.outlier_k < 0:
+            raise ValueError('SegmentConfig needs min_points >= 1, n >= 1, outlier_k >= 0')
+        _check_range(self.depth_range)
+        if not (np.isfinite(self.max_radius) and self.max_radius > 0):
+            raise ValueError(f'SegmentConfig.max_radius must be > 0, got {self.max_radius}')
+        if not (np.isfinite(self.outlier_std_ratio) and self.outlier_std_ratio > 0):
+            raise ValueError('SegmentConfig.outlier_std_ratio must be > 0, got '
+                             f'{self.outlier_std_ratio}')
+        if self.centre not in ('median', 'mean'):
+            raise ValueError(f"SegmentConfig.centre must be 'median' or 'mean', got "
+                             f'{self.centre!r}')
+
+
+class PreparedSegment(NamedTuple):
+    """Result of :func:`prepare_segment`.
+
+    Attributes:
+        points: (n, 3) float32, metres, camera frame, resampled network input.
+        cleaned: (M, 3) float32, metres, all points that survived cleaning.
+        counts: dict of point counts per stage ('mask', 'valid', 'radius', 'outlier').
+
+    """
+
+    points: np.ndarray
+    cleaned: np.ndarray
+    counts: dict
+
+
+def depth_to_metres(depth, depth_scale=None):
+    """Convert a depth image to float32 metres, invalid pixels set to 0.
+
+    Args:
+        depth: (H, W) uint16/integer (needs ``depth_scale``) or float (metres) array.
+        depth_scale: float, metres per unit of ``depth`` (0.001 for millimetres). Required
+            for integer images; for float images it multiplies the values if given.
+
+    Returns:
+        (H, W) float32, metres; 0 where the input is 0, NaN, +-inf or negative.
+
+    """
+    depth = np.asarray(depth)
+    if depth.ndim != 2:
+        raise ValueError(f'depth must have shape (H, W), got {depth.shape}')
+    if np.issubdtype(depth.dtype, np.integer):
+        if depth_scale is None:
+            raise ValueError(f'depth_scale (metres per unit) is required for {depth.dtype} depth')
+    elif not np.issubdtype(depth.dtype, np.floating):
+        raise TypeError(f'depth must be an integer or float array, got dtype {depth.dtype}')
+    out = depth.astype(np.float64)
+    if depth_scale is not None:
+        if not (np.isfinite(depth_scale) and depth_scale > 0):
+            raise ValueError(f'depth_scale must be a positive number, got {depth_scale}')
+        out = out * float(depth_scale)
+    out[~np.isfinite(out) | (out < 0)] = 0.0
+    return out.astype(np.float32)
+
+
+def check_intrinsics(K):
+    """Validate a pinhole intrinsics matrix.
+
+    Args:
+        K: (3, 3) float, ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
+
+    Returns:
+        (3, 3) float64 copy of ``K``.
+
+    """
+    K = np.asarray(K)
+    if K.shape != (3, 3):
+        raise ValueError(f'K must have shape (3, 3), got {K.shape}')
+    if not np.issubdtype(K.dtype, np.number):
+        raise TypeError(f'K must be numeric, got dtype {K.dtype}')
+    K = K.astype(np.float64)
+    if not np.all(np.isfinite(K)):
+        raise ValueError('K must be finite')
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ValueError(f'K needs positive fx and fy, got fx={K[0, 0]}, fy={K[1, 1]}')
+    if not np.allclose(K[2], [0.0, 0.0, 1.0]):
+        raise ValueError(f'K last row must be [0, 0, 1], got {K[2].tolist()}')
+    return K
+
+
+def _check_mask(mask, shape):
+    mask = np.asarray(mask)
+    if mask.dtype != np.bool_ and not np.issubdtype(mask.dtype, np.integer):
+        raise TypeError(f'mask must be bool or integer (non-zero = inside), got {mask.dtype}')
+    if mask.shape != tuple(shape):
+        raise ValueError(f'mask shape {mask.shape} does not match depth shape {tuple(shape)}')
+    return mask.astype(bool)
+
+
+def backproject(depth, K, mask, depth_scale=None, depth_range=(0.1, 5.0)):
+    """Back-project the valid masked depth pixels to 3-D points.
+
+    Args:
+        depth: (H, W) uint16 (with ``depth_scale``) or float metres.
+        K: (3, 3) float, pinhole intrinsics, pixels.
+        mask: (H, W) bool or integer (non-zero = inside the segment).
+        depth_scale: float, metres per depth unit (see :func:`depth_to_metres`).
+        depth_range: (near, far) metres; depth outside ``[near, far]`` is invalid.
+
+    Returns:
+        (M, 3) float32, metres, camera frame, in row-major pixel order.
+
+    """
+    z = depth_to_metres(depth, depth_scale)
+    K = check_intrinsics(K)
+    mask = _check_mask(mask, z.shape)
+    near, far = _check_range(depth_range)
+    valid = mask & (z > 0) & (z >= near) & (z <= far)  # (H, W)
+    v, u = np.nonzero(valid)  # row-major order
+    zz = z[v, u].astype(np.float64)  # (M,)
+    x = (u - K[0, 2] - K[0, 1] * (v - K[1, 2]) / K[1, 1]) * zz / K[0, 0]
+    y = (v - K[1, 2]) * zz / K[1, 1]
+    return np.stack([x, y, zz], axis=1).astype(np.float32)  # (M, 3)
+
+
+def backproject_naive(depth, K, mask, depth_scale=None, depth_range=(0.1, 5.0)):
+    """Slow per-pixel reference of :func:`backproject` (same arguments and result)."""
+    z = depth_to_metres(depth, depth_scale)
+    K_inv = np.linalg.inv(check_intrinsics(K))
+    mask = _check_mask(mask, z.shape)
+    near, far = _check_range(depth_range)
+    out = []
+    for v in range(z.shape[0]):
+        for u in range(z.shape[1]):
+            d = float(z[v, u])
+            if mask[v, u] and d > 0 and near <= d <= far:
+                out.append(K_inv @ np.array([u, v, 1.0]) * d)
+    return np.array(out, dtype=np.float32).reshape(-1, 3)
+
+
+def project(points, K):
+    """Project camera-frame points to pixel coordinates.
+
+    Args:
+        points: (M, 3) float, metres, camera frame, z > 0.
+        K: (3, 3) float, pinhole intrinsics, pixels.
+
+    Returns:
+        (M, 2) float64 pixel coordinates (u, v).
+
+    """
+    K = check_intrinsics(K)
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f'points must have shape (M, 3), got {pts.shape}')
+    if not np.all(pts[:, 2] > 0):
+        raise ValueError('points must have z > 0 (in front of the camera) to be projected')
+    uvw = pts @ K.T  # (M, 3)
+    return uvw[:, :2] / uvw[:, 2:3]
+
+
+def _check_points(points):
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f'points must have shape (M, 3), got {pts.shape}')
+    if not np.issubdtype(pts.dtype, np.floating):
+        raise TypeError(f'points must be a float array, got dtype {pts.dtype}')
+    return pts
+
+
+def statistical_outlier_mask(points, k, std_ratio):
+    """Inlier mask of statistical outlier removal (as Open3D's), with a k-d tree.
+
+    Args:
+        points: (M, 3) float, metres.
+        k: int, neighbours per point (clipped to M - 1).
+        std_ratio: float > 0.
+
+    Returns:
+        (M,) bool, True for inliers: mean k-neighbour distance <= mean + ratio * std.
+
+    """
+    pts = _check_points(points).astype(np.float64)
+    k = min(int(k), len(pts) - 1)
+    if k < 1:
+        return np.ones(len(pts), dtype=bool)
+    dists, _ = cKDTree(pts).query(pts, k=k + 1)  # (M, k + 1), column 0 is the point itself
+    mean_d = dists[:, 1:].mean(axis=1)  # (M,)
+    return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
+
+
+def statistical_outlier_mask_naive(points, k, std_ratio):
+    """O(M^2) reference of :func:`statistical_outlier_mask` (same arguments and result)."""
+    pts = _check_points(points).astype(np.float64)
+    k = min(int(k), len(pts) - 1)
+    if k < 1:
+        return np.ones(len(pts), dtype=bool)
+    mean_d = np.empty(len(pts))
+    for i, p in enumerate(pts):
+        d = np.sort([np.linalg.norm(p - q) for j, q in enumerate(pts) if j != i])
+        mean_d[i] = d[:k].mean()
+    return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
+
+
+def clean_segment(points, config):
+    """Drop far points and statistical outliers from a back-projected segment.
+
+    Args:
+        points: (M, 3) float, metres, camera frame.
+        config: :class:`SegmentConfig` (uses max_radius, centre, outlier_k,
+            outlier_std_ratio).
+
+    Returns:
+        (cleaned, counts): (M', 3) array of the input dtype, metres, and a dict with
+        'input', 'radius' and 'outlier' point counts after each step.
+
+    """
+    if not isinstance(config, SegmentConfig):
+        raise TypeError(f'config must be a SegmentConfig, got {type(config).__name__}')
+    pts = _check_points(points)
+    counts = {'input': len(pts)}
+    if len(pts):
+        centre = (np.median if config.centre == 'median' else np.mean)(pts, axis=0)  # (3,)
+        pts = pts[np.linalg.norm(pts - centre, axis=1) <= config.max_radius]
+    counts['radius'] = len(pts)
+    if config.outlier_k > 0 and len(pts):
+        pts = pts[statistical_outlier_mask(pts, config.outlier_k, config.outlier_std_ratio)]
+    counts['outlier'] = len(pts)
+    return pts, counts
+
+
+def resample(points, n, rng):
+    """Sample exactly ``n`` points.
+
+    Without replacement when M >= n; otherwise every point once plus ``n - M`` drawn with
+    replacement. The output order is shuffled.
+
+    Args:
+        points: (M, 3) float, metres, M > 0.
+        n: int > 0.
+        rng: numpy.random.Generator.
+
+    Returns:
+        (n, 3) array of the input dtype, metres.
+
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError('rng must be a numpy.random.Generator')
+    pts = _check_points(points)
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f'n must be a positive int, got {n!r}')
+    if len(pts) == 0:
+        raise ValueError('cannot resample an empty point set')
+    if len(pts) >= n:
+        idx = rng.choice(len(pts), size=n, replace=False)
+    else:
+        extra = rng.choice(len(pts), size=n - len(pts), replace=True)
+        idx = rng.permutation(np.concatenate([np.arange(len(pts)), extra]))
+    return pts[idx]
+
+
+def prepare_segment(depth, K, mask, config, rng, depth_scale=None):
+    """Turn one instance mask into a network input (back-project, clean, resample).
+
+    Args:
+        depth: (H, W) uint16 (with ``depth_scale``) or float metres.
+        K: (3, 3) float, pinhole intrinsics, pixels.
+        mask: (H, W) bool or integer instance mask.
+        config: :class:`SegmentConfig`.
+        rng: numpy.random.Generator (resampling).
+        depth_scale: float, metres per depth unit, for integer depth.
+
+    Returns:
+        :class:`PreparedSegment` with points (config.n, 3) float32 metres, cleaned
+        (M, 3) float32 metres and the per-stage counts.
+
+    Raises:
+        SegmentRejected: reason 'size_mismatch', 'empty_mask', 'no_valid_depth' or
+            'too_few_points'.
+
+    """
+    if not isinstance(config, SegmentConfig):
+        raise TypeError(f'config must be a SegmentConfig, got {type(config).__name__}')
+    shape_d, shape_m = np.shape(depth), np.shape(mask)
+    if shape_d != shape_m:
+        raise SegmentRejected('size_mismatch', 0,
+                              f'mask shape {shape_m} does not match depth shape {shape_d}')
+    n_mask = int(np.count_nonzero(mask))
+    if n_mask == 0:
+        raise SegmentRejected('empty_mask', 0, 'the mask selects no pixel')
+    pts = backproject(depth, K, mask, depth_scale, config.depth_range)
+    counts = {'mask': n_mask, 'valid': len(pts)}
+    if len(pts) == 0:
+        raise SegmentRejected('no_valid_depth', 0, f'none of the {n_mask} mask pixels has '
+                              f'valid depth in {tuple(config.depth_range)} m')
+    cleaned, steps = clean_segment(pts, config)
+    counts.update(radius=steps['radius'], outlier=steps['outlier'])
+    if len(cleaned) < config.min_points:
+        raise SegmentRejected('too_few_points', len(cleaned),
+                              f'{len(cleaned)} points after cleaning (counts {counts}), '
+                              f'need at least {config.min_points}')
+    return PreparedSegment(resample(cleaned, config.n, rng), cleaned, counts)
