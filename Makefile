@@ -22,7 +22,8 @@ $(STAMP): requirements.txt $(APT_STAMP)
 	@test -x $(PY) || $(PYTHON_BASE) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r requirements.txt
-	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	@# The source tree goes on the venv's path (no build step; colcon installs it for ROS).
+	$(PY) -c "import sysconfig, pathlib; pathlib.Path(sysconfig.get_paths()['purelib'], 'cloudaae_ros_src.pth').write_text('$(CURDIR)\\n')"
 	@touch $@
 
 setup: $(STAMP)
