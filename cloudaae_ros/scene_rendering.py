@@ -277,8 +277,7 @@ def _bbox(mask):
     ys, xs = np.nonzero(mask)
     if len(xs) == 0:
         return [-1, -1, 0, 0]
-    return [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1),
-            int(ys.max() - ys.min() + 1)]
+    return [int(xs.min()), int(ys.min()), int(np.ptp(xs) + 1), int(np.ptp(ys) + 1)]
 
 
 def render_frame(meshes, poses, K, config, rng, background=()):
@@ -347,8 +346,7 @@ def sample_table_layout(meshes, config, rng, max_tries=200):
 
     Args:
         meshes: list of (vertices (V, 3) metres, triangles) pairs, indexed by class id.
-        config: RenderConfig (``objects_per_scene``, ``class_ids``, ``layout_radius``,
-            ``max_sphere_overlap``, ``upright_prob``).
+        config: RenderConfig (scene sampling fields).
         rng: numpy.random.Generator.
         max_tries: placement attempts per object.
 
@@ -391,7 +389,7 @@ def sample_camera(layout, meshes, config, rng, max_tries=200):
     Args:
         layout: list of (class_id, (4, 4) model-to-world) as from ``sample_table_layout``.
         meshes: list of (vertices (V, 3) metres, triangles) pairs indexed by class id.
-        config: RenderConfig (``z_range``, ``elevation_deg``, ``roll_deg``, image size).
+        config: RenderConfig (camera fields).
         rng: numpy.random.Generator.
         max_tries: camera draws before giving up.
 
@@ -434,7 +432,7 @@ def _table_mesh(config, world_to_cam):
 
 
 def _write_json(path, data):
-    Path(path).write_text(json.dumps(data, indent=1, sort_keys=False) + '\n')
+    Path(path).write_text(json.dumps(data, indent=1) + '\n')
 
 
 def write_models(root, meshes, obj_ids):
@@ -541,9 +539,8 @@ def render_bop_dataset(root, num_scenes, frames_per_scene, config, split='test',
         all_models: write every model instead of only those that appear.
 
     Returns:
-        dict with ``scenes``, ``frames``, ``instances`` (written gt instances),
-        ``skipped_instances`` (below ``min_visib_fract``), ``obj_ids`` (sorted list),
-        ``seconds`` (wall time) and ``seconds_per_frame``.
+        dict: ``scenes``, ``frames``, ``instances`` (written), ``skipped_instances``
+        (below ``min_visib_fract``), ``obj_ids`` (sorted), ``seconds``, ``seconds_per_frame``.
 
     """
     if not isinstance(config, RenderConfig):
