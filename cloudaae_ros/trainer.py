@@ -1,0 +1,204 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""The training loop: on-line batches, Adam, checkpoints, resume, DDP, early stopping."""
+
+import os
+from pathlib import Path
+import time
+
+import numpy as np
+import torch
+
+from cloudaae_ros import checkpoint as ckpt
+from cloudaae_ros.data_pipeline import BatchStream
+from cloudaae_ros.losses import total_loss
+from cloudaae_ros.network import CloudAAE
+from cloudaae_ros.object_models import load_object_models, stack_model_points
+from cloudaae_ros.synthesis import Synthesizer
+from cloudaae_ros.training import (batch_to_tensors, build_pose_source, checkpoint_config,
+                                   resolve_device, TrainSpec)
+
+
+def distributed_context():
+    """Return (rank, world_size, local_rank) from torchrun's environment (0, 1, 0 alone)."""
+    world = int(os.environ.get('WORLD_SIZE', '1'))
+    return int(os.environ.get('RANK', '0')), world, int(os.environ.get('LOCAL_RANK', '0'))
+
+
+class EarlyStopping:
+    """The paper's rule: stop when an epoch's mean loss fails to beat the best by a margin."""
+
+    def __init__(self, epoch_samples, min_improvement, patience):
+        """Track epochs of ``epoch_samples`` samples."""
+        self.epoch_samples, self.min_improvement, self.patience = \
+            epoch_samples, min_improvement, patience
+        self.best, self.stale, self._sum, self._n, self._seen = None, 0, 0.0, 0, 0
+
+    def update(self, loss, samples):
+        """Add a step's loss; return True when training should stop."""
+        self._sum += loss * samples
+        self._n += samples
+        if self._n < self.epoch_samples:
+            return False
+        epoch = self._sum / self._n
+        self._sum, self._n = 0.0, 0
+        if self.best is None or epoch < self.best * (1.0 - self.min_improvement):
+            self.best, self.stale = epoch, 0
+        else:
+            self.stale += 1
+        return self.stale >= self.patience
+
+
+class Trainer:
+    """Run a TrainSpec into an output directory of checkpoints and TensorBoard logs."""
+
+    def __init__(self, spec, output_dir, resume=False, log=print):
+        """Build network, optimiser and data; load the latest checkpoint if ``resume``."""
+        if not isinstance(spec, TrainSpec):
+            raise TypeError('spec must be a TrainSpec')
+        self.spec, self.output_dir, self.log = spec, Path(output_dir), log
+        self.rank, self.world, local = distributed_context()
+        self.device = resolve_device(spec.train.device)
+        if self.device.type == 'cuda' and self.world > 1:
+            self.device = torch.device('cuda', local)
+        if self.world > 1 and not torch.distributed.is_initialized():
+            torch.distributed.init_process_group(
+                'nccl' if self.device.type == 'cuda' else 'gloo')
+        torch.manual_seed(spec.train.seed)
+        self.net = CloudAAE(spec.network).to(self.device)
+        self.opt = torch.optim.Adam(self.net.parameters(), lr=spec.train.learning_rate)
+        self.step, self.samples = 0, 0
+        if resume:
+            self._resume()
+        self.model = self.net
+        if self.world > 1:
+            self.model = torch.nn.parallel.DistributedDataParallel(self.net)
+        models = load_object_models(spec.classes)
+        self.synthesizer = Synthesizer(stack_model_points(models), spec.synthesis)
+        self.pose_source = build_pose_source(spec.pose_source)
+        self.stop_requested = False
+        self.last_checkpoint = None
+        self.last_terms = {}
+
+    def _resume(self):
+        runs = ckpt.list_checkpoints(self.output_dir)
+        if not runs:
+            self.log(f'no checkpoint in {self.output_dir}; starting from step 0')
+            return
+        directory = ckpt.resolve_checkpoint(self.output_dir)
+        config = ckpt.read_config(directory)
+        ckpt.apply_weights(self.net, ckpt.load_weights(directory, self.device), directory)
+        state = ckpt.load_training_state(directory)
+        if state is not None:
+            self.opt.load_state_dict(state['optimizer'])
+            torch.set_rng_state(state['torch_rng'])
+        self.step, self.samples = int(config['step']), int(config['samples'])
+        self.last_checkpoint = directory
+        self.log(f'resumed from step {self.step}')
+
+    def save(self):
+        """Write a checkpoint of the current step (rank 0 only); return its path."""
+        if self.rank != 0:
+            return None
+        name = f'ckpt-{self.step:08d}'
+        target = self.output_dir / name
+        if not target.exists():
+            state = {'optimizer': self.opt.state_dict(), 'torch_rng': torch.get_rng_state()}
+            ckpt.save_checkpoint(target, self.net, checkpoint_config(
+                self.spec, self.step, self.samples), state)
+        ckpt.write_latest(self.output_dir, name)
+        ckpt.prune_checkpoints(self.output_dir, self.spec.train.keep_last)
+        self.last_checkpoint = target
+        return target
+
+    def train_step(self, batch):
+        """One optimiser step on a SyntheticBatch; returns the loss terms."""
+        self.model.train()
+        inputs, target, R, t_res = batch_to_tensors(batch, self.device)
+        outputs = self.model(inputs)
+        loss, terms = total_loss(outputs, target, R, t_res, self.spec.loss)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        return terms
+
+    def run(self, progress=True, on_step=None):
+        """Train until ``max_steps``, early stop, or :meth:`request_stop`.
+
+        Args:
+            progress: show a tqdm bar (rank 0).
+            on_step: optional callback ``f(trainer, terms, samples_per_s)`` after each step.
+
+        Returns:
+            dict summary: steps, samples, seconds, last terms, last checkpoint, reason.
+
+        """
+        cfg = self.spec.train
+        self.output_dir.mkdir(parents=True, exist_ok=True)
+        writer, bar = self._monitors(progress)
+        stopper = EarlyStopping(cfg.epoch_samples, cfg.min_improvement, cfg.patience) \
+            if cfg.early_stopping else None
+        stream = BatchStream(self.synthesizer, self.pose_source, cfg.batch_size, cfg.seed,
+                             self.step, self.rank, cfg.workers, cfg.prefetch)
+        start, reason, rate = time.perf_counter(), 'max_steps', 0.0
+        try:
+            while self.step < cfg.max_steps:
+                if self.stop_requested:
+                    reason = 'stopped'
+                    break
+                t0 = time.perf_counter()
+                _, batch = next(stream)
+                self.last_terms = self.train_step(batch)
+                self.step += 1
+                self.samples += cfg.batch_size * self.world
+                rate = cfg.batch_size * self.world / max(time.perf_counter() - t0, 1e-9)
+                self._report(writer, bar, rate)
+                if on_step is not None:
+                    on_step(self, self.last_terms, rate)
+                if self.step % cfg.checkpoint_every == 0:
+                    self.save()
+                if stopper and stopper.update(self.last_terms['total'], cfg.batch_size):
+                    reason = 'early_stopping'
+                    break
+        finally:
+            stream.close()
+            self.save()
+            if bar is not None:
+                bar.close()
+            if writer is not None:
+                writer.close()
+        return {'steps': self.step, 'samples': self.samples, 'reason': reason,
+                'seconds': time.perf_counter() - start, 'terms': self.last_terms,
+                'checkpoint': str(self.last_checkpoint), 'samples_per_s': rate}
+
+    def _monitors(self, progress):
+        if self.rank != 0:
+            return None, None
+        from torch.utils.tensorboard import SummaryWriter
+        from tqdm import tqdm
+        writer = SummaryWriter(str(self.output_dir / 'tensorboard'), purge_step=self.step)
+        bar = tqdm(total=self.spec.train.max_steps, initial=self.step, unit='step',
+                   dynamic_ncols=True) if progress else None
+        return writer, bar
+
+    def _report(self, writer, bar, rate):
+        terms = self.last_terms
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(cd=f"{terms['chamfer']:.4f}", rot=f"{terms['rotation']:.3f}",
+                            t=f"{terms['translation']:.4f}", sps=f'{rate:.0f}')
+        if writer is not None and self.step % self.spec.train.log_every == 0:
+            for key, value in terms.items():
+                writer.add_scalar(f'loss/{key}', value, self.step)
+            writer.add_scalar('learning_rate', self.opt.param_groups[0]['lr'], self.step)
+            writer.add_scalar('samples_per_s', rate, self.step)
+
+    def request_stop(self):
+        """Ask the loop to stop after the current step (a final checkpoint is written)."""
+        self.stop_requested = True
+
+
+def seed_everything(seed):
+    """Seed torch's global generator (weights init) deterministically."""
+    torch.manual_seed(int(seed))
+    return np.random.default_rng(int(seed))

@@ -1,0 +1,192 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Training with on-line synthesis (SPEC section 4): config, loop, checkpoints, DDP."""
+
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from cloudaae_ros.losses import LossConfig
+from cloudaae_ros.network import NetworkConfig
+from cloudaae_ros.object_models import ClassTable, load_class_table
+from cloudaae_ros.pose_sources import FilePoseSource, KdePoseSource
+from cloudaae_ros.resources import share_directory
+from cloudaae_ros.synthesis import SynthesisConfig
+
+
+def resolve_device(name, check_only=False):
+    """Map ``auto``/``cpu``/``cuda``/``cuda:N`` to a torch.device (CPU if CUDA is absent)."""
+    name = str(name)
+    if name not in ('auto', 'cpu', 'cuda') and not (
+            name.startswith('cuda:') and name[5:].isdigit()):
+        raise ValueError(f'device must be auto, cpu, cuda or cuda:N, got {name!r}')
+    if check_only:
+        return None
+    if name == 'auto':
+        name = 'cuda' if torch.cuda.is_available() else 'cpu'
+    if name.startswith('cuda') and not torch.cuda.is_available():
+        return torch.device('cpu')
+    return torch.device(name)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation and run knobs (defaults: the paper's Adam 8e-4, batch 128).
+
+    Attributes:
+        batch_size: samples per step and rank.
+        learning_rate: Adam learning rate.
+        max_steps: stop after this many steps.
+        checkpoint_every: steps between checkpoints.
+        keep_last: checkpoints kept.
+        seed: seeds weights and every synthesised batch.
+        workers: synthesis worker processes (0: in the training process).
+        prefetch: batches synthesised ahead.
+        device: auto, cpu, cuda or cuda:N.
+        log_every: steps between TensorBoard scalars.
+        early_stopping: stop when an epoch's mean loss improves on the best by less than
+            ``min_improvement`` (relative) ``patience`` epochs in a row (paper: 10%).
+        epoch_samples: samples per epoch for early stopping.
+        min_improvement: relative improvement an epoch must reach.
+        patience: epochs without improvement before stopping.
+
+    """
+
+    batch_size: int = 128
+    learning_rate: float = 8e-4
+    max_steps: int = 100000
+    checkpoint_every: int = 500
+    keep_last: int = 3
+    seed: int = 0
+    workers: int = 1
+    prefetch: int = 4
+    device: str = 'auto'
+    log_every: int = 10
+    early_stopping: bool = False
+    epoch_samples: int = 80000
+    min_improvement: float = 0.1
+    patience: int = 1
+
+    def __post_init__(self):
+        """Validate ranges."""
+        for name in ('batch_size', 'max_steps', 'checkpoint_every', 'keep_last', 'prefetch',
+                     'log_every', 'epoch_samples', 'patience'):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f'{name} must be >= 1, got {getattr(self, name)}')
+        if self.workers < 0:
+            raise ValueError(f'workers must be >= 0, got {self.workers}')
+        if not self.learning_rate > 0:
+            raise ValueError(f'learning_rate must be > 0, got {self.learning_rate}')
+        resolve_device(self.device, check_only=True)
+
+
+@dataclass(frozen=True)
+class TrainSpec:
+    """Everything a run needs: classes, pose source, and the four configs."""
+
+    classes: ClassTable
+    pose_source: dict
+    train: TrainConfig = TrainConfig()
+    synthesis: SynthesisConfig = SynthesisConfig()
+    network: NetworkConfig = NetworkConfig()
+    loss: LossConfig = LossConfig()
+
+
+def _dataclass_from(cls, data, section):
+    data = data or {}
+    if not isinstance(data, dict):
+        raise ValueError(f'section {section!r} must be a mapping')
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f'unknown keys in section {section!r}: {", ".join(unknown)}')
+    return cls(**data)
+
+
+def load_train_spec(path, overrides=None):
+    """Read a training YAML (see ``config/train_ycbv.yaml``).
+
+    Args:
+        path: YAML file.
+        overrides: dict of TrainConfig fields to replace (CLI flags).
+
+    Returns:
+        TrainSpec.
+
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f'training config not found: {path}')
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f'bad YAML in {path}: {exc}') from exc
+    if not isinstance(data, dict):
+        raise ValueError(f'{path} must hold a mapping')
+    base = share_directory()
+    classes = load_class_table(_resolve(data.get('classes', 'config/ycbv_classes.yaml'), base))
+    default_source = {'type': 'file', 'path': 'data/ycbv/train_poses.npz'}
+    source = dict(data.get('pose_source') or default_source)
+    if 'path' in source:
+        source['path'] = str(_resolve(source['path'], base))
+    train = _dataclass_from(TrainConfig, data.get('training'), 'training')
+    if overrides:
+        train = replace(train, **{k: v for k, v in overrides.items() if v is not None})
+    network = _dataclass_from(NetworkConfig, {'num_classes': len(classes),
+                                              **(data.get('network') or {})}, 'network')
+    synthesis = _dataclass_from(SynthesisConfig, data.get('synthesis'), 'synthesis')
+    if network.n_points != synthesis.n_points or network.n_target != synthesis.n_target:
+        raise ValueError('network and synthesis must agree on n_points and n_target')
+    return TrainSpec(classes, source, train, synthesis, network,
+                     _dataclass_from(LossConfig, data.get('loss'), 'loss'))
+
+
+def _resolve(p, base):
+    p = Path(p)
+    return p if p.is_absolute() else base / p
+
+
+def build_pose_source(source):
+    """Build a pose source from its config dict (``type: file`` or ``type: kde``)."""
+    kind = source.get('type', 'file')
+    if kind not in ('file', 'kde'):
+        raise ValueError(f'pose_source type must be file or kde, got {kind!r}')
+    base = FilePoseSource.from_file(source['path'])
+    if kind == 'file':
+        return base
+    return KdePoseSource(base.class_id, base.axis_angle, base.translation,
+                         rotation_bandwidth=float(source.get('rotation_bandwidth', 0.15)))
+
+
+def portable_table(table):
+    """Class table dict with paths under the share directory made relative."""
+    base = share_directory().resolve()
+    data = table.to_dict()
+
+    def rel(p):
+        try:
+            return str(Path(p).resolve().relative_to(base)) if p else p
+        except ValueError:
+            return p
+    data['points_file'] = rel(data['points_file'])
+    for row in data['classes']:
+        row['model'] = rel(row['model'])
+    return data
+
+
+def checkpoint_config(spec, step, samples):
+    """The JSON config stored with a checkpoint."""
+    return {'network': spec.network.to_dict(), 'classes': portable_table(spec.classes),
+            'synthesis': asdict(spec.synthesis), 'loss': asdict(spec.loss),
+            'train': asdict(spec.train), 'pose_source': spec.pose_source,
+            'step': int(step), 'samples': int(samples)}
+
+
+def batch_to_tensors(batch, device):
+    """Move a SyntheticBatch to tensors: inputs, target, R, residual translation."""
+    def tt(a):
+        return torch.from_numpy(np.ascontiguousarray(a)).to(device)
+    return tt(batch.inputs), tt(batch.target), tt(batch.R), tt(batch.t - batch.mean)
