@@ -1,0 +1,416 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""The one module converting ROS messages to numpy arrays and back.
+
+Images follow REP 118 for depth: ``16UC1`` is millimetres (uint16), ``32FC1`` is metres
+(float32); 0 or NaN is invalid. Label (segmentation) images hold one integer label per pixel
+(0 = background) in ``mono8``, ``8UC1``, ``mono16``, ``16UC1`` or ``32SC1``. Every reader
+honours ``step`` (row padding) and ``is_bigendian`` and raises ``ValueError`` naming the
+problem for an unknown encoding, an empty or truncated buffer or a too-small ``step``.
+
+Poses map object points into the message's frame: ``x_frame = R @ x_object + t``, ``t`` in
+metres; quaternions are ``(x, y, z, w)``.
+"""
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, Pose, PoseStamped
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker
+
+from cloudaae_ros.backprojection import check_intrinsics
+from cloudaae_ros.rotations import matrix_to_quaternion, quaternion_to_matrix
+
+#: depth encoding -> (numpy dtype, metres per unit or None for metres)
+DEPTH_ENCODINGS = {'16UC1': (np.dtype(np.uint16), 0.001), '32FC1': (np.dtype(np.float32), None)}
+#: label encoding -> numpy dtype of the pixels
+LABEL_ENCODINGS = {'mono8': np.dtype(np.uint8), '8UC1': np.dtype(np.uint8),
+                   'mono16': np.dtype(np.uint16), '16UC1': np.dtype(np.uint16),
+                   '32SC1': np.dtype(np.int32)}
+#: distinct RGB colours, picked by class id
+PALETTE = ((0.90, 0.10, 0.10), (0.10, 0.70, 0.10), (0.10, 0.30, 0.95), (0.95, 0.75, 0.05),
+           (0.80, 0.10, 0.80), (0.05, 0.80, 0.80), (0.95, 0.50, 0.05), (0.50, 0.30, 0.10),
+           (0.55, 0.55, 0.95), (0.40, 0.90, 0.40), (0.95, 0.45, 0.65), (0.60, 0.60, 0.60))
+
+
+def _image_pixels(msg, dtype, what):
+    """Read the pixel rows of a single-channel image message.
+
+    Args:
+        msg: sensor_msgs/Image.
+        dtype: numpy dtype of one pixel (native byte order).
+        what: str, image kind for error messages ('depth', 'label').
+
+    Returns:
+        (H, W) array of ``dtype`` (a copy, native byte order).
+
+    """
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    if height <= 0 or width <= 0:
+        raise ValueError(f'{what} image is empty ({height} x {width})')
+    row_bytes = width * dtype.itemsize
+    if step < row_bytes:
+        raise ValueError(f'{what} image step {step} is smaller than width * bytes per pixel '
+                         f'= {width} * {dtype.itemsize} = {row_bytes}')
+    buf = np.frombuffer(msg.data, dtype=np.uint8)
+    if buf.size < step * height:
+        raise ValueError(f'{what} image data is truncated: {buf.size} bytes, step * height '
+                         f'= {step} * {height} = {step * height} expected')
+    rows = buf[:step * height].reshape(height, step)[:, :row_bytes]
+    order = '>' if msg.is_bigendian else '<'
+    pixels = np.ascontiguousarray(rows).view(dtype.newbyteorder(order)).reshape(height, width)
+    return pixels.astype(dtype)
+
+
+def _fill_image(msg, pixels, encoding, header):
+    """Fill ``msg`` with a tightly packed little-endian image."""
+    pixels = np.ascontiguousarray(pixels, dtype=pixels.dtype.newbyteorder('<'))
+    msg.header = header
+    msg.height, msg.width = pixels.shape
+    msg.encoding = encoding
+    msg.is_bigendian = 0
+    msg.step = pixels.shape[1] * pixels.dtype.itemsize
+    msg.data = pixels.tobytes()
+    return msg
+
+
+def image_to_depth(msg):
+    """Decode a depth image (REP 118).
+
+    Args:
+        msg: sensor_msgs/Image, encoding '16UC1' (millimetres) or '32FC1' (metres).
+
+    Returns:
+        (depth, depth_scale): depth is (H, W) uint16 with depth_scale 0.001 metres per unit
+        for '16UC1', or (H, W) float32 metres with depth_scale None for '32FC1'.
+        0 (and NaN for 32FC1) marks invalid pixels.
+
+    Raises:
+        ValueError: unknown encoding, empty image, step too small or data truncated.
+
+    """
+    if msg.encoding not in DEPTH_ENCODINGS:
+        raise ValueError(f'unsupported depth encoding {msg.encoding!r}; expected one of '
+                         f'{", ".join(DEPTH_ENCODINGS)}')
+    dtype, scale = DEPTH_ENCODINGS[msg.encoding]
+    return _image_pixels(msg, dtype, 'depth'), scale
+
+
+def image_to_labels(msg):
+    """Decode a label (segmentation) image.
+
+    Args:
+        msg: sensor_msgs/Image, encoding mono8, 8UC1, mono16, 16UC1 or 32SC1.
+
+    Returns:
+        (H, W) int32 labels, 0 = background.
+
+    Raises:
+        ValueError: unknown encoding, empty image, step too small or data truncated.
+
+    """
+    if msg.encoding not in LABEL_ENCODINGS:
+        raise ValueError(f'unsupported label image encoding {msg.encoding!r}; expected one of '
+                         f'{", ".join(LABEL_ENCODINGS)}')
+    return _image_pixels(msg, LABEL_ENCODINGS[msg.encoding], 'label').astype(np.int32)
+
+
+def depth_to_image(depth, header, encoding='16UC1'):
+    """Encode a depth image (REP 118).
+
+    Args:
+        depth: (H, W) float metres (0, NaN or negative = invalid), or uint16 millimetres
+            (only with encoding '16UC1').
+        header: std_msgs/Header to copy into the message.
+        encoding: '16UC1' (millimetres; metres are rounded, depth beyond 65.535 m or invalid
+            becomes 0) or '32FC1' (metres; invalid becomes 0).
+
+    Returns:
+        sensor_msgs/Image.
+
+    """
+    depth = np.asarray(depth)
+    if depth.ndim != 2:
+        raise ValueError(f'depth must have shape (H, W), got {depth.shape}')
+    if encoding not in DEPTH_ENCODINGS:
+        raise ValueError(f'unsupported depth encoding {encoding!r}; expected one of '
+                         f'{", ".join(DEPTH_ENCODINGS)}')
+    if depth.dtype == np.uint16:
+        if encoding != '16UC1':
+            raise ValueError('uint16 depth (millimetres) can only be encoded as 16UC1')
+        pixels = depth
+    elif np.issubdtype(depth.dtype, np.floating):
+        metres = depth.astype(np.float64)
+        metres[~np.isfinite(metres) | (metres < 0)] = 0.0
+        if encoding == '16UC1':
+            mm = np.round(metres * 1000.0)
+            mm[mm > np.iinfo(np.uint16).max] = 0
+            pixels = mm.astype(np.uint16)
+        else:
+            pixels = metres.astype(np.float32)
+    else:
+        raise TypeError(f'depth must be float metres or uint16 millimetres, got {depth.dtype}')
+    return _fill_image(Image(), pixels, encoding, header)
+
+
+def labels_to_image(labels, header, encoding='16UC1'):
+    """Encode a label image.
+
+    Args:
+        labels: (H, W) integer labels, 0 = background; each must fit the encoding.
+        header: std_msgs/Header to copy into the message.
+        encoding: mono8, 8UC1, mono16, 16UC1 or 32SC1.
+
+    Returns:
+        sensor_msgs/Image.
+
+    """
+    labels = np.asarray(labels)
+    if labels.ndim != 2:
+        raise ValueError(f'labels must have shape (H, W), got {labels.shape}')
+    if not (np.issubdtype(labels.dtype, np.integer) or labels.dtype == np.bool_):
+        raise TypeError(f'labels must be an integer array, got {labels.dtype}')
+    if encoding not in LABEL_ENCODINGS:
+        raise ValueError(f'unsupported label image encoding {encoding!r}; expected one of '
+                         f'{", ".join(LABEL_ENCODINGS)}')
+    dtype = LABEL_ENCODINGS[encoding]
+    info = np.iinfo(dtype)
+    if labels.size and (labels.min() < info.min or labels.max() > info.max):
+        raise ValueError(f'labels span {labels.min()}..{labels.max()}, outside the '
+                         f'{encoding} range {info.min}..{info.max}')
+    return _fill_image(Image(), labels.astype(dtype), encoding, header)
+
+
+def camera_info_to_matrix(msg):
+    """Read the intrinsics of a camera info message.
+
+    Args:
+        msg: sensor_msgs/CameraInfo.
+
+    Returns:
+        (3, 3) float64 K, pixels.
+
+    Raises:
+        ValueError: K is all zeros (uncalibrated), not finite or not a pinhole matrix.
+
+    """
+    K = np.asarray(msg.k, dtype=np.float64)
+    if K.size != 9:
+        raise ValueError(f'camera_info K must have 9 entries, got {K.size}')
+    K = K.reshape(3, 3)
+    if not np.all(np.isfinite(K)):
+        raise ValueError('camera_info K has NaN or infinite entries')
+    if not np.any(K):
+        raise ValueError('camera_info K is all zeros (uncalibrated camera)')
+    try:
+        return check_intrinsics(K)
+    except ValueError as exc:
+        raise ValueError(f'camera_info K is not a pinhole matrix: {exc}') from exc
+
+
+def matrix_to_camera_info(K, width, height, header):
+    """Build a camera info message for an undistorted pinhole camera.
+
+    Args:
+        K: (3, 3) float intrinsics, pixels.
+        width: int, image width, pixels.
+        height: int, image height, pixels.
+        header: std_msgs/Header to copy into the message.
+
+    Returns:
+        sensor_msgs/CameraInfo with plumb_bob zero distortion, R = I and P = [K | 0].
+
+    """
+    K = check_intrinsics(K)
+    if int(width) <= 0 or int(height) <= 0:
+        raise ValueError(f'camera size must be positive, got {width} x {height}')
+    msg = CameraInfo()
+    msg.header = header
+    msg.width, msg.height = int(width), int(height)
+    msg.distortion_model = 'plumb_bob'
+    msg.d = [0.0] * 5
+    msg.k = K.reshape(9).tolist()
+    msg.r = np.eye(3).reshape(9).tolist()
+    msg.p = np.hstack([K, np.zeros((3, 1))]).reshape(12).tolist()
+    return msg
+
+
+def pose_to_msg(R, t):
+    """Convert a rotation and translation to a geometry_msgs/Pose.
+
+    Args:
+        R: (3, 3) float rotation matrix (object -> frame).
+        t: (3,) float translation, metres.
+
+    Returns:
+        geometry_msgs/Pose, orientation (x, y, z, w) with w >= 0.
+
+    """
+    R = np.asarray(R, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64).reshape(-1)
+    if R.shape != (3, 3) or t.shape != (3,):
+        raise ValueError(f'pose needs R (3, 3) and t (3,), got {R.shape} and {t.shape}')
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+        raise ValueError('pose R and t must be finite')
+    q = matrix_to_quaternion(R)
+    msg = Pose()
+    msg.position.x, msg.position.y, msg.position.z = (float(v) for v in t)
+    (msg.orientation.x, msg.orientation.y, msg.orientation.z,
+     msg.orientation.w) = (float(v) for v in q)
+    return msg
+
+
+def msg_to_pose(msg):
+    """Convert a geometry_msgs/Pose (or PoseStamped) to a rotation and translation.
+
+    Args:
+        msg: geometry_msgs/Pose or PoseStamped.
+
+    Returns:
+        (R, t): (3, 3) float64 rotation and (3,) float64 translation, metres.
+
+    Raises:
+        ValueError: the quaternion is zero or not finite.
+
+    """
+    if isinstance(msg, PoseStamped):
+        msg = msg.pose
+    o, p = msg.orientation, msg.position
+    R = quaternion_to_matrix(np.array([o.x, o.y, o.z, o.w], dtype=np.float64))
+    return R, np.array([p.x, p.y, p.z], dtype=np.float64)
+
+
+def class_color(class_id, alpha=1.0):
+    """Return a std_msgs/ColorRGBA for a class id (a fixed palette, cycled)."""
+    r, g, b = PALETTE[int(class_id) % len(PALETTE)]
+    return ColorRGBA(r=r, g=g, b=b, a=float(alpha))
+
+
+def model_marker(points, R, t, header, marker_id, class_id=0, ns='models', max_points=500,
+                 size=0.004):
+    """Build a POINTS marker showing an object model at a pose.
+
+    Args:
+        points: (N, 3) float model points, metres, object frame.
+        R: (3, 3) float rotation object -> header frame.
+        t: (3,) float translation, metres.
+        header: std_msgs/Header (stamp and frame_id of the pose).
+        marker_id: int, unique within ``ns`` for this frame.
+        class_id: int, picks the colour.
+        ns: str, marker namespace.
+        max_points: int, evenly subsample the model to at most this many points.
+        size: float, point size, metres.
+
+    Returns:
+        visualization_msgs/Marker (points in the object frame, placed by ``pose``).
+
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f'points must have shape (N, 3), got {pts.shape}')
+    if len(pts) > max_points:
+        pts = pts[np.linspace(0, len(pts) - 1, max_points).round().astype(np.int64)]
+    marker = Marker()
+    marker.header = header
+    marker.ns = ns
+    marker.id = int(marker_id)
+    marker.type = Marker.POINTS
+    marker.action = Marker.ADD
+    marker.pose = pose_to_msg(R, t)
+    marker.scale.x = marker.scale.y = float(size)
+    marker.color = class_color(class_id)
+    marker.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in pts]
+    return marker
+
+
+def text_marker(text, t, header, marker_id, class_id=0, ns='labels', height=0.02,
+                offset=(0.0, -0.05, 0.0)):
+    """Build a TEXT_VIEW_FACING marker near a position.
+
+    Args:
+        text: str to show (e.g. 'mug 0.87').
+        t: (3,) float position of the object, metres, header frame.
+        header: std_msgs/Header.
+        marker_id: int, unique within ``ns`` for this frame.
+        class_id: int, picks the colour.
+        ns: str, marker namespace.
+        height: float, text height, metres.
+        offset: (3,) float, metres added to ``t`` (default: 5 cm up in an optical frame).
+
+    Returns:
+        visualization_msgs/Marker.
+
+    """
+    pos = np.asarray(t, dtype=np.float64).reshape(3) + np.asarray(offset, dtype=np.float64)
+    marker = Marker()
+    marker.header = header
+    marker.ns = ns
+    marker.id = int(marker_id)
+    marker.type = Marker.TEXT_VIEW_FACING
+    marker.action = Marker.ADD
+    marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = (
+        float(v) for v in pos)
+    marker.pose.orientation.w = 1.0
+    marker.scale.z = float(height)
+    marker.color = class_color(class_id)
+    marker.text = str(text)
+    return marker
+
+
+def delete_all_marker(header):
+    """Build a DELETEALL marker (clears the previous frame's markers in RViz)."""
+    marker = Marker()
+    marker.header = header
+    marker.action = Marker.DELETEALL
+    return marker
+
+
+def _value_text(value):
+    if isinstance(value, float):
+        return f'{value:.6g}' if math.isfinite(value) else str(value)
+    return str(value)
+
+
+def diagnostic_status(name, values, level=DiagnosticStatus.OK, message='',
+                      hardware_id='cloudaae_ros'):
+    """Build a diagnostic_msgs/DiagnosticStatus.
+
+    Args:
+        name: str, status name (e.g. 'pose_estimator: pipeline').
+        values: mapping key -> value (numbers are formatted with 6 significant digits).
+        level: DiagnosticStatus.OK, WARN, ERROR or STALE.
+        message: str summary.
+        hardware_id: str.
+
+    Returns:
+        diagnostic_msgs/DiagnosticStatus.
+
+    """
+    status = DiagnosticStatus()
+    status.level = bytes([int.from_bytes(level, 'little')]) if isinstance(level, bytes) \
+        else bytes([int(level)])
+    status.name = str(name)
+    status.message = str(message)
+    status.hardware_id = str(hardware_id)
+    status.values = [KeyValue(key=str(k), value=_value_text(v)) for k, v in values.items()]
+    return status
+
+
+def diagnostic_array(stamp, statuses):
+    """Build a diagnostic_msgs/DiagnosticArray.
+
+    Args:
+        stamp: builtin_interfaces/Time of the report.
+        statuses: list of DiagnosticStatus.
+
+    Returns:
+        diagnostic_msgs/DiagnosticArray.
+
+    """
+    msg = DiagnosticArray()
+    msg.header.stamp = stamp
+    msg.status = list(statuses)
+    return msg

@@ -1,0 +1,242 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Tests for cloudaae_ros.ros.conversions and cloudaae_ros.ros.parameters (no DDS)."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from builtin_interfaces.msg import Time  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import Pose, PoseStamped  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
+from visualization_msgs.msg import Marker  # noqa: E402
+
+from cloudaae_ros.ros import conversions as conv  # noqa: E402
+from cloudaae_ros.ros import parameters  # noqa: E402
+from cloudaae_ros.ros.parameters import param, ParameterError  # noqa: E402
+from cloudaae_ros.rotations import random_rotations  # noqa: E402
+
+K = np.array([[500.0, 0.0, 8.0], [0.0, 510.0, 6.0], [0.0, 0.0, 1.0]])
+HEADER = Header(stamp=Time(sec=12, nanosec=345), frame_id='cam')
+
+
+def _raw_image(pixels, encoding, bigendian=False, pad=0):
+    """Build an Image by hand with ``pad`` extra bytes per row."""
+    dt = pixels.dtype.newbyteorder('>' if bigendian else '<')
+    rows = np.ascontiguousarray(pixels.astype(dt)).view(np.uint8).reshape(pixels.shape[0], -1)
+    rows = np.hstack([rows, np.full((rows.shape[0], pad), 7, np.uint8)])
+    msg = Image(height=pixels.shape[0], width=pixels.shape[1], encoding=encoding,
+                is_bigendian=int(bigendian), step=rows.shape[1])
+    msg.data = rows.tobytes()
+    return msg
+
+
+def test_depth_16uc1_round_trip():
+    depth = np.arange(12 * 16, dtype=np.uint16).reshape(12, 16) * 7
+    msg = conv.depth_to_image(depth, HEADER, '16UC1')
+    assert msg.encoding == '16UC1' and msg.step == 32 and msg.header.frame_id == 'cam'
+    out, scale = conv.image_to_depth(msg)
+    assert out.dtype == np.uint16 and scale == 0.001
+    np.testing.assert_array_equal(out, depth)
+
+
+def test_depth_float_metres_to_16uc1_and_32fc1():
+    metres = np.array([[0.5, 1.2344, np.nan], [-1.0, 0.0, 70.0]], dtype=np.float32)
+    mm, scale = conv.image_to_depth(conv.depth_to_image(metres, HEADER, '16UC1'))
+    np.testing.assert_array_equal(mm, [[500, 1234, 0], [0, 0, 0]])
+    out, scale = conv.image_to_depth(conv.depth_to_image(metres, HEADER, '32FC1'))
+    assert out.dtype == np.float32 and scale is None
+    np.testing.assert_allclose(out, [[0.5, 1.2344, 0.0], [0.0, 0.0, 70.0]], rtol=1e-6)
+
+
+@pytest.mark.parametrize('bigendian', [False, True])
+def test_depth_step_padding_and_endianness(bigendian):
+    depth = np.array([[1, 2, 3], [400, 500, 60000]], dtype=np.uint16)
+    out, _ = conv.image_to_depth(_raw_image(depth, '16UC1', bigendian, pad=5))
+    np.testing.assert_array_equal(out, depth)
+    metres = np.array([[0.25, np.nan], [1.5, 0.0]], dtype=np.float32)
+    out, _ = conv.image_to_depth(_raw_image(metres, '32FC1', bigendian, pad=3))
+    np.testing.assert_array_equal(np.isnan(out), np.isnan(metres))
+    np.testing.assert_array_equal(np.nan_to_num(out), np.nan_to_num(metres))
+
+
+def test_depth_errors():
+    depth = np.ones((4, 5), np.uint16)
+    bad = conv.depth_to_image(depth, HEADER)
+    bad.encoding = 'rgb8'
+    with pytest.raises(ValueError, match="unsupported depth encoding 'rgb8'"):
+        conv.image_to_depth(bad)
+    short = conv.depth_to_image(depth, HEADER)
+    short.data = bytes(short.data)[:-1]
+    with pytest.raises(ValueError, match='truncated'):
+        conv.image_to_depth(short)
+    narrow = conv.depth_to_image(depth, HEADER)
+    narrow.step = 9
+    with pytest.raises(ValueError, match='step 9 is smaller than width'):
+        conv.image_to_depth(narrow)
+    with pytest.raises(ValueError, match='empty'):
+        conv.image_to_depth(Image(encoding='16UC1'))
+    with pytest.raises(ValueError, match='shape'):
+        conv.depth_to_image(np.ones(3), HEADER)
+    with pytest.raises(ValueError, match='only be encoded as 16UC1'):
+        conv.depth_to_image(depth, HEADER, '32FC1')
+    with pytest.raises(ValueError, match='unsupported depth encoding'):
+        conv.depth_to_image(depth, HEADER, 'mono8')
+    with pytest.raises(TypeError, match='float metres or uint16'):
+        conv.depth_to_image(depth.astype(np.int64), HEADER)
+
+
+@pytest.mark.parametrize('encoding,top', [('mono8', 255), ('8UC1', 200), ('mono16', 65535),
+                                          ('16UC1', 21), ('32SC1', 2 ** 31 - 1)])
+def test_labels_round_trip(encoding, top):
+    labels = np.array([[0, 1, top], [3, 0, 2]])
+    msg = conv.labels_to_image(labels, HEADER, encoding)
+    assert msg.encoding == encoding
+    out = conv.image_to_labels(msg)
+    assert out.dtype == np.int32
+    np.testing.assert_array_equal(out, labels)
+    padded = _raw_image(labels.astype(conv.LABEL_ENCODINGS[encoding]), encoding, True, pad=2)
+    np.testing.assert_array_equal(conv.image_to_labels(padded), labels)
+
+
+def test_label_errors():
+    with pytest.raises(ValueError, match='outside the mono8 range'):
+        conv.labels_to_image(np.array([[256]]), HEADER, 'mono8')
+    with pytest.raises(ValueError, match='outside the 16UC1 range'):
+        conv.labels_to_image(np.array([[-1]]), HEADER, '16UC1')
+    with pytest.raises(ValueError, match="unsupported label image encoding '32FC1'"):
+        conv.labels_to_image(np.zeros((2, 2), int), HEADER, '32FC1')
+    with pytest.raises(TypeError, match='integer'):
+        conv.labels_to_image(np.zeros((2, 2)), HEADER)
+    with pytest.raises(ValueError, match='shape'):
+        conv.labels_to_image(np.zeros(4, int), HEADER)
+    msg = conv.labels_to_image(np.zeros((2, 3), int), HEADER, '16UC1')
+    msg.encoding = 'bgr8'
+    with pytest.raises(ValueError, match="unsupported label image encoding 'bgr8'"):
+        conv.image_to_labels(msg)
+    msg.encoding = '16UC1'
+    msg.height = 3
+    with pytest.raises(ValueError, match='label image data is truncated'):
+        conv.image_to_labels(msg)
+
+
+def test_camera_info_round_trip_and_errors():
+    msg = conv.matrix_to_camera_info(K, 16, 12, HEADER)
+    assert (msg.width, msg.height, msg.header.frame_id) == (16, 12, 'cam')
+    np.testing.assert_array_equal(conv.camera_info_to_matrix(msg), K)
+    assert list(msg.p[:3]) == [500.0, 0.0, 8.0] and msg.p[3] == 0.0
+    with pytest.raises(ValueError, match='all zeros'):
+        conv.camera_info_to_matrix(CameraInfo())
+    nan = conv.matrix_to_camera_info(K, 16, 12, HEADER)
+    nan.k[4] = float('nan')
+    with pytest.raises(ValueError, match='NaN'):
+        conv.camera_info_to_matrix(nan)
+    neg = conv.matrix_to_camera_info(K, 16, 12, HEADER)
+    neg.k[0] = -1.0
+    with pytest.raises(ValueError, match='not a pinhole matrix'):
+        conv.camera_info_to_matrix(neg)
+    with pytest.raises(ValueError, match='camera size'):
+        conv.matrix_to_camera_info(K, 0, 12, HEADER)
+
+
+def test_pose_round_trip():
+    rng = np.random.default_rng(3)
+    for R in random_rotations(20, rng):
+        t = rng.normal(size=3)
+        msg = conv.pose_to_msg(R, t)
+        assert isinstance(msg, Pose) and msg.orientation.w >= 0
+        R2, t2 = conv.msg_to_pose(msg)
+        np.testing.assert_allclose(R2, R, atol=1e-9)
+        np.testing.assert_allclose(t2, t)
+        R3, _ = conv.msg_to_pose(PoseStamped(header=HEADER, pose=msg))
+        np.testing.assert_allclose(R3, R, atol=1e-9)
+    q = conv.pose_to_msg(np.diag([1.0, -1.0, -1.0]), np.zeros(3)).orientation
+    assert (q.x, q.y, q.z, q.w) == pytest.approx((1.0, 0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match='pose needs R'):
+        conv.pose_to_msg(np.eye(2), np.zeros(3))
+    with pytest.raises(ValueError, match='finite'):
+        conv.pose_to_msg(np.eye(3), [0.0, np.inf, 0.0])
+    with pytest.raises(ValueError, match='non-zero norm'):
+        conv.msg_to_pose(Pose(orientation=Pose().orientation.__class__(w=0.0)))
+
+
+def test_markers():
+    pts = np.random.default_rng(0).normal(size=(1000, 3)).astype(np.float32)
+    m = conv.model_marker(pts, np.eye(3), [0.1, 0.2, 0.3], HEADER, 4, class_id=2)
+    assert m.type == Marker.POINTS and len(m.points) == 500 and m.id == 4
+    assert m.pose.position.z == pytest.approx(0.3) and m.header.frame_id == 'cam'
+    assert m.color == conv.class_color(2)
+    txt = conv.text_marker('mug 0.87', [0.1, 0.2, 0.3], HEADER, 4)
+    assert txt.type == Marker.TEXT_VIEW_FACING and txt.text == 'mug 0.87'
+    assert txt.pose.position.y == pytest.approx(0.15)
+    assert conv.delete_all_marker(HEADER).action == Marker.DELETEALL
+    with pytest.raises(ValueError, match=r'\(N, 3\)'):
+        conv.model_marker(pts[:, :2], np.eye(3), [0, 0, 1], HEADER, 0)
+
+
+def test_diagnostics():
+    status = conv.diagnostic_status('x: pipeline', {'frames': 3, 'latency_ms': 1.23456789},
+                                    level=DiagnosticStatus.WARN, message='bad input')
+    assert status.level == DiagnosticStatus.WARN and status.message == 'bad input'
+    assert [(kv.key, kv.value) for kv in status.values] == [('frames', '3'),
+                                                           ('latency_ms', '1.23457')]
+    assert conv.diagnostic_status('y', {}, level=2).level == DiagnosticStatus.ERROR
+    arr = conv.diagnostic_array(HEADER.stamp, [status])
+    assert arr.header.stamp.sec == 12 and arr.status[0].name == 'x: pipeline'
+
+
+@dataclass(frozen=True)
+class _Params:
+    rate: float = param(2.0, 'Rate, Hz.', range=(0.5, 10.0))
+    count: int = param(3, 'Count.', range=(1, 5), read_only=True)
+    mode: str = param('a', 'Mode.', choices=('a', 'b'))
+    flag: bool = param(True, 'Flag.')
+    names: tuple = param((), 'Names.')
+
+    def __post_init__(self):
+        parameters.check_fields(self)
+
+
+def test_parameters_descriptor_and_mapping():
+    fields = {f.name: f for f in parameters.parameter_fields(_Params)}
+    d = parameters.descriptor(fields['rate'])
+    assert d.floating_point_range[0].from_value == 0.5 and not d.read_only
+    d = parameters.descriptor(fields['count'])
+    assert d.integer_range[0].to_value == 5 and d.read_only
+    assert 'One of: a, b' in parameters.descriptor(fields['mode']).description
+    p = parameters.from_values(_Params, {'rate': 3, 'names': ['x', 'y']})
+    assert p.rate == 3.0 and isinstance(p.rate, float) and p.names == ('x', 'y')
+    assert parameters.to_dict(p)['names'] == ['x', 'y']
+    assert parameters.from_values(_Params, {'names': None}).names == ()
+    p2 = parameters.apply(p, [Parameter('mode', Parameter.Type.STRING, 'b')])
+    assert p2.mode == 'b' and p.mode == 'a'
+
+
+@pytest.mark.parametrize('values,match', [
+    ({'rate': 20.0}, r"'rate' = 20.0 is out of range \[0.5, 10.0\]"),
+    ({'count': 2.5}, "'count' must be of type int"),
+    ({'flag': 1}, "'flag' must be of type bool"),
+    ({'mode': 'c'}, "'mode' = 'c' is not one of a, b"),
+    ({'names': 'x'}, "'names' must be a list of strings"),
+    ({'rate': float('nan')}, "'rate' must be finite"),
+    ({'bogus': 1}, 'unknown parameter'),
+])
+def test_parameters_refused(values, match):
+    with pytest.raises(ParameterError, match=match):
+        parameters.from_values(_Params, values)
+
+
+def test_parameters_apply_read_only_and_unknown():
+    p = _Params()
+    with pytest.raises(ParameterError, match="'count' is read-only"):
+        parameters.apply(p, [Parameter('count', Parameter.Type.INTEGER, 2)])
+    with pytest.raises(ParameterError, match="unknown parameter 'zz'"):
+        parameters.apply(p, [Parameter('zz', Parameter.Type.INTEGER, 2)])
+    with pytest.raises(TypeError, match='tuple'):
+        param([], 'list default')
