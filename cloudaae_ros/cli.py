@@ -44,5 +44,6 @@ def main(argv=None):
     try:
         return module.main(argv[1:]) or 0
     except EXPECTED_ERRORS as exc:
-        print(f'error: {exc}', file=sys.stderr)
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f'error: {msg}', file=sys.stderr)
         return 2

@@ -1,0 +1,96 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""ICP refinement (SPEC section 5): Open3D point-to-point with a shrinking radius."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class IcpConfig:
+    """ICP schedule.
+
+    Attributes:
+        iterations: ICP iterations (reference 10).
+        max_distance: first correspondence distance, metres (reference 0.01).
+        decay: factor applied to the distance after each iteration (reference 0.9).
+
+    """
+
+    iterations: int = 10
+    max_distance: float = 0.01
+    decay: float = 0.9
+
+    def __post_init__(self):
+        """Validate ranges."""
+        if self.iterations < 0:
+            raise ValueError(f'iterations must be >= 0, got {self.iterations}')
+        if not self.max_distance > 0:
+            raise ValueError(f'max_distance must be > 0, got {self.max_distance}')
+        if not 0 < self.decay <= 1:
+            raise ValueError(f'decay must be in (0, 1], got {self.decay}')
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    """Refined pose and fit quality.
+
+    Attributes:
+        R: (3, 3) float64 rotation, object to camera.
+        t: (3,) float64 translation, metres.
+        fitness: fraction of observed points with a model point within the last radius.
+        inlier_rmse: RMS distance of those inliers, metres.
+
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+    fitness: float
+    inlier_rmse: float
+
+
+def _cloud(points):
+    import open3d as o3d
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(
+        np.asarray(points, dtype=np.float64)))
+
+
+def refine_pose(model_points, observed, R, t, config=IcpConfig()):
+    """Align the posed model to the observed segment with point-to-point ICP.
+
+    Args:
+        model_points: (N, 3) float, metres, object frame.
+        observed: (M, 3) float, metres, camera frame.
+        R: (3, 3) initial rotation.
+        t: (3,) initial translation, metres.
+        config: IcpConfig.
+
+    Returns:
+        IcpResult; with 0 iterations, the initial pose and its fit quality.
+
+    """
+    import open3d as o3d
+    model_points = np.asarray(model_points, dtype=np.float64)
+    observed = np.asarray(observed, dtype=np.float64)
+    for name, arr in (('model_points', model_points), ('observed', observed)):
+        if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0:
+            raise ValueError(f'{name} must have shape (N, 3) with N > 0, got {arr.shape}')
+    pose = np.eye(4)
+    pose[:3, :3] = np.asarray(R, dtype=np.float64)
+    pose[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
+    if not np.all(np.isfinite(pose)):
+        raise ValueError('initial pose must be finite')
+    source, target = _cloud(model_points), _cloud(observed)
+    method = o3d.pipelines.registration.TransformationEstimationPointToPoint()
+    criteria = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=1)
+    radius = config.max_distance
+    for _ in range(config.iterations):
+        reg = o3d.pipelines.registration.registration_icp(
+            source, target, radius, pose, method, criteria)
+        pose = np.asarray(reg.transformation)
+        radius *= config.decay
+    fit = o3d.pipelines.registration.evaluate_registration(
+        target, source.transform(pose), radius / config.decay if config.iterations else radius)
+    return IcpResult(pose[:3, :3].copy(), pose[:3, 3].copy(), float(fit.fitness),
+                     float(fit.inlier_rmse))
