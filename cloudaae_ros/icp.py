@@ -1,10 +1,18 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""ICP refinement (SPEC section 5): Open3D point-to-point with a shrinking radius."""
+"""ICP refinement (SPEC section 5): point-to-point with a shrinking correspondence radius.
+
+``refine_pose`` is a vectorised implementation of the same iteration Open3D's
+``registration_icp`` (point-to-point, one iteration per radius) performs: nearest
+observed point for every posed model point, pairs within the radius, Kabsch update. The
+k-d tree of the observed segment is built once instead of once per iteration.
+``refine_pose_open3d`` keeps the Open3D loop as the reference.
+"""
 
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 
 @dataclass(frozen=True)
@@ -56,8 +64,8 @@ def _cloud(points):
         np.asarray(points, dtype=np.float64)))
 
 
-def refine_pose(model_points, observed, R, t, config=IcpConfig()):
-    """Align the posed model to the observed segment with point-to-point ICP.
+def refine_pose_open3d(model_points, observed, R, t, config=IcpConfig()):
+    """Reference ICP with Open3D's ``registration_icp``, one call per iteration.
 
     Args:
         model_points: (N, 3) float, metres, object frame.
@@ -71,16 +79,7 @@ def refine_pose(model_points, observed, R, t, config=IcpConfig()):
 
     """
     import open3d as o3d
-    model_points = np.asarray(model_points, dtype=np.float64)
-    observed = np.asarray(observed, dtype=np.float64)
-    for name, arr in (('model_points', model_points), ('observed', observed)):
-        if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0:
-            raise ValueError(f'{name} must have shape (N, 3) with N > 0, got {arr.shape}')
-    pose = np.eye(4)
-    pose[:3, :3] = np.asarray(R, dtype=np.float64)
-    pose[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
-    if not np.all(np.isfinite(pose)):
-        raise ValueError('initial pose must be finite')
+    model_points, observed, pose = _check_inputs(model_points, observed, R, t)
     source, target = _cloud(model_points), _cloud(observed)
     method = o3d.pipelines.registration.TransformationEstimationPointToPoint()
     criteria = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=1)
@@ -94,3 +93,78 @@ def refine_pose(model_points, observed, R, t, config=IcpConfig()):
         target, source.transform(pose), radius / config.decay if config.iterations else radius)
     return IcpResult(pose[:3, :3].copy(), pose[:3, 3].copy(), float(fit.fitness),
                      float(fit.inlier_rmse))
+
+
+def _check_inputs(model_points, observed, R, t):
+    model_points = np.asarray(model_points, dtype=np.float64)
+    observed = np.asarray(observed, dtype=np.float64)
+    for name, arr in (('model_points', model_points), ('observed', observed)):
+        if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0:
+            raise ValueError(f'{name} must have shape (N, 3) with N > 0, got {arr.shape}')
+    pose = np.eye(4)
+    pose[:3, :3] = np.asarray(R, dtype=np.float64)
+    pose[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
+    if not np.all(np.isfinite(pose)):
+        raise ValueError('initial pose must be finite')
+    return model_points, observed, pose
+
+
+def kabsch(source, target):
+    """Least-squares rigid transform mapping ``source`` onto ``target``.
+
+    Args:
+        source: (K, 3) float, metres.
+        target: (K, 3) float, metres, paired row by row.
+
+    Returns:
+        R (3, 3), t (3,) metres with ``target ~ source @ R.T + t``.
+
+    """
+    mu_s, mu_t = source.mean(0), target.mean(0)
+    h = (source - mu_s).T @ (target - mu_t)  # (3, 3)
+    u, _s, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    R = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return R, mu_t - R @ mu_s
+
+
+def _fit(tree, posed, radius):
+    """Fitness and inlier RMSE of observed points against posed model points."""
+    dist, _ = cKDTree(posed).query(tree.data, distance_upper_bound=radius)
+    inl = dist < radius
+    if not inl.any():
+        return 0.0, 0.0
+    return float(inl.mean()), float(np.sqrt(np.mean(dist[inl] ** 2)))
+
+
+def refine_pose(model_points, observed, R, t, config=IcpConfig()):
+    """Align the posed model to the observed segment with point-to-point ICP.
+
+    Args:
+        model_points: (N, 3) float, metres, object frame.
+        observed: (M, 3) float, metres, camera frame.
+        R: (3, 3) initial rotation.
+        t: (3,) initial translation, metres.
+        config: IcpConfig.
+
+    Returns:
+        IcpResult; fitness is the fraction of observed points with a posed model point
+        within the last radius, inlier_rmse their RMS distance (metres). With fewer than
+        three correspondences the pose stops changing.
+
+    """
+    model_points, observed, pose = _check_inputs(model_points, observed, R, t)
+    R, t = pose[:3, :3], pose[:3, 3]
+    tree = cKDTree(observed)
+    radius = config.max_distance
+    for _ in range(config.iterations):
+        posed = model_points @ R.T + t
+        dist, idx = tree.query(posed, distance_upper_bound=radius)
+        pair = dist < radius  # (N,)
+        if pair.sum() >= 3:
+            dR, dt = kabsch(posed[pair], observed[idx[pair]])
+            R, t = dR @ R, dR @ t + dt
+        radius *= config.decay
+    last = radius / config.decay if config.iterations else radius
+    fitness, rmse = _fit(tree, model_points @ R.T + t, last)
+    return IcpResult(R.copy(), t.copy(), fitness, rmse)
