@@ -1,0 +1,87 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Benchmark: inference with the bundled model on segments of the real YCB-V models.
+
+Renders one 640x480 frame with six YCB-V objects (ray-cast meshes, realistic noise),
+then times the network at batch 1, ICP per object, and the whole frame (back-projection,
+one batched forward pass, ICP). Baselines in the same process: Open3D's ICP loop and the
+gather-based EdgeConv. Last line: ``forward_ms_per_object=... icp_ms_per_object=...
+frame6_ms=...``.
+"""
+
+from dataclasses import replace
+import sys
+import tempfile
+
+import numpy as np
+import torch
+
+from benchmarks.common import machine, parser, result_line, timed
+from cloudaae_ros.backprojection import prepare_segment
+from cloudaae_ros.bop import BopDataset
+from cloudaae_ros.estimator import Estimator, EstimatorConfig
+from cloudaae_ros.icp import refine_pose, refine_pose_open3d
+from cloudaae_ros.network import edge_conv_naive
+from cloudaae_ros.scene_rendering import render_bop_dataset, RenderConfig
+
+
+def six_object_frame(root):
+    """Render and load one frame with six objects."""
+    render_bop_dataset(root, 1, 1, RenderConfig(objects_per_scene=(6, 6), seed=3))
+    return next(iter(BopDataset(root, 'test').frames()))
+
+
+def naive_forward(net, x):
+    """Forward pass of the encoder with the gather-based EdgeConv (reference)."""
+    h, feats = x, []
+    for layer in net.edges:
+        h = edge_conv_naive(layer, h)
+        feats.append(h)
+    h = net.point_mlp(torch.cat(feats, -1))
+    h = net.point_bn(h.reshape(-1, h.shape[-1])).reshape(h.shape)
+    z = torch.relu(h).mean(1)
+    return net.rotation_head(z), net.translation_head(z), net.decoder(z)
+
+
+def main(argv=None):
+    """Run the benchmark and print the result line."""
+    p = parser(__doc__)
+    p.add_argument('--checkpoint', default='', help='default: the bundled model')
+    args = p.parse_args(argv)
+    est = Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device))
+    with tempfile.TemporaryDirectory() as tmp:
+        frame = six_object_frame(tmp)
+    segs = [(g.obj_id - 1, g.mask_visib) for g in frame.gts]
+    rng = np.random.default_rng(0)
+    cfg = replace(est.config.segment, n=est.num_points)
+    prepared = [(c, prepare_segment(frame.depth_raw, frame.K, m, cfg, rng,
+                                    depth_scale=frame.depth_scale)) for c, m in segs]
+    c0, s0 = prepared[0]
+    forward = timed(lambda: est.predict(s0.points[None], [c0]), args.repeats * 4, warmup=3)
+    x = torch.from_numpy(np.concatenate([s0.points - s0.points.mean(0), np.eye(
+        len(est.class_table), dtype=np.float32)[[c0] * len(s0.points)]], 1)[None]).to(
+        est.device)
+    with torch.no_grad():
+        naive = timed(lambda: naive_forward(est.net, x), args.repeats * 4, warmup=3)
+    R, t = est.predict(np.stack([s.points for _, s in prepared]), [c for c, _ in prepared])
+
+    def icp(fn):
+        for i, (c, s) in enumerate(prepared):
+            fn(est.model_points(c), s.cleaned, R[i], t[i], est.icp_config)
+    icp_fast = timed(lambda: icp(refine_pose), args.repeats) / len(prepared)
+    icp_o3d = timed(lambda: icp(refine_pose_open3d), 1) / len(prepared)
+    frame_s = timed(lambda: est.estimate_frame(frame.depth_raw, frame.K, segs,
+                                               depth_scale=frame.depth_scale), args.repeats)
+    print(f'machine: {machine(args.device)}; device {est.device}; {len(segs)} objects')
+    print(f'forward batch 1: {forward * 1e3:.2f} ms (gather-based EdgeConv: '
+          f'{naive * 1e3:.2f} ms)')
+    print(f'ICP per object: {icp_fast * 1e3:.2f} ms (Open3D loop: {icp_o3d * 1e3:.2f} ms)')
+    print(f'frame of {len(segs)}: {frame_s * 1e3:.1f} ms')
+    print(result_line(forward_ms_per_object=forward * 1e3, icp_ms_per_object=icp_fast * 1e3,
+                      frame6_ms=frame_s * 1e3, forward_speedup_vs_naive=naive / forward,
+                      icp_speedup_vs_open3d=icp_o3d / icp_fast))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
