@@ -1,0 +1,94 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""``python -m cloudaae_ros evaluate``: ADD(-S) and AUC on a BOP dataset, BOP19 CSV.
+
+Writes ``--output`` (BOP19 CSV), a PNG of accuracy versus threshold (default: the CSV
+path with ``.png``) and a JSON summary (default: the CSV path with ``.json``), and prints
+the per-object table.
+"""
+
+import argparse
+from pathlib import Path
+import sys
+
+
+def build_parser():
+    """Return the argument parser."""
+    p = argparse.ArgumentParser(prog='python -m cloudaae_ros evaluate',
+                                description='Evaluate pose estimation on a BOP dataset using '
+                                'the ground-truth visible masks as segments.')
+    p.add_argument('--dataset', required=True, help='BOP dataset root (models/, <split>/)')
+    p.add_argument('--split', default='test', help='split folder (default: test)')
+    p.add_argument('--checkpoint', default='', help='checkpoint or run directory '
+                   '(default: the bundled model)')
+    p.add_argument('--icp', action=argparse.BooleanOptionalAction, default=True,
+                   help='ICP refinement (default: on)')
+    p.add_argument('--device', default='auto', help='auto, cpu, cuda or cuda:N')
+    p.add_argument('--max-frames', type=int, default=None, help='evaluate only the first N '
+                   'images')
+    p.add_argument('--output', required=True, help='results CSV (BOP19 format)')
+    p.add_argument('--plot', default=None, help='accuracy curve PNG (default: next to the '
+                   'CSV)')
+    p.add_argument('--summary', default=None, help='JSON summary (default: next to the CSV)')
+    p.add_argument('--quiet', action='store_true', help='no progress lines')
+    return p
+
+
+def _outputs(args):
+    out = Path(args.output)
+    if out.suffix.lower() != '.csv':
+        raise ValueError(f'--output must end in .csv, got {out.name!r}')
+    plot = Path(args.plot) if args.plot else out.with_suffix('.png')
+    if plot.suffix.lower() != '.png':
+        raise ValueError(f'--plot must end in .png, got {plot.name!r}')
+    summary = Path(args.summary) if args.summary else out.with_suffix('.json')
+    if summary.suffix.lower() != '.json':
+        raise ValueError(f'--summary must end in .json, got {summary.name!r}')
+    return out, plot, summary
+
+
+def _progress(quiet):
+    def report(done, total):
+        if not quiet and (done == total or done % max(1, total // 10) == 0):
+            print(f'evaluated {done}/{total} images', file=sys.stderr, flush=True)
+    return report
+
+
+def _meta(args, estimator, result):
+    times = {}
+    for r in result.records:
+        times[(r.scene_id, r.im_id)] = r.time
+    mean_time = sum(times.values()) / len(times) if times else 0.0
+    return {'dataset': str(Path(args.dataset).resolve()), 'split': args.split,
+            'checkpoint': str(Path(estimator.checkpoint_dir).resolve()),
+            'icp': bool(args.icp),
+            'device': str(estimator.device), 'frames': result.frames,
+            'seconds': result.seconds, 'seconds_per_image': mean_time,
+            'step': estimator.meta.get('step')}
+
+
+def main(argv=None):
+    """Run the evaluation; return 0 (errors raise ValueError / FileNotFoundError)."""
+    from cloudaae_ros.bop import BopDataset
+    from cloudaae_ros.estimator import Estimator, EstimatorConfig
+    from cloudaae_ros import evaluation as ev
+    args = build_parser().parse_args(argv)
+    if args.max_frames is not None and args.max_frames < 1:
+        raise ValueError(f'--max-frames must be >= 1, got {args.max_frames}')
+    out, plot, summary = _outputs(args)
+    dataset = BopDataset(args.dataset, args.split)
+    estimator = Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
+                                          icp=args.icp))
+    result = ev.evaluate_dataset(dataset, estimator, args.max_frames, _progress(args.quiet))
+    table = result.table()
+    for path in (out, plot, summary):
+        path.parent.mkdir(parents=True, exist_ok=True)
+    rows = ev.write_bop_csv(out, result.records)
+    ev.plot_curves(plot, result.records, title=f'{Path(args.dataset).name}/{args.split}, '
+                   f'ICP {"on" if args.icp else "off"}')
+    ev.write_summary(summary, table, _meta(args, estimator, result))
+    print(ev.format_table(table))
+    print(f'{result.frames} images, {len(result.records)} instances, {rows} estimates '
+          f'({len(result.records) - rows} rejected), {result.seconds:.1f} s')
+    print(f'wrote {out}, {plot}, {summary}')
+    return 0
