@@ -75,7 +75,7 @@ class Trainer:
             self.model = torch.nn.parallel.DistributedDataParallel(self.net)
         models = load_object_models(spec.classes)
         self.synthesizer = Synthesizer(stack_model_points(models), spec.synthesis)
-        self.pose_source = build_pose_source(spec.pose_source)
+        self.pose_source = build_pose_source(spec.pose_source, len(spec.classes))
         self.stop_requested = False
         self.last_checkpoint = None
         self.last_terms = {}

@@ -149,12 +149,27 @@ def _resolve(p, base):
     return p if p.is_absolute() else base / p
 
 
-def build_pose_source(source):
-    """Build a pose source from its config dict (``type: file`` or ``type: kde``)."""
+def build_pose_source(source, num_classes=None):
+    """Build a pose source from its config dict (``type: file`` or ``type: kde``).
+
+    Args:
+        source: dict with ``type`` and ``path`` (an npz of class_id, axis_angle,
+            translation), and for KDE optionally ``rotation_bandwidth`` (radians).
+        num_classes: keep only poses of classes 0..num_classes-1 (a class table that
+            covers the first classes of a larger pose file).
+
+    """
     kind = source.get('type', 'file')
     if kind not in ('file', 'kde'):
         raise ValueError(f'pose_source type must be file or kde, got {kind!r}')
     base = FilePoseSource.from_file(source['path'])
+    if num_classes is not None:
+        keep = base.class_id < int(num_classes)
+        if not keep.any():
+            raise ValueError(f"pose file {source['path']} has no pose of classes "
+                             f'0..{num_classes - 1}')
+        base = FilePoseSource(base.class_id[keep], base.axis_angle[keep],
+                              base.translation[keep])
     if kind == 'file':
         return base
     return KdePoseSource(base.class_id, base.axis_angle, base.translation,
