@@ -1,0 +1,514 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Pose estimator node: depth + camera info + label image in, 6D object poses out.
+
+Subscriptions (sensor-data QoS, relative names; remap them to your camera):
+
+- ``depth`` (sensor_msgs/Image): '16UC1' millimetres or '32FC1' metres (REP 118).
+- ``camera_info`` (sensor_msgs/CameraInfo): K of the depth image.
+- ``mask`` (sensor_msgs/Image, mono8/8UC1/mono16/16UC1/32SC1): label image, 0 =
+  background; label L is class L - 1 unless ``label_map`` says otherwise.
+
+The three are matched by stamp (within ``sync_slop``); the newest matched frame goes to a
+single-slot mailbox read by a worker thread, so callbacks never block and a frame that is
+overwritten before the worker takes it is dropped (counted), never queued.
+
+Publications (every header copies the depth image's stamp and frame_id):
+
+- ``poses`` (geometry_msgs/PoseArray): one pose per accepted segment, in label order
+  (published for every processed frame, empty when nothing was found).
+- ``pose/<class_name>`` (geometry_msgs/PoseStamped): one message per estimate of that class;
+  publishers are created the first time a class is seen.
+- ``markers`` (visualization_msgs/MarkerArray): the model points at each pose plus a text
+  label 'class score' (when ``publish_markers``).
+- ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, once per ``diagnostics_period``):
+  frames received/processed/dropped, per-stage latency, rejected segments by reason, bad
+  messages by kind.
+
+Parameters: see :class:`PoseEstimatorParams` and ``config/pose_estimator.yaml``.
+"""
+
+from collections import Counter
+from dataclasses import dataclass
+import threading
+import time
+
+import cv2
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray, PoseStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, Image
+from visualization_msgs.msg import MarkerArray
+
+from cloudaae_ros.backprojection import SegmentConfig
+from cloudaae_ros.checkpoint import CheckpointError
+from cloudaae_ros.estimator import Estimator, EstimatorConfig
+from cloudaae_ros.ros import conversions as conv
+from cloudaae_ros.ros import parameters
+from cloudaae_ros.ros.parameters import param, ParameterError
+from cloudaae_ros.ros.sync import StampSynchronizer
+
+
+def parse_label_map(entries):
+    """Parse ``label_map`` entries 'L:class_name'.
+
+    Args:
+        entries: iterable of str, e.g. ('1:master_chef_can', '5:mustard_bottle').
+
+    Returns:
+        dict label (int >= 1) -> class name (str).
+
+    Raises:
+        ParameterError: an entry is not 'L:name' with an integer L >= 1, or L repeats.
+
+    """
+    out = {}
+    for entry in entries:
+        label, sep, name = str(entry).partition(':')
+        try:
+            value = int(label.strip())
+        except ValueError:
+            value = 0
+        if not sep or value < 1 or not name.strip():
+            raise ParameterError(f"parameter 'label_map' entry {entry!r} must be 'L:class_name' "
+                                 'with an integer label L >= 1')
+        if value in out:
+            raise ParameterError(f"parameter 'label_map' maps label {value} twice")
+        out[value] = name.strip()
+    return out
+
+
+@dataclass(frozen=True)
+class PoseEstimatorParams:
+    """Parameters of the pose estimator node (each is a ROS parameter)."""
+
+    checkpoint: str = param('', "Checkpoint directory or training run directory; '' = the "
+                            'bundled model (models/ycbv_default).', read_only=True)
+    device: str = param('auto', 'Inference device: auto, cpu, cuda or cuda:N (cpu, with a '
+                        'warning, when CUDA is absent).', read_only=True)
+    icp: bool = param(True, 'Refine every pose with point-to-point ICP on the segment.')
+    icp_iterations: int = param(10, 'ICP iterations.', range=(1, 100))
+    icp_max_distance: float = param(0.01, 'First ICP correspondence distance, m (times 0.9 '
+                                    'per iteration).', range=(0.0001, 0.5))
+    min_segment_points: int = param(50, 'Segments with fewer valid cleaned points are '
+                                    'rejected (too_few_points).', range=(1, 1000000))
+    depth_min: float = param(0.1, 'Nearest valid depth, m.', range=(0.0, 100.0))
+    depth_max: float = param(5.0, 'Farthest valid depth, m.', range=(0.001, 100.0))
+    sync_slop: float = param(0.01, 'Largest stamp spread of a matched depth / camera_info / '
+                             'mask triple, s (0 = exact stamps).', range=(0.0, 1.0))
+    label_map: tuple = param((), "Label image values to class names, entries 'L:class_name'; "
+                             'labels not listed are ignored. Empty: label L is class L - 1.')
+    split_instances: bool = param(False, 'Split each label into 8-connected components, one '
+                                  'pose per component.')
+    publish_markers: bool = param(True, 'Publish RViz markers on markers.')
+    diagnostics_period: float = param(1.0, 'Seconds between /diagnostics reports, s.',
+                                      range=(0.1, 60.0), read_only=True)
+
+    def __post_init__(self):
+        """Validate the fields and their combinations."""
+        parameters.check_fields(self)
+        if not self.depth_min < self.depth_max:
+            raise ParameterError(f"parameters 'depth_min' ({self.depth_min}) and 'depth_max' "
+                                 f'({self.depth_max}) must satisfy depth_min < depth_max')
+        try:
+            EstimatorConfig(device=self.device)
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'device': {exc}") from None
+        parse_label_map(self.label_map)
+
+    def estimator_config(self):
+        """Return the EstimatorConfig of these parameters."""
+        return EstimatorConfig(
+            checkpoint=self.checkpoint, device=self.device, icp=self.icp,
+            icp_iterations=self.icp_iterations, icp_max_distance=self.icp_max_distance,
+            segment=SegmentConfig(min_points=self.min_segment_points,
+                                  depth_range=(self.depth_min, self.depth_max)))
+
+
+def resolve_label_map(label_map, class_table):
+    """Map label values to class ids.
+
+    Args:
+        label_map: dict label -> class name (from :func:`parse_label_map`).
+        class_table: cloudaae_ros.object_models.ClassTable.
+
+    Returns:
+        dict label -> class id.
+
+    Raises:
+        ParameterError: a class name is not in the table.
+
+    """
+    try:
+        return {label: class_table.id_of(name) for label, name in label_map.items()}
+    except KeyError as exc:
+        raise ParameterError(f"parameter 'label_map': {exc.args[0]}") from None
+
+
+def labels_to_segments(labels, num_classes, label_ids=None, split_instances=False,
+                       min_pixels=1):
+    """Turn a label image into estimator segments.
+
+    Args:
+        labels: (H, W) int labels, values <= 0 are background.
+        num_classes: int, classes of the model.
+        label_ids: dict label -> class id, or None (label L is class L - 1).
+        split_instances: one segment per 8-connected component of each label.
+        min_pixels: components smaller than this (pixels) are skipped (split_instances).
+
+    Returns:
+        (segments, skipped): list of (class_id, (H, W) bool mask) in label order (then
+        component order), and a Counter of skipped labels/components by reason
+        ('unknown_label', 'small_component').
+
+    """
+    segments, skipped = [], Counter()
+    for label in np.unique(labels):
+        label = int(label)
+        if label <= 0:
+            continue
+        if label_ids is not None:
+            class_id = label_ids.get(label)
+        else:
+            class_id = label - 1 if label - 1 < num_classes else None
+        if class_id is None:
+            skipped['unknown_label'] += 1
+            continue
+        mask = labels == label
+        if not split_instances:
+            segments.append((class_id, mask))
+            continue
+        count, comp = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+        for c in range(1, count):
+            part = comp == c
+            if np.count_nonzero(part) < min_pixels:
+                skipped['small_component'] += 1
+            else:
+                segments.append((class_id, part))
+    return segments, skipped
+
+
+class StartupError(RuntimeError):
+    """The node cannot start (bad parameter, checkpoint or label map); the message says why."""
+
+
+class _Stats:
+    """Counters and latencies for /diagnostics (thread-safe)."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.received = Counter()     # messages by topic
+        self.counts = Counter()       # frames_matched, frames_processed, frames_dropped, ...
+        self.bad = Counter()          # bad messages by kind
+        self.rejected = Counter()     # segments rejected by reason
+        self.latency_last = {}        # stage -> seconds
+        self.latency_mean = {}        # stage -> seconds (exponential moving average)
+        self.reported_bad = 0
+
+    def add_latency(self, timings):
+        with self.lock:
+            for key, value in timings.items():
+                self.latency_last[key] = value
+                old = self.latency_mean.get(key)
+                self.latency_mean[key] = value if old is None else 0.9 * old + 0.1 * value
+
+
+class PoseEstimatorNode(Node):
+    """Estimate the 6D poses of segmented objects (see the module docstring)."""
+
+    def __init__(self, estimator_factory=Estimator, **kwargs):
+        """Declare parameters, load the estimator, create the topics and the worker thread.
+
+        Args:
+            estimator_factory: callable EstimatorConfig -> Estimator (tests may pass a
+                double for pure message-handling checks).
+            **kwargs: passed to rclpy.node.Node (e.g. parameter_overrides).
+
+        Raises:
+            StartupError: a parameter is refused, the checkpoint is missing or bad, or the
+                label map names an unknown class.
+
+        """
+        super().__init__('pose_estimator', **kwargs)
+        try:
+            self.params = parameters.declare(self, PoseEstimatorParams)
+        except ParameterError as exc:
+            raise StartupError(str(exc)) from None
+        self._factory = estimator_factory
+        try:
+            self.estimator = estimator_factory(self.params.estimator_config())
+        except (FileNotFoundError, CheckpointError) as exc:
+            raise StartupError(f'cannot load checkpoint: {exc}') from None
+        try:
+            self._label_ids = self._resolve_labels(self.params)
+        except ParameterError as exc:
+            raise StartupError(str(exc)) from None
+        self._applied = self.params
+        self.stats = _Stats()
+        self.sync = StampSynchronizer(self.params.sync_slop)
+        self.pub_poses = self.create_publisher(PoseArray, 'poses', 10)
+        self.pub_markers = self.create_publisher(MarkerArray, 'markers', 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.pub_class = {}
+        for key, msg_type in (('depth', Image), ('camera_info', CameraInfo), ('mask', Image)):
+            self.create_subscription(msg_type, key, self._callback(key),
+                                     qos_profile_sensor_data)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(self.params.diagnostics_period, self.publish_diagnostics)
+        self._cv = threading.Condition()
+        self._mailbox = None
+        self._stop = False
+        self._worker = threading.Thread(target=self._run, name='pose_estimator_worker',
+                                        daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f'ready: checkpoint {getattr(self.estimator, "checkpoint_dir", "?")}, device '
+            f'{self.estimator.device}, {len(self.estimator.class_table)} classes')
+
+    # -- parameters ---------------------------------------------------------------------
+    def _resolve_labels(self, params):
+        label_map = parse_label_map(params.label_map)
+        return resolve_label_map(label_map, self.estimator.class_table) if label_map else None
+
+    def _on_set_parameters(self, params):
+        try:
+            new = parameters.apply(self.params, params)
+            self._resolve_labels(new)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.params = new
+        self.sync.slop_sec = new.sync_slop
+        return SetParametersResult(successful=True)
+
+    def _apply_params(self, params):
+        """Bring the estimator and label map in line with ``params`` (worker thread)."""
+        if params.estimator_config() != self._applied.estimator_config():
+            self.estimator = self._factory(params.estimator_config())
+        self._label_ids = self._resolve_labels(params)
+        self._applied = params
+
+    # -- input --------------------------------------------------------------------------
+    def _callback(self, key):
+        def callback(msg):
+            with self.stats.lock:
+                self.stats.received[key] += 1
+            frame = self.sync.add(key, msg)
+            if frame is not None:
+                self._offer(frame)
+        return callback
+
+    def _offer(self, frame):
+        """Put a matched (depth, camera_info, mask) triple in the mailbox, newest wins."""
+        with self._cv:
+            with self.stats.lock:
+                self.stats.counts['frames_received'] += 1
+                if self._mailbox is not None:
+                    self.stats.counts['frames_dropped'] += 1
+            self._mailbox = frame
+            self._cv.notify()
+
+    def _run(self):
+        while True:
+            with self._cv:
+                self._cv.wait_for(lambda: self._stop or self._mailbox is not None)
+                if self._stop:
+                    return
+                frame, self._mailbox = self._mailbox, None
+            try:
+                self.process(*frame)
+            except Exception as exc:  # noqa: BLE001 - the worker must survive any frame
+                self._bad('estimator_error', f'frame failed: {type(exc).__name__}: {exc}')
+
+    def _bad(self, kind, text):
+        with self.stats.lock:
+            self.stats.bad[kind] += 1
+        self.get_logger().warning(f'{kind}: {text}', throttle_duration_sec=5.0)
+
+    def parse(self, depth_msg, info_msg, mask_msg):
+        """Decode and cross-check one matched triple.
+
+        Args:
+            depth_msg: sensor_msgs/Image, depth.
+            info_msg: sensor_msgs/CameraInfo.
+            mask_msg: sensor_msgs/Image, labels.
+
+        Returns:
+            (depth, depth_scale, K, labels): (H, W) uint16 or float32 metres depth, metres
+            per unit (or None), (3, 3) K pixels, (H, W) int32 labels; or None after counting
+            and logging the problem (bad message kinds: 'depth', 'camera_info', 'mask',
+            'size_mismatch', 'frame_id_mismatch').
+
+        """
+        frames = {depth_msg.header.frame_id, info_msg.header.frame_id,
+                  mask_msg.header.frame_id}
+        if len(frames) != 1:
+            self._bad('frame_id_mismatch', f'depth {depth_msg.header.frame_id!r}, camera_info '
+                      f'{info_msg.header.frame_id!r} and mask {mask_msg.header.frame_id!r} '
+                      'must share one frame_id')
+            return None
+        try:
+            depth, scale = conv.image_to_depth(depth_msg)
+        except ValueError as exc:
+            self._bad('depth', str(exc))
+            return None
+        try:
+            K = conv.camera_info_to_matrix(info_msg)
+        except ValueError as exc:
+            self._bad('camera_info', str(exc))
+            return None
+        try:
+            labels = conv.image_to_labels(mask_msg)
+        except ValueError as exc:
+            self._bad('mask', str(exc))
+            return None
+        info_shape = (int(info_msg.height), int(info_msg.width))
+        if not depth.shape == labels.shape == info_shape:
+            self._bad('size_mismatch', f'depth {depth.shape[1]}x{depth.shape[0]}, mask '
+                      f'{labels.shape[1]}x{labels.shape[0]} and camera_info '
+                      f'{info_shape[1]}x{info_shape[0]} (width x height) must agree')
+            return None
+        return depth, scale, K, labels
+
+    def process(self, depth_msg, info_msg, mask_msg):
+        """Estimate and publish the poses of one matched frame (worker thread).
+
+        Args:
+            depth_msg: sensor_msgs/Image, depth.
+            info_msg: sensor_msgs/CameraInfo.
+            mask_msg: sensor_msgs/Image, labels.
+
+        Returns:
+            the estimator's FrameResult, or None when the frame was refused.
+
+        """
+        t0 = time.perf_counter()
+        params = self.params
+        if params is not self._applied:
+            self._apply_params(params)
+        parsed = self.parse(depth_msg, info_msg, mask_msg)
+        if parsed is None:
+            return None
+        depth, scale, K, labels = parsed
+        estimator = self.estimator
+        segments, skipped = labels_to_segments(
+            labels, len(estimator.class_table), self._label_ids, params.split_instances,
+            params.min_segment_points)
+        t1 = time.perf_counter()
+        result = estimator.estimate_frame(depth, K, [s for s in segments], depth_scale=scale)
+        t2 = time.perf_counter()
+        self.publish(depth_msg.header, result, params.publish_markers)
+        t3 = time.perf_counter()
+        with self.stats.lock:
+            self.stats.counts['frames_processed'] += 1
+            self.stats.counts['segments'] += len(segments)
+            self.stats.counts['estimates'] += len(result.estimates)
+            for reason, n in skipped.items():
+                self.stats.rejected[reason] += n
+            for _, exc in result.rejected:
+                self.stats.rejected[getattr(exc, 'reason', 'rejected')] += 1
+        timings = {'parse': t1 - t0, **result.timings, 'estimate': t2 - t1, 'publish': t3 - t2,
+                   'frame': t3 - t0}
+        self.stats.add_latency(timings)
+        return result
+
+    # -- output -------------------------------------------------------------------------
+    def _class_publisher(self, name):
+        pub = self.pub_class.get(name)
+        if pub is None:
+            pub = self.create_publisher(PoseStamped, f'pose/{name}', 10)
+            self.pub_class[name] = pub
+        return pub
+
+    def publish(self, header, result, markers=True):
+        """Publish the poses (and markers) of one frame with the input header.
+
+        Args:
+            header: std_msgs/Header of the depth image (stamp and frame_id are copied).
+            result: FrameResult of the estimator.
+            markers: also publish the MarkerArray.
+
+        """
+        poses = [conv.pose_to_msg(e.R, e.t) for e in result.estimates]
+        self.pub_poses.publish(PoseArray(header=header, poses=poses))
+        for estimate, pose in zip(result.estimates, poses):
+            self._class_publisher(estimate.name).publish(PoseStamped(header=header, pose=pose))
+        if markers:
+            array = MarkerArray(markers=[conv.delete_all_marker(header)])
+            for i, e in enumerate(result.estimates):
+                array.markers.append(conv.model_marker(
+                    self.estimator.model_points(e.class_id), e.R, e.t, header, i, e.class_id))
+                array.markers.append(conv.text_marker(f'{e.name} {e.score:.2f}', e.t, header,
+                                                      i, e.class_id))
+            self.pub_markers.publish(array)
+
+    def diagnostics(self):
+        """Return the DiagnosticStatus of the pipeline (counters and latencies)."""
+        s = self.stats
+        with s.lock:
+            values = {'frames_received': s.counts['frames_received'],
+                      'frames_processed': s.counts['frames_processed'],
+                      'frames_dropped': s.counts['frames_dropped'],
+                      'segments': s.counts['segments'], 'estimates': s.counts['estimates']}
+            values.update({f'messages_{k}': v for k, v in sorted(s.received.items())})
+            values.update({f'sync_dropped_{k}': v for k, v in self.sync.dropped.items()})
+            values.update({f'rejected_{k}': v for k, v in sorted(s.rejected.items())})
+            values.update({f'bad_{k}': v for k, v in sorted(s.bad.items())})
+            for key in s.latency_last:
+                values[f'latency_{key}_ms'] = 1000.0 * s.latency_last[key]
+                values[f'latency_{key}_mean_ms'] = 1000.0 * s.latency_mean[key]
+            total_bad = sum(s.bad.values())
+            new_bad, s.reported_bad = total_bad - s.reported_bad, total_bad
+        if new_bad:
+            level, message = DiagnosticStatus.WARN, f'{new_bad} bad input frame(s) since the ' \
+                'last report'
+        elif not values['frames_processed']:
+            level, message = DiagnosticStatus.OK, 'waiting for depth, camera_info and mask'
+        else:
+            level, message = DiagnosticStatus.OK, 'running'
+        values['device'] = str(self.estimator.device)
+        return conv.diagnostic_status(f'{self.get_name()}: pipeline', values, level, message,
+                                      hardware_id=str(self.estimator.device))
+
+    def publish_diagnostics(self):
+        """Publish :meth:`diagnostics` on /diagnostics."""
+        self.pub_diag.publish(conv.diagnostic_array(self.get_clock().now().to_msg(),
+                                                    [self.diagnostics()]))
+
+    def destroy_node(self):
+        """Stop the worker thread, then destroy the node."""
+        with self._cv:
+            self._stop = True
+            self._cv.notify()
+        if self._worker.is_alive():
+            self._worker.join(timeout=10.0)
+        return super().destroy_node()
+
+
+def main(args=None):
+    """Run the pose estimator node until shut down; exit code 1 if it cannot start."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = PoseEstimatorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except StartupError as exc:
+        rclpy.logging.get_logger('pose_estimator').error(f'cannot start: {exc}')
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

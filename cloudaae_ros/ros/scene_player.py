@@ -1,0 +1,218 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Scene player node: publishes the frames of a BOP dataset as a depth camera would.
+
+Topics (all messages of one frame share one header: stamp = publish time, frame_id from the
+``frame_id`` parameter):
+
+- ``depth`` (sensor_msgs/Image): '16UC1' millimetres or '32FC1' metres (REP 118).
+- ``camera_info`` (sensor_msgs/CameraInfo): the frame's K, no distortion.
+- ``mask`` (sensor_msgs/Image, '16UC1'): label image; pixel = BOP ``obj_id`` of the
+  ground-truth instance whose ``mask_visib`` covers it (first instance wins on overlaps),
+  0 = background. For YCB-V, label L is class L - 1, the estimator's default mapping.
+- ``ground_truth/poses`` (geometry_msgs/PoseArray): the ground-truth poses in
+  ``scene_gt.json`` order.
+- ``ground_truth/labels`` (std_msgs/String): JSON ``{"stamp": [sec, nanosec], "frame_id",
+  "scene_id", "im_id", "obj_ids": [...], "classes": [...]}`` naming the objects of
+  ``ground_truth/poses`` in the same order (class '' when the obj_id is not in the table).
+
+Parameters: see :class:`ScenePlayerParams` and ``config/scene_player.yaml``.
+"""
+
+from dataclasses import dataclass
+import json
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.task import Future
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header, String
+
+from cloudaae_ros.bop import BopDataset
+from cloudaae_ros.object_models import default_class_table
+from cloudaae_ros.resources import data_path
+from cloudaae_ros.ros import parameters
+from cloudaae_ros.ros.conversions import (depth_to_image, labels_to_image,
+                                          matrix_to_camera_info, pose_to_msg)
+from cloudaae_ros.ros.parameters import param
+
+
+@dataclass(frozen=True)
+class ScenePlayerParams:
+    """Parameters of the scene player node (each is a ROS parameter)."""
+
+    dataset: str = param('', 'BOP dataset root; empty = the bundled demo set '
+                         '(data/demo_scenes).', read_only=True)
+    split: str = param('test', 'Split folder of the dataset (test, train_pbr, ...).',
+                       read_only=True)
+    rate_hz: float = param(2.0, 'Frames published per second, Hz.', range=(0.01, 100.0),
+                           read_only=True)
+    loop: bool = param(True, 'Start again after the last frame.')
+    depth_encoding: str = param('16UC1', "Depth encoding: '16UC1' millimetres or '32FC1' "
+                                'metres.', choices=('16UC1', '32FC1'))
+    frame_id: str = param('camera_color_optical_frame', 'frame_id of every published '
+                          'header (an optical frame: x right, y down, z forward).')
+    max_frames: int = param(0, 'Play only the first max_frames frames; 0 = all.',
+                            range=(0, 100000000), read_only=True)
+    start_delay: float = param(0.0, 'Seconds to wait before the first frame, s.',
+                               range=(0.0, 3600.0), read_only=True)
+    exit_when_done: bool = param(False, 'Exit after the last frame when loop is false.',
+                                 read_only=True)
+
+    def __post_init__(self):
+        """Validate the fields."""
+        parameters.check_fields(self)
+        if not self.frame_id:
+            raise parameters.ParameterError("parameter 'frame_id' must not be empty")
+
+
+def label_image(frame):
+    """Build the label image of a BOP frame.
+
+    Args:
+        frame: cloudaae_ros.bop.BopFrame.
+
+    Returns:
+        (H, W) uint16 labels: the obj_id of the first ground-truth instance whose visible
+        mask covers the pixel, 0 = background.
+
+    """
+    labels = np.zeros(frame.depth_raw.shape, dtype=np.uint16)
+    for gt in frame.gts:
+        labels[gt.mask_visib & (labels == 0)] = gt.obj_id
+    return labels
+
+
+class ScenePlayerNode(Node):
+    """Publish the frames of a BOP dataset split at a fixed rate (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        """Declare the parameters, open the dataset and start the timer.
+
+        Raises:
+            cloudaae_ros.ros.parameters.ParameterError: a refused parameter value.
+            FileNotFoundError: the dataset or split does not exist.
+            ValueError: the split holds no frame.
+
+        """
+        super().__init__('scene_player', **kwargs)
+        self.params = parameters.declare(self, ScenePlayerParams)
+        root = self.params.dataset or str(data_path('demo_scenes'))
+        self.dataset = BopDataset(root, self.params.split)
+        self.frame_ids = [(s, i) for s in self.dataset.scene_ids()
+                          for i in self.dataset.image_ids(s)]
+        if self.params.max_frames:
+            self.frame_ids = self.frame_ids[:self.params.max_frames]
+        if not self.frame_ids:
+            raise ValueError(f'no frame in {root}/{self.params.split}')
+        table = default_class_table()
+        self.class_names = {i + 1: name for i, name in enumerate(table.names)}
+        self.pub_depth = self.create_publisher(Image, 'depth', 5)
+        self.pub_info = self.create_publisher(CameraInfo, 'camera_info', 5)
+        self.pub_mask = self.create_publisher(Image, 'mask', 5)
+        self.pub_gt = self.create_publisher(PoseArray, 'ground_truth/poses', 10)
+        self.pub_labels = self.create_publisher(String, 'ground_truth/labels', 10)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.done = Future()
+        self.index = 0
+        self.published = 0
+        self._finishing = False
+        self._start_timer = None
+        self.timer = None
+        if self.params.start_delay > 0:
+            self._start_timer = self.create_timer(self.params.start_delay, self._start)
+        else:
+            self._start()
+        self.get_logger().info(
+            f'playing {len(self.frame_ids)} frames of {root}/{self.params.split} at '
+            f'{self.params.rate_hz} Hz, depth {self.params.depth_encoding}, frame '
+            f'{self.params.frame_id!r}, loop={self.params.loop}')
+
+    def _start(self):
+        if self._start_timer is not None:
+            self._start_timer.cancel()
+        self.timer = self.create_timer(1.0 / self.params.rate_hz, self._tick)
+
+    def _on_set_parameters(self, params):
+        try:
+            self.params = parameters.apply(self.params, params)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _tick(self):
+        if self._finishing:
+            self.timer.cancel()
+            self.get_logger().info(f'done: published {self.published} frames')
+            if self.params.exit_when_done:
+                self.done.set_result(True)
+            return
+        scene_id, im_id = self.frame_ids[self.index]
+        try:
+            self.publish_frame(self.dataset.load_frame(scene_id, im_id))
+        except (OSError, ValueError) as exc:
+            self.get_logger().warning(f'skipping scene {scene_id} image {im_id}: {exc}',
+                                      throttle_duration_sec=5.0)
+        self.index += 1
+        if self.index >= len(self.frame_ids):
+            self.index = 0
+            # one more tick lets the last frame leave before 'done'
+            self._finishing = not self.params.loop
+
+    def publish_frame(self, frame):
+        """Publish one frame on every topic with one shared header.
+
+        Args:
+            frame: cloudaae_ros.bop.BopFrame.
+
+        Returns:
+            std_msgs/Header used for the frame.
+
+        """
+        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.params.frame_id)
+        height, width = frame.depth_raw.shape
+        if self.params.depth_encoding == '16UC1' and np.isclose(frame.depth_scale, 0.001):
+            depth = depth_to_image(frame.depth_raw, header, '16UC1')
+        else:
+            depth = depth_to_image(frame.depth, header, self.params.depth_encoding)
+        gt = PoseArray(header=header, poses=[pose_to_msg(g.R, g.t) for g in frame.gts])
+        obj_ids = [int(g.obj_id) for g in frame.gts]
+        labels = String(data=json.dumps({
+            'stamp': [header.stamp.sec, header.stamp.nanosec], 'frame_id': header.frame_id,
+            'scene_id': frame.scene_id, 'im_id': frame.im_id, 'obj_ids': obj_ids,
+            'classes': [self.class_names.get(i, '') for i in obj_ids]}))
+        self.pub_gt.publish(gt)
+        self.pub_labels.publish(labels)
+        self.pub_info.publish(matrix_to_camera_info(frame.K, width, height, header))
+        self.pub_mask.publish(labels_to_image(label_image(frame), header, '16UC1'))
+        self.pub_depth.publish(depth)
+        self.published += 1
+        return header
+
+
+def main(args=None):
+    """Run the scene player node until shut down (or done, with exit_when_done)."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = ScenePlayerNode()
+        rclpy.spin_until_future_complete(node, node.done)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (OSError, ValueError) as exc:
+        rclpy.logging.get_logger('scene_player').error(f'cannot start: {exc}')
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

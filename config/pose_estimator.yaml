@@ -1,0 +1,20 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+# Parameters of the pose_estimator node (cloudaae_ros.ros.pose_estimator).
+# ros2 run cloudaae_ros pose_estimator --ros-args --params-file config/pose_estimator.yaml
+# `ros2 param describe /pose_estimator <name>` shows each description and range.
+/**:
+  ros__parameters:
+    checkpoint: ''            # '' = bundled model (models/ycbv_default); read-only
+    device: auto              # auto | cpu | cuda | cuda:N; read-only
+    icp: true
+    icp_iterations: 10        # 1 .. 100
+    icp_max_distance: 0.01    # metres, times 0.9 per iteration; 0.0001 .. 0.5
+    min_segment_points: 50    # 1 .. 1000000
+    depth_min: 0.1            # metres
+    depth_max: 5.0            # metres, > depth_min
+    sync_slop: 0.01           # seconds, 0 .. 1
+    # label_map: ['1:master_chef_can', '5:mustard_bottle']   # default: label L = class L - 1
+    split_instances: false
+    publish_markers: true
+    diagnostics_period: 1.0   # seconds; read-only

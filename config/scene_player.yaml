@@ -1,0 +1,15 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+# Parameters of the scene_player node (cloudaae_ros.ros.scene_player).
+# ros2 run cloudaae_ros scene_player --ros-args --params-file config/scene_player.yaml
+/**:
+  ros__parameters:
+    dataset: ''               # BOP root; '' = bundled demo set (data/demo_scenes); read-only
+    split: test               # read-only
+    rate_hz: 2.0              # frames per second; read-only
+    loop: true
+    depth_encoding: '16UC1'   # '16UC1' (millimetres) or '32FC1' (metres)
+    frame_id: camera_color_optical_frame
+    max_frames: 0             # 0 = all; read-only
+    start_delay: 0.0          # seconds before the first frame; read-only
+    exit_when_done: false     # with loop false: exit after the last frame; read-only
