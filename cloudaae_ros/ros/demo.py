@@ -1,0 +1,171 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""The live demo: scene_player and pose_estimator in two processes, scored over DDS.
+
+``python -m cloudaae_ros demo`` (``make demo``) starts the pose estimator with the bundled
+model, waits until it subscribes, starts the scene player on the bundled demo scenes,
+listens to ``pose/<class_name>`` and ``ground_truth/*``, prints every object's estimated
+pose with its ADD(-S) error, then a summary line, and exits.
+"""
+
+import argparse
+from collections import defaultdict
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray, PoseStamped
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from cloudaae_ros.metrics import add, adds
+from cloudaae_ros.object_models import default_class_table, load_object_models
+from cloudaae_ros.ros.conversions import msg_to_pose
+from cloudaae_ros.ros.sync import stamp_to_ns
+
+
+class DemoListener(Node):
+    """Collect estimates and ground truth by stamp."""
+
+    def __init__(self, class_names):
+        """Subscribe to every class's pose topic and the ground truth."""
+        super().__init__('cloudaae_demo')
+        self.estimates = defaultdict(list)  # stamp ns -> [(class name, R, t)]
+        self.truth = {}  # stamp ns -> (labels dict, [(R, t)])
+        self._gt_poses = {}
+        self._labels = {}
+        for name in class_names:
+            self.create_subscription(PoseStamped, f'pose/{name}',
+                                     lambda m, n=name: self._on_pose(n, m), 50)
+        self.create_subscription(PoseArray, 'ground_truth/poses', self._on_gt, 50)
+        self.create_subscription(String, 'ground_truth/labels', self._on_labels, 50)
+
+    def _on_pose(self, name, msg):
+        R, t = msg_to_pose(msg.pose)
+        self.estimates[stamp_to_ns(msg.header.stamp)].append((name, R, t, msg.header.frame_id))
+
+    def _on_gt(self, msg):
+        self._gt_poses[stamp_to_ns(msg.header.stamp)] = [msg_to_pose(p) for p in msg.poses]
+        self._join()
+
+    def _on_labels(self, msg):
+        data = json.loads(msg.data)
+        self._labels[int(data['stamp'][0]) * 10**9 + int(data['stamp'][1])] = data
+        self._join()
+
+    def _join(self):
+        for stamp in set(self._gt_poses) & set(self._labels):
+            self.truth[stamp] = (self._labels.pop(stamp), self._gt_poses.pop(stamp))
+
+
+def _spawn(module, params):
+    cmd = [sys.executable, '-m', module, '--ros-args']
+    for key, value in params.items():
+        cmd += ['-p', f'{key}:={value}']
+    return subprocess.Popen(cmd)
+
+
+def _wait(node, predicate, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not predicate():
+        rclpy.spin_once(node, timeout_sec=0.1)
+    return predicate()
+
+
+def score(listener, models, table):
+    """Print one line per ground-truth object and return (answered, total, errors)."""
+    answered, total, errors = 0, 0, []
+    for stamp in sorted(listener.truth):
+        labels, poses = listener.truth[stamp]
+        found = {name: (R, t) for name, R, t, _f in listener.estimates.get(stamp, [])}
+        print(f"frame scene {labels['scene_id']} image {labels['im_id']}:")
+        for name, (R_gt, t_gt) in zip(labels['classes'], poses):
+            total += 1
+            cid = table.id_of(name)
+            if name not in found:
+                print(f'  {name:20s} no estimate')
+                continue
+            R, t = found[name]
+            metric = adds if table.classes[cid].symmetric else add
+            err = metric(R, t, R_gt, t_gt, models[cid])
+            diam = models_diameter(models, cid)
+            errors.append((err, diam))
+            answered += 1
+            print(f"  {name:20s} t=[{t[0]:+.3f} {t[1]:+.3f} {t[2]:+.3f}] m  "
+                  f"{'ADD-S' if table.classes[cid].symmetric else 'ADD'} "
+                  f'{err * 1000:6.1f} mm ({err / diam * 100:5.1f}% of diameter)')
+    return answered, total, errors
+
+
+_DIAMETERS = {}
+
+
+def models_diameter(models, cid):
+    """Diameter of class ``cid``'s model points, metres (cached)."""
+    if cid not in _DIAMETERS:
+        from cloudaae_ros.object_models import model_diameter
+        _DIAMETERS[cid] = model_diameter(models[cid])
+    return _DIAMETERS[cid]
+
+
+def build_parser():
+    """Return the argument parser."""
+    p = argparse.ArgumentParser(prog='python -m cloudaae_ros demo', description=__doc__)
+    p.add_argument('--checkpoint', default='', help='default: the bundled model')
+    p.add_argument('--dataset', default='', help='BOP root; default: bundled demo scenes')
+    p.add_argument('--rate', type=float, default=1.0, help='frames per second')
+    p.add_argument('--depth-encoding', default='16UC1', choices=['16UC1', '32FC1'])
+    p.add_argument('--timeout', type=float, default=120.0, help='seconds in all')
+    return p
+
+
+def main(argv=None):
+    """Run the demo; return 0 when every frame was answered."""
+    args = build_parser().parse_args(argv)
+    table = default_class_table()
+    models = [m.points for m in load_object_models(table)]
+    rclpy.init()
+    listener = DemoListener(table.names)
+    procs = []
+    try:
+        procs.append(_spawn('cloudaae_ros.ros.pose_estimator', {
+            'checkpoint': args.checkpoint or "''", 'device': 'auto'}))
+        if not _wait(listener, lambda: listener.count_subscribers('depth') > 0
+                     or procs[0].poll() is not None, 60.0) or procs[0].poll() is not None:
+            print('error: pose_estimator did not start', file=sys.stderr)
+            return 1
+        player = _spawn('cloudaae_ros.ros.scene_player', {
+            'dataset': args.dataset or "''", 'rate_hz': args.rate, 'loop': 'false',
+            'exit_when_done': 'true', 'depth_encoding': args.depth_encoding})
+        procs.append(player)
+        _wait(listener, lambda: player.poll() is not None, args.timeout)
+        _wait(listener, lambda: all(s in listener.estimates for s in listener.truth), 10.0)
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    answered, total, errors = score(listener, models, table)
+    listener.destroy_node()
+    rclpy.try_shutdown()
+    return _summary(answered, total, errors, len(listener.truth))
+
+
+def _summary(answered, total, errors, frames):
+    correct = sum(e < 0.1 * d for e, d in errors)
+    mean_mm = np.mean([e for e, _ in errors]) * 1000 if errors else float('nan')
+    print(f'summary: {frames} frames, {answered}/{total} objects answered, '
+          f'ADD(-S) < 10% diameter: {correct}/{total} '
+          f'({100.0 * correct / max(total, 1):.1f}%), mean error {mean_mm:.1f} mm')
+    return 0 if frames > 0 and answered == total else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
