@@ -166,9 +166,9 @@ class Estimator:
         onehot = np.eye(len(self.class_table), dtype=np.float32)[class_ids]  # (B, C)
         onehot = np.broadcast_to(onehot[:, None, :], points.shape[:2] + onehot.shape[1:])
         x = torch.from_numpy(np.concatenate([points - mean, onehot], -1)).to(self.device)
-        out = self.net(x)
-        R = axis_angle_to_matrix(out['axis_angle'].double()).cpu().numpy()
-        t = out['translation'].double().cpu().numpy() + mean[:, 0, :]
+        axis_angle, translation = self.net.predict_pose(x)
+        R = axis_angle_to_matrix(axis_angle.double()).cpu().numpy()
+        t = translation.double().cpu().numpy() + mean[:, 0, :]
         return R, t
 
     def score(self, class_id, observed, R, t):

@@ -214,3 +214,16 @@ class CloudAAE(nn.Module):
         recon = self.decoder(z).reshape(-1, self.config.n_target, 3)
         return {'latent': z, 'reconstruction': recon,
                 'axis_angle': self.rotation_head(z), 'translation': self.translation_head(z)}
+
+    def predict_pose(self, x):
+        """Pose heads only (no decoder): what inference needs.
+
+        Args:
+            x: (B, n, 3 + C) float32 network input.
+
+        Returns:
+            (axis_angle (B, 3) radians, translation (B, 3) metres relative to the mean).
+
+        """
+        z = self.encode(x)
+        return self.rotation_head(z), self.translation_head(z)
