@@ -184,8 +184,8 @@ def test_diagnostics():
     status = conv.diagnostic_status('x: pipeline', {'frames': 3, 'latency_ms': 1.23456789},
                                     level=DiagnosticStatus.WARN, message='bad input')
     assert status.level == DiagnosticStatus.WARN and status.message == 'bad input'
-    assert [(kv.key, kv.value) for kv in status.values] == [('frames', '3'),
-                                                           ('latency_ms', '1.23457')]
+    assert [(kv.key, kv.value) for kv in status.values] == [
+        ('frames', '3'), ('latency_ms', '1.23457')]
     assert conv.diagnostic_status('y', {}, level=2).level == DiagnosticStatus.ERROR
     arr = conv.diagnostic_array(HEADER.stamp, [status])
     assert arr.header.stamp.sec == 12 and arr.status[0].name == 'x: pipeline'

@@ -250,6 +250,7 @@ class PoseEstimatorNode(Node):
         except ParameterError as exc:
             raise StartupError(str(exc)) from None
         self._applied = self.params
+        self._kind_loggers = {}
         self.stats = _Stats()
         self.sync = StampSynchronizer(self.params.sync_slop)
         self.pub_poses = self.create_publisher(PoseArray, 'poses', 10)
@@ -326,9 +327,13 @@ class PoseEstimatorNode(Node):
                 self._bad('estimator_error', f'frame failed: {type(exc).__name__}: {exc}')
 
     def _bad(self, kind, text):
+        """Count a bad input of ``kind`` and log it, throttled per kind."""
         with self.stats.lock:
             self.stats.bad[kind] += 1
-        self.get_logger().warning(f'{kind}: {text}', throttle_duration_sec=5.0)
+        logger = self._kind_loggers.get(kind)
+        if logger is None:  # one child logger per kind: each kind has its own throttle
+            logger = self._kind_loggers[kind] = self.get_logger().get_child(kind)
+        logger.warning(f'bad input ({kind}): {text}', throttle_duration_sec=5.0)
 
     def parse(self, depth_msg, info_msg, mask_msg):
         """Decode and cross-check one matched triple.
