@@ -23,6 +23,7 @@ from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
 
 from benchmarks.common import machine, parser, result_line
+from cloudaae_ros.resources import use_large_image_transport
 from cloudaae_ros.scene_rendering import render_bop_dataset, RenderConfig
 
 
@@ -71,6 +72,8 @@ def main(argv=None):
     args = p.parse_args(argv)
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(120, 200)))
     os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
+    use_large_image_transport(env)
+    use_large_image_transport(os.environ)
     with tempfile.TemporaryDirectory() as tmp:
         render_bop_dataset(tmp, 1, 10, RenderConfig(objects_per_scene=(5, 5), seed=5))
         rclpy.init()

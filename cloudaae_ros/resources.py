@@ -37,3 +37,17 @@ def data_path(*parts):
 def default_checkpoint():
     """Return the path of the bundled default model checkpoint directory."""
     return share_directory() / 'models' / 'ycbv_default'
+
+
+def use_large_image_transport(env):
+    """Point Fast DDS at the bundled large-image profile unless the user set one.
+
+    Args:
+        env: mutable mapping of environment variables (``os.environ`` or a copy).
+
+    Returns:
+        the same mapping.
+
+    """
+    env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(config_path('fastdds_large_images.xml')))
+    return env

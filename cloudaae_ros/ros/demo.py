@@ -9,6 +9,7 @@ pose with its ADD(-S) error, then a summary line, and exits.
 """
 
 import argparse
+import os
 from collections import defaultdict
 import json
 import subprocess
@@ -23,6 +24,7 @@ from std_msgs.msg import String
 
 from cloudaae_ros.metrics import add, adds
 from cloudaae_ros.object_models import default_class_table, load_object_models
+from cloudaae_ros.resources import use_large_image_transport
 from cloudaae_ros.ros.conversions import msg_to_pose
 from cloudaae_ros.ros.sync import stamp_to_ns
 
@@ -127,6 +129,7 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     table = default_class_table()
     models = [m.points for m in load_object_models(table)]
+    use_large_image_transport(os.environ)
     rclpy.init()
     listener = DemoListener(table.names)
     procs = []
