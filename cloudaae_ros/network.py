@@ -9,6 +9,7 @@ is the same function (``edge_conv_naive`` keeps the gather-then-multiply referen
 """
 
 from dataclasses import asdict, dataclass
+import warnings
 
 import torch
 from torch import nn
@@ -84,11 +85,43 @@ def knn_indices(features, k):
     return d2.topk(k, dim=-1, largest=False).indices
 
 
+class _GatherRows(torch.autograd.Function):
+    """``values[idx]`` whose backward is a CSR sparse product instead of a scatter-add.
+
+    The scatter-add (``index_put`` with accumulation) that autograd uses for a gather is
+    serial on the CPU; summing the edge gradients into their source rows as ``A @ grad``
+    with a sparse (rows x edges) matrix ``A`` gives the same sums several times faster.
+    """
+
+    @staticmethod
+    def forward(ctx, values, idx):
+        ctx.save_for_backward(idx)
+        ctx.rows = values.shape[0]
+        return values.index_select(0, idx)
+
+    @staticmethod
+    def backward(ctx, grad):
+        (idx,) = ctx.saved_tensors
+        order = torch.argsort(idx, stable=True)
+        crow = torch.zeros(ctx.rows + 1, dtype=torch.int64, device=idx.device)
+        crow[1:] = torch.cumsum(torch.bincount(idx, minlength=ctx.rows), 0)
+        with warnings.catch_warnings():  # CSR support is flagged beta; the product is exact
+            warnings.simplefilter('ignore', UserWarning)
+            a = torch.sparse_csr_tensor(crow, order, torch.ones_like(order, dtype=grad.dtype),
+                                        (ctx.rows, idx.shape[0]))
+            return a @ grad.contiguous(), None
+
+
 def _gather(values, idx):
     """values (B, N, C), idx (B, N, k) -> (B, N, k, C)."""
     b, n, k = idx.shape
     flat = (idx + torch.arange(b, device=idx.device)[:, None, None] * values.shape[1])
-    return values.reshape(b * values.shape[1], -1)[flat.reshape(-1)].reshape(b, n, k, -1)
+    rows = values.reshape(b * values.shape[1], -1)
+    if rows.requires_grad and not rows.is_cuda:
+        out = _GatherRows.apply(rows, flat.reshape(-1))
+    else:
+        out = rows[flat.reshape(-1)]
+    return out.reshape(b, n, k, -1)
 
 
 class EdgeConv(nn.Module):
@@ -118,7 +151,7 @@ class EdgeConv(nn.Module):
         neigh = _gather(x @ w_b.t(), idx)  # (B, N, k, C_out)
         edge = neigh + centre[:, :, None, :]
         edge = self.bn(edge.reshape(-1, edge.shape[-1])).reshape(edge.shape)
-        return torch.relu(edge).mean(2)  # (B, N, C_out)
+        return torch.relu(edge).sum(2) * (1.0 / self.k)  # mean over neighbours, (B, N, C_out)
 
 
 def edge_conv_naive(layer, x):
