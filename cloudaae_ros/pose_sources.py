@@ -74,11 +74,11 @@ class FilePoseSource:
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f'pose file not found: {path}')
-        try:
-            with np.load(path) as data:
-                return cls(data['class_id'], data['axis_angle'], data['translation'])
-        except KeyError as exc:
-            raise ValueError(f'pose file {path} lacks array {exc}') from exc
+        with np.load(path) as data:
+            missing = [k for k in ('class_id', 'axis_angle', 'translation') if k not in data]
+            if missing:
+                raise ValueError(f'pose file {path} lacks array {", ".join(missing)}')
+            return cls(data['class_id'], data['axis_angle'], data['translation'])
 
     def draw(self, count, rng, class_ids=None):
         """Draw ``count`` poses.

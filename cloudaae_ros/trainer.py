@@ -157,7 +157,9 @@ class Trainer:
                     on_step(self, self.last_terms, rate)
                 if self.step % cfg.checkpoint_every == 0:
                     self.save()
-                if stopper and stopper.update(self.last_terms['total'], cfg.batch_size):
+                early = stopper is not None and stopper.update(
+                    self.last_terms['total'], cfg.batch_size * self.world)
+                if self._any_rank(early):
                     reason = 'early_stopping'
                     break
         finally:
@@ -170,6 +172,14 @@ class Trainer:
         return {'steps': self.step, 'samples': self.samples, 'reason': reason,
                 'seconds': time.perf_counter() - start, 'terms': self.last_terms,
                 'checkpoint': str(self.last_checkpoint), 'samples_per_s': rate}
+
+    def _any_rank(self, flag):
+        """Return whether ``flag`` is set on any rank (a collective: ranks stop together)."""
+        if self.world == 1:
+            return bool(flag)
+        value = torch.tensor([1.0 if flag else 0.0], device=self.device)
+        torch.distributed.all_reduce(value, op=torch.distributed.ReduceOp.MAX)
+        return bool(value.item() > 0)
 
     def _monitors(self, progress):
         if self.rank != 0:

@@ -1,0 +1,50 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Shared fixtures: the real YCB-V model point sets, the real pose file, a seeded rng."""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+YCBV = REPO / 'data' / 'ycbv'
+
+
+def pytest_configure(config):
+    """Register the markers used across the suite."""
+    config.addinivalue_line('markers', 'ros: needs rclpy and a ROS 2 environment')
+    config.addinivalue_line('markers', 'slow: takes several seconds (still in the default run)')
+    config.addinivalue_line('markers', 'linter: style checks (flake8, pep257, copyright)')
+    # One intra-op thread: the suite shares a few cores with other work, and oversubscribed
+    # OpenMP threads make small torch ops many times slower. OMP_NUM_THREADS overrides.
+    if 'OMP_NUM_THREADS' not in os.environ:
+        import torch
+        torch.set_num_threads(1)
+
+
+@pytest.fixture(scope='session')
+def repo_root():
+    """Root of the source tree."""
+    return REPO
+
+
+@pytest.fixture(scope='session')
+def ycbv_points():
+    """(21, 2048, 3) float64 object-frame points of the bundled YCB-V models, metres."""
+    with np.load(YCBV / 'object_models.npz') as data:
+        return data['points'][:, :, :3].astype(np.float64)
+
+
+@pytest.fixture(scope='session')
+def ycbv_pose_source():
+    """FilePoseSource over the bundled YCB-V training poses."""
+    from cloudaae_ros.pose_sources import FilePoseSource
+    return FilePoseSource.from_file(YCBV / 'train_poses.npz')
+
+
+@pytest.fixture
+def rng():
+    """A fresh, seeded numpy Generator."""
+    return np.random.default_rng(1234)

@@ -1,0 +1,187 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Tests for cloudaae_ros.checkpoint: round trip, atomic writes, safe loading, pruning."""
+
+import json
+
+import pytest
+import torch
+from torch import nn
+
+from cloudaae_ros import checkpoint as ckpt
+from cloudaae_ros.checkpoint import CheckpointError
+
+
+class _Payload:
+    """Unpickling this creates ``marker``: the file must never appear on a safe load."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, 'w'))
+
+
+def _model(seed=0):
+    torch.manual_seed(seed)
+    model = nn.Sequential(nn.Linear(4, 8), nn.BatchNorm1d(8), nn.ReLU(), nn.Linear(8, 2))
+    model(torch.randn(16, 4))  # non-trivial batch-norm buffers
+    return model
+
+
+def _state(model):
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    model(torch.randn(5, 4)).sum().backward()
+    opt.step()
+    return {'optimizer': opt.state_dict(), 'torch_rng': torch.get_rng_state(), 'step': 3,
+            'history': [1.5, 2.5]}
+
+
+def test_round_trip(tmp_path):
+    model = _model()
+    state = _state(model)
+    target = tmp_path / 'run' / 'ckpt-00000003'
+    out = ckpt.save_checkpoint(target, model, {'step': 3, 'network': {'k': 10}}, state)
+    assert out == target and target.is_dir()
+    assert sorted(p.name for p in target.iterdir()) == [ckpt.CONFIG, ckpt.WEIGHTS, ckpt.STATE]
+    config = ckpt.read_config(target)
+    assert config == {'format': ckpt.FORMAT, 'step': 3, 'network': {'k': 10}}
+    weights = ckpt.load_weights(target)
+    assert set(weights) == set(model.state_dict())
+    for name, value in model.state_dict().items():
+        assert torch.equal(weights[name], value), name
+    fresh = _model(seed=5)
+    ckpt.apply_weights(fresh, weights)
+    x = torch.randn(3, 4)
+    fresh.eval()
+    model.eval()
+    assert torch.equal(fresh(x), model(x))
+    loaded = ckpt.load_training_state(target)
+    assert loaded['step'] == 3 and loaded['history'] == [1.5, 2.5]
+    assert torch.equal(loaded['torch_rng'], state['torch_rng'])
+    opt = torch.optim.Adam(fresh.parameters(), lr=1e-3)
+    opt.load_state_dict(loaded['optimizer'])
+    # No stray temporary directory next to the checkpoint.
+    assert [p.name for p in target.parent.iterdir()] == ['ckpt-00000003']
+
+
+def test_resolve_checkpoint(tmp_path):
+    run = tmp_path / 'run'
+    for step in (2, 4):
+        ckpt.save_checkpoint(run / f'ckpt-{step:08d}', _model(), {'step': step})
+    ckpt.write_latest(run, 'ckpt-00000002')
+    assert (run / 'latest').read_text() == 'ckpt-00000002\n'
+    assert ckpt.resolve_checkpoint(run) == run / 'ckpt-00000002'
+    assert ckpt.resolve_checkpoint(run / 'ckpt-00000004') == run / 'ckpt-00000004'
+    assert ckpt.resolve_checkpoint(run / 'ckpt-00000004' / ckpt.WEIGHTS) == \
+        run / 'ckpt-00000004'
+    assert ckpt.resolve_checkpoint(run / 'ckpt-00000004' / ckpt.CONFIG) == \
+        run / 'ckpt-00000004'
+    assert ckpt.load_training_state(run / 'ckpt-00000004') is None
+    with pytest.raises(FileNotFoundError, match='checkpoint not found: .*nowhere'):
+        ckpt.resolve_checkpoint(tmp_path / 'nowhere')
+    (run / 'ckpt-00000004' / ckpt.CONFIG).unlink()
+    with pytest.raises(FileNotFoundError, match='has no config.json'):
+        ckpt.resolve_checkpoint(run / 'ckpt-00000004')
+    with pytest.raises(FileExistsError, match='checkpoint already exists'):
+        ckpt.save_checkpoint(run / 'ckpt-00000002', _model(), {})
+
+
+def test_atomic_write_leaves_nothing_on_failure(tmp_path, monkeypatch):
+    def broken_save(tensors, filename):
+        with open(filename, 'wb') as f:
+            f.write(b'\x00' * 10)  # a partial file, then the crash
+        raise OSError('disk full')
+    monkeypatch.setattr(ckpt, 'save_file', broken_save)
+    run = tmp_path / 'run'
+    with pytest.raises(OSError, match='disk full'):
+        ckpt.save_checkpoint(run / 'ckpt-00000001', _model(), {'step': 1})
+    assert list(run.iterdir()) == []
+    assert ckpt.list_checkpoints(run) == []
+
+
+def test_atomic_write_when_the_state_fails(tmp_path):
+    run = tmp_path / 'run'
+    with pytest.raises(Exception):
+        ckpt.save_checkpoint(run / 'ckpt-00000001', _model(), {'step': 1},
+                             {'bad': lambda: None})  # not picklable
+    assert list(run.iterdir()) == []
+
+
+def test_truncated_weights_raise_checkpoint_error_naming_the_file(tmp_path):
+    target = ckpt.save_checkpoint(tmp_path / 'ckpt-00000001', _model(), {'step': 1})
+    weights = target / ckpt.WEIGHTS
+    data = weights.read_bytes()
+    weights.write_bytes(data[:len(data) // 2])
+    with pytest.raises(CheckpointError, match=r'corrupt or truncated .*model\.safetensors'):
+        ckpt.load_weights(target)
+    weights.write_bytes(b'')
+    with pytest.raises(CheckpointError, match=r'model\.safetensors'):
+        ckpt.load_weights(target)
+    weights.unlink()
+    with pytest.raises(CheckpointError, match=r'model\.safetensors'):
+        ckpt.load_weights(target)
+
+
+def test_pickle_payload_in_training_state_is_refused(tmp_path):
+    # Control: the payload is live, an unsafe load does run it.
+    live_marker = tmp_path / 'live_marker'
+    torch.save({'optimizer': _Payload(live_marker)}, tmp_path / 'live.pt')
+    torch.load(tmp_path / 'live.pt', weights_only=False)
+    assert live_marker.exists()
+
+    marker = tmp_path / 'pwned_marker'
+    target = ckpt.save_checkpoint(tmp_path / 'ckpt-00000001', _model(), {'step': 1})
+    torch.save({'optimizer': _Payload(marker), 'step': 1}, target / ckpt.STATE)
+    with pytest.raises(CheckpointError, match=r'refused to load training state .*'
+                                              r'training_state\.pt'):
+        ckpt.load_training_state(target)
+    assert not marker.exists()
+
+
+def test_truncated_training_state(tmp_path):
+    target = ckpt.save_checkpoint(tmp_path / 'ckpt-00000001', _model(), {'step': 1},
+                                  _state(_model()))
+    state = target / ckpt.STATE
+    state.write_bytes(state.read_bytes()[:100])
+    with pytest.raises(CheckpointError, match=r'training_state\.pt'):
+        ckpt.load_training_state(target)
+
+
+def test_bad_config(tmp_path):
+    target = ckpt.save_checkpoint(tmp_path / 'ckpt-00000001', _model(), {'step': 1})
+    (target / ckpt.CONFIG).write_text('{"format": ')
+    with pytest.raises(CheckpointError, match=r'corrupt checkpoint config .*config\.json'):
+        ckpt.read_config(target)
+    (target / ckpt.CONFIG).write_text(json.dumps({'format': 'other/9'}))
+    with pytest.raises(CheckpointError, match=r'is not a cloudaae_ros/1 checkpoint config'):
+        ckpt.read_config(target)
+    (target / ckpt.CONFIG).write_text('[1, 2]')
+    with pytest.raises(CheckpointError, match='is not a cloudaae_ros/1 checkpoint config'):
+        ckpt.read_config(target)
+
+
+def test_apply_weights_mismatch():
+    weights = _model().state_dict()
+    other = nn.Sequential(nn.Linear(4, 3))
+    with pytest.raises(CheckpointError, match='my.ckpt does not match the network'):
+        ckpt.apply_weights(other, weights, source='my.ckpt')
+
+
+def test_list_and_prune_keep_the_last_k(tmp_path):
+    run = tmp_path / 'run'
+    assert ckpt.list_checkpoints(run) == []
+    for step in (1, 2, 9, 10, 11):
+        ckpt.save_checkpoint(run / f'ckpt-{step}', _model(), {'step': step})
+    (run / 'ckpt-notes').mkdir()
+    (run / '.ckpt-12.tmpabc').mkdir()  # a crashed write
+    (run / 'ckpt-13').write_text('not a directory')
+    assert [p.name for p in ckpt.list_checkpoints(run)] == [
+        'ckpt-1', 'ckpt-2', 'ckpt-9', 'ckpt-10', 'ckpt-11']
+    ckpt.prune_checkpoints(run, 2)
+    assert [p.name for p in ckpt.list_checkpoints(run)] == ['ckpt-10', 'ckpt-11']
+    assert (run / 'ckpt-notes').is_dir()
+    ckpt.prune_checkpoints(run, 5)
+    assert len(ckpt.list_checkpoints(run)) == 2
+    with pytest.raises(ValueError, match='keep must be >= 1, got 0'):
+        ckpt.prune_checkpoints(run, 0)
