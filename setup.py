@@ -29,8 +29,10 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         (share, ['package.xml']),
-        (os.path.join(share, 'config'), glob('config/*.yaml') + glob('config/*.xml')),
-    ] + _tree('data', os.path.join(share, 'data')) + _tree('models', os.path.join(share, 'models')),
+        (os.path.join(share, 'config'),
+         glob('config/*.yaml') + glob('config/*.xml')),
+    ] + _tree('data', os.path.join(share, 'data'))
+    + _tree('models', os.path.join(share, 'models')),
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='cloudaae_ros maintainers',

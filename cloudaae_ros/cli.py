@@ -26,7 +26,7 @@ EXPECTED_ERRORS = (FileNotFoundError, ValueError, KeyError, TypeError)
 
 
 def main(argv=None):
-    """Dispatch to a command module's ``main(argv)``; return the exit status."""
+    """Dispatch to the chosen command's main function; return the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ('-h', '--help') or argv[0] not in COMMANDS:
         parser = argparse.ArgumentParser(prog='python -m cloudaae_ros')

@@ -113,7 +113,7 @@ class _GatherRows(torch.autograd.Function):
 
 
 def _gather(values, idx):
-    """values (B, N, C), idx (B, N, k) -> (B, N, k, C)."""
+    """Gather neighbours: values (B, N, C), idx (B, N, k) -> (B, N, k, C)."""
     b, n, k = idx.shape
     flat = (idx + torch.arange(b, device=idx.device)[:, None, None] * values.shape[1])
     rows = values.reshape(b * values.shape[1], -1)
