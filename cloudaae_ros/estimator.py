@@ -196,10 +196,24 @@ class Estimator:
         t1 = time.perf_counter()
         out = []
         for i, (class_id, _sampled, observed) in enumerate(segments):
-            out.append(self._refine(int(class_id), observed, R[i], t[i], i))
+            out.append(self.refine(int(class_id), observed, R[i], t[i], i))
         return out, {'network': t1 - t0, 'icp': time.perf_counter() - t1}
 
-    def _refine(self, class_id, observed, R0, t0, index):
+    def refine(self, class_id, observed, R0, t0, index=0):
+        """Refine a pose with ICP (if enabled) and score it.
+
+        Args:
+            class_id: class index.
+            observed: (M, 3) float, metres, camera frame: the cleaned segment.
+            R0: (3, 3) initial rotation.
+            t0: (3,) initial translation, metres.
+            index: segment index stored in the estimate.
+
+        Returns:
+            PoseEstimate.
+
+        """
+        self._check_class(class_id)
         R, t, fitness, rmse = R0, t0, 0.0, 0.0
         if self.config.icp and self.config.icp_iterations > 0:
             res = refine_pose(self._models[class_id], observed, R0, t0, self.icp_config)

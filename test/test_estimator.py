@@ -1,0 +1,126 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Estimator: checkpoint loading, batched network pass, ICP refinement, frame API, errors."""
+
+from dataclasses import replace
+import shutil
+
+import numpy as np
+import pytest
+
+from cloudaae_ros.bop import BopDataset
+from cloudaae_ros.checkpoint import CheckpointError
+from cloudaae_ros.estimator import Estimator, EstimatorConfig
+from cloudaae_ros.resources import data_path, default_checkpoint
+from cloudaae_ros.rotations import axis_angle_to_matrix, geodesic_angle
+
+
+@pytest.fixture(scope='module')
+def estimator():
+    return Estimator(EstimatorConfig(device='cpu'))
+
+
+@pytest.fixture(scope='module')
+def frame():
+    return next(iter(BopDataset(data_path('demo_scenes'), 'test').frames()))
+
+
+def test_bundled_model_loads(estimator):
+    assert len(estimator.class_table) == 21
+    assert estimator.num_points == 256
+    assert estimator.model_points(4).shape == (2048, 3)
+    assert str(estimator.device) == 'cpu'
+
+
+def test_batched_predict_equals_one_by_one(estimator, ycbv_points, rng):
+    pts = np.stack([ycbv_points[c][rng.choice(2048, 256, replace=False)] + [0, 0, 0.8]
+                    for c in (1, 4, 13)])
+    R, t = estimator.predict(pts, [1, 4, 13])
+    assert R.shape == (3, 3, 3) and t.shape == (3, 3)
+    for i, c in enumerate((1, 4, 13)):
+        R1, t1 = estimator.predict(pts[i:i + 1], [c])
+        np.testing.assert_allclose(R1[0], R[i], atol=1e-5)
+        np.testing.assert_allclose(t1[0], t[i], atol=1e-5)
+    np.testing.assert_allclose(R @ R.transpose(0, 2, 1), np.broadcast_to(np.eye(3), R.shape),
+                               atol=1e-6)
+
+
+def test_refine_improves_a_perturbed_pose(estimator, ycbv_points, rng):
+    pts = ycbv_points[1]
+    R = axis_angle_to_matrix(np.array([0.4, -0.3, 0.2]))
+    t = np.array([0.02, 0.05, 0.9])
+    observed = pts[:1000] @ R.T + t + rng.normal(0, 0.0013, (1000, 3))
+    R0 = axis_angle_to_matrix(np.array([0.45, -0.25, 0.25]))
+    t0 = t + np.array([0.005, -0.004, 0.006])
+    est = estimator.refine(1, observed, R0, t0)
+    assert np.linalg.norm(est.t - t) < 0.5 * np.linalg.norm(t0 - t)
+    assert geodesic_angle(est.R, R) < geodesic_angle(R0, R)
+    assert est.score > estimator.score(1, observed, R0, t0)
+    assert 0.0 <= est.score <= 1.0 and est.fitness > 0.5
+
+
+def test_estimate_frame_answers_every_segment(estimator, frame):
+    segments = [(g.obj_id - 1, g.mask_visib) for g in frame.gts]
+    segments.append((0, np.zeros_like(frame.gts[0].mask_visib)))  # an empty mask
+    res = estimator.estimate_frame(frame.depth_raw, frame.K, segments,
+                                   depth_scale=frame.depth_scale)
+    assert [e.segment_index for e in res.estimates] == list(range(len(frame.gts)))
+    assert [i for i, _ in res.rejected] == [len(frame.gts)]
+    assert res.rejected[0][1].reason == 'empty_mask'
+    assert set(res.timings) == {'backprojection', 'network', 'icp', 'total'}
+    for est, gt in zip(res.estimates, frame.gts):
+        assert est.class_id == gt.obj_id - 1
+        assert 0.0 <= est.score <= 1.0
+        assert np.linalg.norm(est.t - gt.t) < 0.1  # weak bound: the segment is found
+
+
+def test_estimate_frame_float_depth_matches_uint16(estimator, frame):
+    segments = [(g.obj_id - 1, g.mask_visib) for g in frame.gts[:2]]
+    a = estimator.estimate_frame(frame.depth_raw, frame.K, segments,
+                                 depth_scale=frame.depth_scale)
+    b = estimator.estimate_frame(frame.depth, frame.K, segments)
+    for x, y in zip(a.estimates, b.estimates):
+        np.testing.assert_allclose(x.t, y.t, atol=1e-6)
+
+
+def test_no_icp_returns_network_pose(frame):
+    est = Estimator(EstimatorConfig(device='cpu', icp=False))
+    g = frame.gts[0]
+    res = est.estimate_frame(frame.depth_raw, frame.K, [(g.obj_id - 1, g.mask_visib)],
+                             depth_scale=frame.depth_scale)
+    e = res.estimates[0]
+    np.testing.assert_array_equal(e.R, e.R_network)
+    assert e.fitness == 0.0
+
+
+def test_cuda_request_falls_back_to_cpu():
+    import torch
+    if torch.cuda.is_available():
+        pytest.skip('CUDA present: no fallback to test')
+    assert str(Estimator(EstimatorConfig(device='cuda')).device) == 'cpu'
+
+
+@pytest.mark.skipif(not __import__('torch').cuda.is_available(), reason='needs CUDA')
+def test_cuda_matches_cpu(estimator, ycbv_points):
+    gpu = Estimator(EstimatorConfig(device='cuda'))
+    pts = ycbv_points[1][None, :256] + [0, 0, 0.8]
+    np.testing.assert_allclose(gpu.predict(pts, [1])[1], estimator.predict(pts, [1])[1],
+                               atol=1e-4)
+
+
+def test_errors(estimator, tmp_path, ycbv_points):
+    with pytest.raises(FileNotFoundError, match='checkpoint not found'):
+        Estimator(EstimatorConfig(checkpoint=str(tmp_path / 'nope')))
+    bad = tmp_path / 'bad'
+    shutil.copytree(default_checkpoint(), bad)
+    (bad / 'model.safetensors').write_bytes(b'\x00' * 100)
+    with pytest.raises(CheckpointError, match='model.safetensors'):
+        Estimator(EstimatorConfig(checkpoint=str(bad)))
+    with pytest.raises(ValueError, match='class id 99 out of range'):
+        estimator.predict(ycbv_points[0][None, :256], [99])
+    with pytest.raises(ValueError, match='device must be'):
+        EstimatorConfig(device='tpu')
+    with pytest.raises(ValueError, match='score_radius'):
+        EstimatorConfig(score_radius=0.0)
+    with pytest.raises(ValueError, match='max_distance'):
+        replace(EstimatorConfig(), icp_max_distance=-1.0)
