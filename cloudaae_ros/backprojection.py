@@ -72,6 +72,8 @@ class SegmentConfig:
         outlier_std_ratio: a point is an outlier if its mean neighbour distance exceeds
             mean + ratio * std over the segment.
         n: number of points after resampling (256 in the paper).
+        max_points: segments with more valid points are subsampled uniformly to this many
+            before cleaning (bounds the cost of cleaning, ICP and scoring; 0 = never).
 
     """
 
@@ -82,15 +84,17 @@ class SegmentConfig:
     outlier_k: int = 16
     outlier_std_ratio: float = 2.0
     n: int = 256
+    max_points: int = 2048
 
     def __post_init__(self):
         """Validate the fields."""
-        for name in ('min_points', 'outlier_k', 'n'):
+        for name in ('min_points', 'outlier_k', 'n', 'max_points'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise TypeError(f'SegmentConfig.{name} must be an int, got {value!r}')
-        if self.min_points < 1 or self.n < 1 or self.outlier_k < 0:
-            raise ValueError('SegmentConfig needs min_points >= 1, n >= 1, outlier_k >= 0')
+        if self.min_points < 1 or self.n < 1 or self.outlier_k < 0 or self.max_points < 0:
+            raise ValueError('SegmentConfig needs min_points >= 1, n >= 1, outlier_k >= 0, '
+                             'max_points >= 0')
         _check_range(self.depth_range)
         if not (np.isfinite(self.max_radius) and self.max_radius > 0):
             raise ValueError(f'SegmentConfig.max_radius must be > 0, got {self.max_radius}')
@@ -376,6 +380,8 @@ def prepare_segment(depth, K, mask, config, rng, depth_scale=None):
     if len(pts) == 0:
         raise SegmentRejected('no_valid_depth', 0, f'none of the {n_mask} mask pixels has '
                               f'valid depth in {tuple(config.depth_range)} m')
+    if 0 < config.max_points < len(pts):
+        pts = pts[np.sort(rng.choice(len(pts), config.max_points, replace=False))]
     cleaned, steps = clean_segment(pts, config)
     counts.update(radius=steps['radius'], outlier=steps['outlier'])
     if len(cleaned) < config.min_points:

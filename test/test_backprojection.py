@@ -209,3 +209,19 @@ def test_prepare_segment_rejections(case, reason):
     assert isinstance(info.value, ValueError)
     if case == 'few':
         assert 300 < info.value.count < 500  # SOR trims the grid's corners
+
+
+def test_prepare_segment_subsamples_large_segments():
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    depth = np.full((480, 640), 0.8, dtype=np.float32)
+    mask = np.zeros((480, 640), dtype=bool)
+    mask[100:300, 100:300] = True  # 40000 pixels of a flat patch
+    rng = np.random.default_rng(0)
+    seg = bp.prepare_segment(depth, K, mask, bp.SegmentConfig(max_points=1000), rng)
+    assert 900 <= len(seg.cleaned) <= 1000
+    assert seg.points.shape == (256, 3)
+    full = bp.prepare_segment(depth, K, mask, bp.SegmentConfig(max_points=0, outlier_k=0),
+                              rng)
+    assert len(full.cleaned) == 40000
+    with pytest.raises(ValueError, match='max_points >= 0'):
+        bp.SegmentConfig(max_points=-1)
