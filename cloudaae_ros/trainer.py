@@ -79,6 +79,7 @@ class Trainer:
         self.stop_requested = False
         self.last_checkpoint = None
         self.last_terms = {}
+        self.data_wait = 0.0
 
     def _resume(self):
         runs = ckpt.list_checkpoints(self.output_dir)
@@ -148,6 +149,7 @@ class Trainer:
                     break
                 t0 = time.perf_counter()
                 _, batch = next(stream)
+                self.data_wait = time.perf_counter() - t0  # > 0: workers are too few
                 self.last_terms = self.train_step(batch)
                 self.step += 1
                 self.samples += cfg.batch_size * self.world
@@ -202,6 +204,7 @@ class Trainer:
                 writer.add_scalar(f'loss/{key}', value, self.step)
             writer.add_scalar('learning_rate', self.opt.param_groups[0]['lr'], self.step)
             writer.add_scalar('samples_per_s', rate, self.step)
+            writer.add_scalar('data_wait_s', self.data_wait, self.step)
 
     def request_stop(self):
         """Ask the loop to stop after the current step (a final checkpoint is written)."""
