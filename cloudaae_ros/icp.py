@@ -67,16 +67,7 @@ def _cloud(points):
 def refine_pose_open3d(model_points, observed, R, t, config=IcpConfig()):
     """Reference ICP with Open3D's ``registration_icp``, one call per iteration.
 
-    Args:
-        model_points: (N, 3) float, metres, object frame.
-        observed: (M, 3) float, metres, camera frame.
-        R: (3, 3) initial rotation.
-        t: (3,) initial translation, metres.
-        config: IcpConfig.
-
-    Returns:
-        IcpResult; with 0 iterations, the initial pose and its fit quality.
-
+    Same arguments and result as :func:`refine_pose`, which it is tested against.
     """
     import open3d as o3d
     model_points, observed, pose = _check_inputs(model_points, observed, R, t)

@@ -152,6 +152,15 @@ def _as_pose_batch(R, t, tag):
     return R, t.reshape(R.shape[0], 3)
 
 
+def _pose_batches(R_est, t_est, R_gt, t_gt):
+    """Validate two pose batches of equal size; return them with t as (K, 3)."""
+    R_est, t_est = _as_pose_batch(R_est, t_est, 'est')
+    R_gt, t_gt = _as_pose_batch(R_gt, t_gt, 'gt')
+    if R_gt.shape != R_est.shape:
+        raise ValueError(f'R_gt {R_gt.shape} and R_est {R_est.shape} must have equal shapes')
+    return R_est, t_est, R_gt, t_gt
+
+
 def add_batch(R_est, t_est, R_gt, t_gt, pts):
     """ADD for K pose pairs sharing one model.
 
@@ -166,10 +175,7 @@ def add_batch(R_est, t_est, R_gt, t_gt, pts):
         (K,) float64, metres.
 
     """
-    R_est, t_est = _as_pose_batch(R_est, t_est, 'est')
-    R_gt, t_gt = _as_pose_batch(R_gt, t_gt, 'gt')
-    if R_gt.shape != R_est.shape:
-        raise ValueError(f'R_gt {R_gt.shape} and R_est {R_est.shape} must have equal shapes')
+    R_est, t_est, R_gt, t_gt = _pose_batches(R_est, t_est, R_gt, t_gt)
     pts = _as_points(pts)
     dR = R_est.astype(np.float64) - R_gt.astype(np.float64)  # (K, 3, 3)
     dt = t_est.astype(np.float64) - t_gt.astype(np.float64)  # (K, 3)
@@ -191,10 +197,7 @@ def adds_batch(R_est, t_est, R_gt, t_gt, pts):
         (K,) float64, metres.
 
     """
-    R_est, t_est = _as_pose_batch(R_est, t_est, 'est')
-    R_gt, t_gt = _as_pose_batch(R_gt, t_gt, 'gt')
-    if R_gt.shape != R_est.shape:
-        raise ValueError(f'R_gt {R_gt.shape} and R_est {R_est.shape} must have equal shapes')
+    R_est, t_est, R_gt, t_gt = _pose_batches(R_est, t_est, R_gt, t_gt)
     return np.array([adds(R_est[k], t_est[k], R_gt[k], t_gt[k], pts)
                      for k in range(R_est.shape[0])], dtype=np.float64)  # (K,)
 
