@@ -8,6 +8,7 @@ bounded: at most ``prefetch`` batches are in flight, so memory stays flat.
 """
 
 from collections import deque
+from dataclasses import replace
 import multiprocessing as mp
 
 import numpy as np
@@ -45,6 +46,10 @@ def make_batch(synthesizer, pose_source, batch_size, seed, step, rank=0):
 def _init_worker(synthesizer, pose_source, batch_size, seed, rank):
     import torch
     torch.set_num_threads(1)
+    # One thread per worker process: the processes are the parallelism, and HPR threads on
+    # top would oversubscribe the cores the optimiser step runs on.
+    synthesizer = Synthesizer(synthesizer.model_points,
+                              replace(synthesizer.config, parallel=False))
     _WORKER.update(synthesizer=synthesizer, pose_source=pose_source,
                    batch_size=batch_size, seed=seed, rank=rank)
 
