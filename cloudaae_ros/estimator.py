@@ -7,7 +7,9 @@ that lie within ``score_radius`` (default 1 cm) of the object model at the estim
 1 when the model explains the whole segment, near 0 when it is far off.
 """
 
-from dataclasses import dataclass, field
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
+import os
 import time
 
 import numpy as np
@@ -15,7 +17,8 @@ from scipy.spatial import cKDTree
 import torch
 
 from cloudaae_ros import checkpoint as ckpt
-from cloudaae_ros.backprojection import prepare_segment, SegmentConfig, SegmentRejected
+from cloudaae_ros.backprojection import (depth_to_metres, prepare_segment, SegmentConfig,
+                                         SegmentRejected)
 from cloudaae_ros.icp import IcpConfig, refine_pose
 from cloudaae_ros.network import CloudAAE, NetworkConfig
 from cloudaae_ros.object_models import ClassTable, load_object_models
@@ -36,6 +39,8 @@ class EstimatorConfig:
         icp_max_distance: first ICP correspondence distance, metres.
         icp_decay: radius factor per ICP iteration.
         score_radius: inlier distance of the confidence score, metres.
+        icp_model_points: model points ICP aligns (evenly subsampled; 0 = all of them).
+        threads: worker threads for per-segment work (0 = one per CPU core, 1 = none).
         segment: SegmentConfig for back-projection and cleaning.
 
     """
@@ -47,12 +52,18 @@ class EstimatorConfig:
     icp_max_distance: float = 0.01
     icp_decay: float = 0.9
     score_radius: float = 0.01
+    icp_model_points: int = 0
+    threads: int = 0
     segment: SegmentConfig = field(default_factory=SegmentConfig)
 
     def __post_init__(self):
         """Validate ranges."""
         resolve_device(self.device, check_only=True)
         IcpConfig(self.icp_iterations, self.icp_max_distance, self.icp_decay)
+        if self.icp_model_points < 0:
+            raise ValueError(f'icp_model_points must be >= 0, got {self.icp_model_points}')
+        if self.threads < 0:
+            raise ValueError(f'threads must be >= 0, got {self.threads}')
         if not self.score_radius > 0:
             raise ValueError(f'score_radius must be > 0, got {self.score_radius}')
         if not isinstance(self.segment, SegmentConfig):
@@ -127,8 +138,12 @@ class Estimator:
         self.meta = meta
         self._models = [m.points for m in load_object_models(self.class_table)]
         self._trees = [cKDTree(p) for p in self._models]
+        self._icp_models = [_subsample(p, config.icp_model_points) for p in self._models]
         self.icp_config = IcpConfig(config.icp_iterations, config.icp_max_distance,
                                     config.icp_decay)
+        threads = config.threads or os.cpu_count() or 1
+        self._pool = ThreadPoolExecutor(threads, thread_name_prefix='estimator') \
+            if threads > 1 else None
 
     @property
     def num_points(self):
@@ -194,10 +209,16 @@ class Estimator:
         t0 = time.perf_counter()
         R, t = self.predict(np.stack([s[1] for s in segments]), [s[0] for s in segments])
         t1 = time.perf_counter()
-        out = []
-        for i, (class_id, _sampled, observed) in enumerate(segments):
-            out.append(self.refine(int(class_id), observed, R[i], t[i], i))
+        out = list(self._map(lambda i: self.refine(int(segments[i][0]), segments[i][2], R[i],
+                                                   t[i], i), range(len(segments))))
         return out, {'network': t1 - t0, 'icp': time.perf_counter() - t1}
+
+    def _map(self, fn, items):
+        """Ordered map over a thread pool (k-d trees and BLAS release the GIL)."""
+        items = list(items)
+        if self._pool is None or len(items) < 2:
+            return [fn(x) for x in items]
+        return list(self._pool.map(fn, items))
 
     def refine(self, class_id, observed, R0, t0, index=0):
         """Refine a pose with ICP (if enabled) and score it.
@@ -216,7 +237,7 @@ class Estimator:
         self._check_class(class_id)
         R, t, fitness, rmse = R0, t0, 0.0, 0.0
         if self.config.icp and self.config.icp_iterations > 0:
-            res = refine_pose(self._models[class_id], observed, R0, t0, self.icp_config)
+            res = refine_pose(self._icp_models[class_id], observed, R0, t0, self.icp_config)
             R, t, fitness, rmse = res.R, res.t, res.fitness, res.inlier_rmse
         return PoseEstimate(class_id, self.class_table.names[class_id], R, t,
                             self.score(class_id, observed, R, t), fitness, rmse, R0, t0,
@@ -239,19 +260,24 @@ class Estimator:
         """
         rng = np.random.default_rng(0) if rng is None else rng
         t0 = time.perf_counter()
-        cfg = self.config.segment
-        if cfg.n != self.num_points:
-            from dataclasses import replace
-            cfg = replace(cfg, n=self.num_points)
-        accepted, rejected, index = [], [], []
-        for i, (class_id, mask) in enumerate(segments):
+        cfg = replace(self.config.segment, n=self.num_points)
+        for class_id, _mask in segments:
             self._check_class(class_id)
+        if segments:
+            depth = depth_to_metres(depth, depth_scale)  # once per frame, not per segment
+        rngs = rng.spawn(len(segments))  # one stream per segment: order-independent
+
+        def prepare(i):
             try:
-                seg = prepare_segment(depth, K, mask, cfg, rng, depth_scale=depth_scale)
+                return prepare_segment(depth, K, segments[i][1], cfg, rngs[i])
             except SegmentRejected as exc:
-                rejected.append((i, exc))
+                return exc
+        accepted, rejected, index = [], [], []
+        for i, seg in enumerate(self._map(prepare, range(len(segments)))):
+            if isinstance(seg, SegmentRejected):
+                rejected.append((i, seg))
                 continue
-            accepted.append((int(class_id), seg.points, seg.cleaned))
+            accepted.append((int(segments[i][0]), seg.points, seg.cleaned))
             index.append(i)
         t1 = time.perf_counter()
         estimates, timings = self.estimate_segments(accepted)
@@ -260,6 +286,12 @@ class Estimator:
         return FrameResult(estimates, rejected, timings)
 
 
+def _subsample(points, count):
+    """Evenly spaced rows of ``points`` (N, 3): ``count`` of them, or all if 0 or >= N."""
+    if count == 0 or count >= len(points):
+        return points
+    return points[np.linspace(0, len(points) - 1, count).round().astype(np.int64)]
+
+
 def _with_index(estimate, index):
-    from dataclasses import replace
     return replace(estimate, segment_index=index)
