@@ -124,3 +124,27 @@ def test_errors(estimator, tmp_path, ycbv_points):
         EstimatorConfig(score_radius=0.0)
     with pytest.raises(ValueError, match='max_distance'):
         replace(EstimatorConfig(), icp_max_distance=-1.0)
+
+
+def test_threads_do_not_change_results(frame):
+    segments = [(g.obj_id - 1, g.mask_visib) for g in frame.gts]
+    one = Estimator(EstimatorConfig(device='cpu', threads=1))
+    two = Estimator(EstimatorConfig(device='cpu', threads=2))
+    a = one.estimate_frame(frame.depth_raw, frame.K, segments, depth_scale=frame.depth_scale)
+    b = two.estimate_frame(frame.depth_raw, frame.K, segments, depth_scale=frame.depth_scale)
+    for x, y in zip(a.estimates, b.estimates):
+        np.testing.assert_array_equal(x.t, y.t)
+        np.testing.assert_array_equal(x.R, y.R)
+
+
+def test_icp_model_subsampling(frame):
+    sub = Estimator(EstimatorConfig(device='cpu', icp_model_points=500))
+    assert sub._icp_models[1].shape == (500, 3)
+    g = frame.gts[0]
+    res = sub.estimate_frame(frame.depth_raw, frame.K, [(g.obj_id - 1, g.mask_visib)],
+                             depth_scale=frame.depth_scale)
+    assert len(res.estimates) == 1
+    with pytest.raises(ValueError, match='icp_model_points'):
+        EstimatorConfig(icp_model_points=-1)
+    with pytest.raises(ValueError, match='threads'):
+        EstimatorConfig(threads=-1)
