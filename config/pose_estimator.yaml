@@ -16,5 +16,7 @@
     sync_slop: 0.01           # seconds, 0 .. 1
     # label_map: ['1:master_chef_can', '5:mustard_bottle']   # default: label L = class L - 1
     split_instances: false
+    max_segments: 32          # segments estimated per frame; the rest: too_many_segments
+    max_pixels: 8388608       # width * height; larger images are refused before decoding
     publish_markers: true
     diagnostics_period: 1.0   # seconds; read-only

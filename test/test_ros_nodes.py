@@ -177,11 +177,11 @@ def test_node_message_handling_in_process():
         assert node.process(depth, other_info, mask) is None
         zero_info = CameraInfo(header=info.header, width=8, height=6)
         assert node.process(depth, zero_info, mask) is None
-        assert dict(node.stats.bad) == {'depth': 1, 'size_mismatch': 1,
-                                        'frame_id_mismatch': 1, 'camera_info': 1}
+        assert dict(node.stats.bad) == {'depth_encoding': 1, 'size_mismatch': 1,
+                                        'frame_id_mismatch': 1, 'camera_info_intrinsics': 1}
         status = node.diagnostics()
         values = {kv.key: kv.value for kv in status.values}
-        assert values['bad_depth'] == '1' and values['frames_processed'] == '1'
+        assert values['bad_depth_encoding'] == '1' and values['frames_processed'] == '1'
         assert status.level == b'\x01'  # WARN: bad input since the last report
         assert node.diagnostics().level == b'\x00'
         # the mailbox keeps only the newest frame
@@ -485,8 +485,8 @@ def test_malformed_messages_survived(ros_env, estimator, listener):
 
     def counted():
         last = lst.diagnostics[-1] if lst.diagnostics else {}
-        return all(int(last.get(f'bad_{k}', 0)) >= 1
-                   for k in ('depth', 'size_mismatch', 'camera_info'))
+        return all(int(last.get(f'bad_{k}', 0)) >= 1 for k in (
+            'depth_encoding', 'depth_truncated', 'size_mismatch', 'camera_info_intrinsics'))
     assert lst.wait(counted, 5), lst.diagnostics[-1]
     log = estimator.log_path.read_text()
     assert "unsupported depth encoding 'rgb8'" in log

@@ -5,14 +5,17 @@
 Images follow REP 118 for depth: ``16UC1`` is millimetres (uint16), ``32FC1`` is metres
 (float32); 0 or NaN is invalid. Label (segmentation) images hold one integer label per pixel
 (0 = background) in ``mono8``, ``8UC1``, ``mono16``, ``16UC1`` or ``32SC1``. Every reader
-honours ``step`` (row padding) and ``is_bigendian`` and raises ``ValueError`` naming the
-problem for an unknown encoding, an empty or truncated buffer or a too-small ``step``.
+honours ``step`` (row padding) and ``is_bigendian`` and raises :class:`MessageError` (a
+``ValueError``) naming the problem for an unknown encoding, an empty, too large or
+truncated image or a too-small ``step``; :func:`check_image` runs the same checks on the
+message fields alone, before any pixel is copied.
 
 Poses map object points into the message's frame: ``x_frame = R @ x_object + t``, ``t`` in
 metres; quaternions are ``(x, y, z, w)``.
 """
 
 import math
+import re
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -35,30 +38,91 @@ PALETTE = ((0.90, 0.10, 0.10), (0.10, 0.70, 0.10), (0.10, 0.30, 0.95), (0.95, 0.
            (0.80, 0.10, 0.80), (0.05, 0.80, 0.80), (0.95, 0.50, 0.05), (0.50, 0.30, 0.10),
            (0.55, 0.55, 0.95), (0.40, 0.90, 0.40), (0.95, 0.45, 0.65), (0.60, 0.60, 0.60))
 
+#: the ``problem`` of a :class:`MessageError`
+PROBLEMS = ('encoding', 'empty', 'too_large', 'step', 'truncated', 'intrinsics')
 
-def _image_pixels(msg, dtype, what):
+
+class MessageError(ValueError):
+    """A message that cannot be decoded.
+
+    Attributes:
+        problem: machine-readable problem, one of :data:`PROBLEMS`.
+
+    """
+
+    def __init__(self, problem, message):
+        """Create the exception.
+
+        Args:
+            problem: str, one of :data:`PROBLEMS`.
+            message: str, human-readable explanation.
+
+        """
+        assert problem in PROBLEMS, problem
+        super().__init__(message)
+        self.problem = problem
+
+
+def check_image(msg, encodings, what, max_pixels=None):
+    """Check the fields of a single-channel image message without copying its pixels.
+
+    The size limit is checked first, so an image claiming a huge size is refused before
+    anything is allocated for it.
+
+    Args:
+        msg: sensor_msgs/Image.
+        encodings: dict encoding -> numpy dtype (or (dtype, ...) tuple) of the accepted
+            encodings, e.g. :data:`LABEL_ENCODINGS`.
+        what: str, image kind for error messages ('depth', 'label').
+        max_pixels: int, largest accepted width * height, or None for no limit.
+
+    Returns:
+        numpy dtype of one pixel.
+
+    Raises:
+        MessageError: too large, unknown encoding, empty, step too small or data truncated.
+
+    """
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    if max_pixels is not None and height * width > max_pixels:
+        raise MessageError('too_large', f'{what} image {width} x {height} has more than '
+                           f'max_pixels = {max_pixels} pixels')
+    if msg.encoding not in encodings:
+        name = 'label image' if what == 'label' else what
+        raise MessageError('encoding', f'unsupported {name} encoding {msg.encoding!r}; '
+                           f'expected one of {", ".join(encodings)}')
+    dtype = encodings[msg.encoding]
+    dtype = np.dtype(dtype[0] if isinstance(dtype, tuple) else dtype)
+    if height <= 0 or width <= 0:
+        raise MessageError('empty', f'{what} image is empty ({height} x {width})')
+    row_bytes = width * dtype.itemsize
+    if step < row_bytes:
+        raise MessageError('step', f'{what} image step {step} is smaller than width * bytes '
+                           f'per pixel = {width} * {dtype.itemsize} = {row_bytes}')
+    size = len(msg.data)
+    if size < step * height:
+        raise MessageError('truncated', f'{what} image data is truncated: {size} bytes, step '
+                           f'* height = {step} * {height} = {step * height} expected')
+    return dtype
+
+
+def _image_pixels(msg, encodings, what, max_pixels=None):
     """Read the pixel rows of a single-channel image message.
 
     Args:
         msg: sensor_msgs/Image.
-        dtype: numpy dtype of one pixel (native byte order).
+        encodings: accepted encodings (see :func:`check_image`).
         what: str, image kind for error messages ('depth', 'label').
+        max_pixels: int, largest accepted width * height, or None.
 
     Returns:
-        (H, W) array of ``dtype`` (a copy, native byte order).
+        (H, W) array of the encoding's dtype (a copy, native byte order).
 
     """
+    dtype = check_image(msg, encodings, what, max_pixels)
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
-    if height <= 0 or width <= 0:
-        raise ValueError(f'{what} image is empty ({height} x {width})')
     row_bytes = width * dtype.itemsize
-    if step < row_bytes:
-        raise ValueError(f'{what} image step {step} is smaller than width * bytes per pixel '
-                         f'= {width} * {dtype.itemsize} = {row_bytes}')
     buf = np.frombuffer(msg.data, dtype=np.uint8)
-    if buf.size < step * height:
-        raise ValueError(f'{what} image data is truncated: {buf.size} bytes, step * height '
-                         f'= {step} * {height} = {step * height} expected')
     rows = buf[:step * height].reshape(height, step)[:, :row_bytes]
     order = '>' if msg.is_bigendian else '<'
     pixels = np.ascontiguousarray(rows).view(dtype.newbyteorder(order)).reshape(height, width)
@@ -77,11 +141,12 @@ def _fill_image(msg, pixels, encoding, header):
     return msg
 
 
-def image_to_depth(msg):
+def image_to_depth(msg, max_pixels=None):
     """Decode a depth image (REP 118).
 
     Args:
         msg: sensor_msgs/Image, encoding '16UC1' (millimetres) or '32FC1' (metres).
+        max_pixels: int, largest accepted width * height, or None for no limit.
 
     Returns:
         (depth, depth_scale): depth is (H, W) uint16 with depth_scale 0.001 metres per unit
@@ -89,33 +154,30 @@ def image_to_depth(msg):
         0 (and NaN for 32FC1) marks invalid pixels.
 
     Raises:
-        ValueError: unknown encoding, empty image, step too small or data truncated.
+        MessageError: too large, unknown encoding, empty image, step too small or data
+            truncated.
 
     """
-    if msg.encoding not in DEPTH_ENCODINGS:
-        raise ValueError(f'unsupported depth encoding {msg.encoding!r}; expected one of '
-                         f'{", ".join(DEPTH_ENCODINGS)}')
-    dtype, scale = DEPTH_ENCODINGS[msg.encoding]
-    return _image_pixels(msg, dtype, 'depth'), scale
+    pixels = _image_pixels(msg, DEPTH_ENCODINGS, 'depth', max_pixels)
+    return pixels, DEPTH_ENCODINGS[msg.encoding][1]
 
 
-def image_to_labels(msg):
+def image_to_labels(msg, max_pixels=None):
     """Decode a label (segmentation) image.
 
     Args:
         msg: sensor_msgs/Image, encoding mono8, 8UC1, mono16, 16UC1 or 32SC1.
+        max_pixels: int, largest accepted width * height, or None for no limit.
 
     Returns:
         (H, W) int32 labels, 0 = background.
 
     Raises:
-        ValueError: unknown encoding, empty image, step too small or data truncated.
+        MessageError: too large, unknown encoding, empty image, step too small or data
+            truncated.
 
     """
-    if msg.encoding not in LABEL_ENCODINGS:
-        raise ValueError(f'unsupported label image encoding {msg.encoding!r}; expected one of '
-                         f'{", ".join(LABEL_ENCODINGS)}')
-    return _image_pixels(msg, LABEL_ENCODINGS[msg.encoding], 'label').astype(np.int32)
+    return _image_pixels(msg, LABEL_ENCODINGS, 'label', max_pixels).astype(np.int32)
 
 
 def depth_to_image(depth, header, encoding='16UC1'):
@@ -194,21 +256,23 @@ def camera_info_to_matrix(msg):
         (3, 3) float64 K, pixels.
 
     Raises:
-        ValueError: K is all zeros (uncalibrated), not finite or not a pinhole matrix.
+        MessageError: (problem 'intrinsics') K is all zeros (uncalibrated), not finite or
+            not a pinhole matrix.
 
     """
     K = np.asarray(msg.k, dtype=np.float64)
     if K.size != 9:
-        raise ValueError(f'camera_info K must have 9 entries, got {K.size}')
+        raise MessageError('intrinsics', f'camera_info K must have 9 entries, got {K.size}')
     K = K.reshape(3, 3)
     if not np.all(np.isfinite(K)):
-        raise ValueError('camera_info K has NaN or infinite entries')
+        raise MessageError('intrinsics', 'camera_info K has NaN or infinite entries')
     if not np.any(K):
-        raise ValueError('camera_info K is all zeros (uncalibrated camera)')
+        raise MessageError('intrinsics', 'camera_info K is all zeros (uncalibrated camera)')
     try:
         return check_intrinsics(K)
     except ValueError as exc:
-        raise ValueError(f'camera_info K is not a pinhole matrix: {exc}') from exc
+        raise MessageError('intrinsics', f'camera_info K is not a pinhole matrix: {exc}') \
+            from exc
 
 
 def matrix_to_camera_info(K, width, height, header):
@@ -414,3 +478,20 @@ def diagnostic_array(stamp, statuses):
     msg.header.stamp = stamp
     msg.status = list(statuses)
     return msg
+
+
+def rcl_error_text(exc):
+    """Return the readable part of an rcl error message (without the C source locations).
+
+    Args:
+        exc: an exception raised by rclpy (e.g. RCLError from ``rclpy.init``).
+
+    Returns:
+        str, e.g. "Couldn't parse parameter override rule: '-p a:=[1:x]'. Error: ...".
+
+    """
+    text = str(exc)
+    for prefix in ('failed to initialize rcl: ',):
+        if text.startswith(prefix):
+            text = text[len(prefix):]
+    return re.sub(r',? at \S+:\d+', '', text).strip()

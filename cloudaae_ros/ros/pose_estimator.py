@@ -9,21 +9,30 @@ Subscriptions (sensor-data QoS, relative names; remap them to your camera):
 - ``mask`` (sensor_msgs/Image, mono8/8UC1/mono16/16UC1/32SC1): label image, 0 =
   background; label L is class L - 1 unless ``label_map`` says otherwise.
 
-The three are matched by stamp (within ``sync_slop``); the newest matched frame goes to a
-single-slot mailbox read by a worker thread, so callbacks never block and a frame that is
-overwritten before the worker takes it is dropped (counted), never queued.
+Each message is checked in its callback before it is kept (size limit ``max_pixels`` first,
+then encoding, ``step`` and data length for images, K for camera_info); the three are then
+matched by stamp (within ``sync_slop``, a few messages per topic kept, unmatched ones
+dropped and counted) and cross-checked (one frame_id, one image size). Only then does the
+frame go to a single-slot mailbox read by a worker thread, so callbacks never block, a bad
+message never displaces a good frame, and a frame that is overwritten before the worker
+takes it is dropped (counted), never queued. Nothing grows without bound.
+
+Bad input never raises out of a callback: it is counted by kind (``bad_<kind>`` in
+/diagnostics, see :data:`BAD_KINDS`) and logged as a warning, throttled per kind.
 
 Publications (every header copies the depth image's stamp and frame_id):
 
 - ``poses`` (geometry_msgs/PoseArray): one pose per accepted segment, in label order
   (published for every processed frame, empty when nothing was found).
 - ``pose/<class_name>`` (geometry_msgs/PoseStamped): one message per estimate of that class;
-  publishers are created the first time a class is seen.
+  a publisher per class of the class table is created at start-up (subscribers discover
+  it before the first estimate).
 - ``markers`` (visualization_msgs/MarkerArray): the model points at each pose plus a text
   label 'class score' (when ``publish_markers``).
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, once per ``diagnostics_period``):
-  frames received/processed/dropped, per-stage latency, rejected segments by reason, bad
-  messages by kind.
+  frames received/processed/dropped, per-stage latency, messages dropped unmatched by the
+  synchroniser, rejected segments by reason (``too_many_segments`` counts those beyond
+  ``max_segments``), bad messages by kind and the last bad-input warning.
 
 Parameters: see :class:`PoseEstimatorParams` and ``config/pose_estimator.yaml``.
 """
@@ -53,6 +62,14 @@ from cloudaae_ros.ros import conversions as conv
 from cloudaae_ros.ros import parameters
 from cloudaae_ros.ros.parameters import param, ParameterError
 from cloudaae_ros.ros.sync import StampSynchronizer
+
+#: ``bad_<kind>`` counters of /diagnostics: '<topic>_<problem>' for a message that cannot be
+#: decoded (topic depth, mask or camera_info; problem one of conversions.PROBLEMS), then
+#: frame-level problems and internal failures (a frame or callback that raised).
+BAD_KINDS = tuple(f'{topic}_{problem}' for topic in ('depth', 'mask')
+                  for problem in conv.PROBLEMS if problem != 'intrinsics') + (
+    'camera_info_intrinsics', 'frame_id_mismatch', 'size_mismatch', 'depth_no_valid',
+    'estimator_error', 'callback_error')
 
 
 def parse_label_map(entries):
@@ -106,6 +123,11 @@ class PoseEstimatorParams:
                              'labels not listed are ignored. Empty: label L is class L - 1.')
     split_instances: bool = param(False, 'Split each label into 8-connected components, one '
                                   'pose per component.')
+    max_segments: int = param(32, 'Segments estimated per frame at most (label order); the '
+                              'rest are rejected (too_many_segments).', range=(1, 1000))
+    max_pixels: int = param(8388608, 'Largest accepted image, width * height pixels; larger '
+                            'images are refused before they are decoded.',
+                            range=(1, 268435456))
     publish_markers: bool = param(True, 'Publish RViz markers on markers.')
     diagnostics_period: float = param(1.0, 'Seconds between /diagnostics reports, s.',
                                       range=(0.1, 60.0), read_only=True)
@@ -152,7 +174,7 @@ def resolve_label_map(label_map, class_table):
 
 
 def labels_to_segments(labels, num_classes, label_ids=None, split_instances=False,
-                       min_pixels=1):
+                       min_pixels=1, max_segments=None):
     """Turn a label image into estimator segments.
 
     Args:
@@ -161,14 +183,18 @@ def labels_to_segments(labels, num_classes, label_ids=None, split_instances=Fals
         label_ids: dict label -> class id, or None (label L is class L - 1).
         split_instances: one segment per 8-connected component of each label.
         min_pixels: components smaller than this (pixels) are skipped (split_instances).
+        max_segments: int, keep at most this many segments (the first in label order);
+            None = no limit.
 
     Returns:
         (segments, skipped): list of (class_id, (H, W) bool mask) in label order (then
         component order), and a Counter of skipped labels/components by reason
-        ('unknown_label', 'small_component').
+        ('unknown_label', 'small_component', 'too_many_segments'). No mask is built for
+        a segment beyond ``max_segments``.
 
     """
     segments, skipped = [], Counter()
+    limit = float('inf') if max_segments is None else int(max_segments)
     for label in np.unique(labels):
         label = int(label)
         if label <= 0:
@@ -180,6 +206,9 @@ def labels_to_segments(labels, num_classes, label_ids=None, split_instances=Fals
         if class_id is None:
             skipped['unknown_label'] += 1
             continue
+        if len(segments) >= limit and not split_instances:
+            skipped['too_many_segments'] += 1
+            continue
         mask = labels == label
         if not split_instances:
             segments.append((class_id, mask))
@@ -189,6 +218,8 @@ def labels_to_segments(labels, num_classes, label_ids=None, split_instances=Fals
             part = comp == c
             if np.count_nonzero(part) < min_pixels:
                 skipped['small_component'] += 1
+            elif len(segments) >= limit:
+                skipped['too_many_segments'] += 1
             else:
                 segments.append((class_id, part))
     return segments, skipped
@@ -210,6 +241,7 @@ class _Stats:
         self.latency_last = {}        # stage -> seconds
         self.latency_mean = {}        # stage -> seconds (exponential moving average)
         self.reported_bad = 0
+        self.last_bad = ''            # 'kind: text' of the latest bad input
 
     def add_latency(self, timings):
         with self.lock:
@@ -256,7 +288,10 @@ class PoseEstimatorNode(Node):
         self.pub_poses = self.create_publisher(PoseArray, 'poses', 10)
         self.pub_markers = self.create_publisher(MarkerArray, 'markers', 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.pub_class = {}
+        # every class's publisher now: one created on demand loses its first messages to
+        # discovery
+        self.pub_class = {name: self.create_publisher(PoseStamped, f'pose/{name}', 10)
+                          for name in self.estimator.class_table.names}
         for key, msg_type in (('depth', Image), ('camera_info', CameraInfo), ('mask', Image)):
             self.create_subscription(msg_type, key, self._callback(key),
                                      qos_profile_sensor_data)
@@ -297,12 +332,77 @@ class PoseEstimatorNode(Node):
     # -- input --------------------------------------------------------------------------
     def _callback(self, key):
         def callback(msg):
-            with self.stats.lock:
-                self.stats.received[key] += 1
-            frame = self.sync.add(key, msg)
-            if frame is not None:
-                self._offer(frame)
+            try:
+                self.receive(key, msg)
+            except Exception as exc:  # noqa: BLE001 - a callback must never raise
+                self._bad('callback_error', f'{key} callback failed: {type(exc).__name__}: '
+                          f'{exc}')
         return callback
+
+    def check_message(self, key, msg):
+        """Check one message on its own, without decoding its pixels.
+
+        Args:
+            key: 'depth', 'camera_info' or 'mask'.
+            msg: the message.
+
+        Returns:
+            True if it may be kept; False after counting and logging the problem.
+
+        """
+        try:
+            if key == 'camera_info':
+                conv.camera_info_to_matrix(msg)
+            else:
+                conv.check_image(msg, conv.DEPTH_ENCODINGS if key == 'depth'
+                                 else conv.LABEL_ENCODINGS, 'depth' if key == 'depth'
+                                 else 'label', self.params.max_pixels)
+        except conv.MessageError as exc:
+            self._bad(f'{key}_{exc.problem}', str(exc))
+            return False
+        return True
+
+    def check_frame(self, depth_msg, info_msg, mask_msg):
+        """Cross-check a matched triple by its fields (one frame_id, one image size).
+
+        Returns:
+            True if it agrees; False after counting and logging the problem (kinds
+            'frame_id_mismatch', 'size_mismatch').
+
+        """
+        frames = {depth_msg.header.frame_id, info_msg.header.frame_id,
+                  mask_msg.header.frame_id}
+        if len(frames) != 1:
+            self._bad('frame_id_mismatch', f'depth {depth_msg.header.frame_id!r}, camera_info '
+                      f'{info_msg.header.frame_id!r} and mask {mask_msg.header.frame_id!r} '
+                      'must share one frame_id')
+            return False
+        sizes = [(int(m.width), int(m.height)) for m in (depth_msg, mask_msg, info_msg)]
+        if len(set(sizes)) != 1:
+            (dw, dh), (mw, mh), (iw, ih) = sizes
+            self._bad('size_mismatch', f'depth {dw}x{dh}, mask {mw}x{mh} and camera_info '
+                      f'{iw}x{ih} (width x height) must agree')
+            return False
+        return True
+
+    def receive(self, key, msg):
+        """Handle one incoming message (the subscription callbacks call this).
+
+        The message is checked on its own, matched by stamp with the other two topics,
+        and a matched triple that agrees goes to the worker's mailbox.
+
+        Args:
+            key: 'depth', 'camera_info' or 'mask'.
+            msg: the message.
+
+        """
+        with self.stats.lock:
+            self.stats.received[key] += 1
+        if not self.check_message(key, msg):
+            return
+        frame = self.sync.add(key, msg)
+        if frame is not None and self.check_frame(*frame):
+            self._offer(frame)
 
     def _offer(self, frame):
         """Put a matched (depth, camera_info, mask) triple in the mailbox, newest wins."""
@@ -327,13 +427,21 @@ class PoseEstimatorNode(Node):
                 self._bad('estimator_error', f'frame failed: {type(exc).__name__}: {exc}')
 
     def _bad(self, kind, text):
-        """Count a bad input of ``kind`` and log it, throttled per kind."""
+        """Count a bad input of ``kind`` (one of :data:`BAD_KINDS`) and log it, throttled."""
+        if len(text) > 300:  # the text may quote message fields of any length
+            text = text[:300] + '...'
         with self.stats.lock:
             self.stats.bad[kind] += 1
+            self.stats.last_bad = f'{kind}: {text}'
+        self._throttled(kind).warning(f'bad input ({kind}): {text}',
+                                      throttle_duration_sec=5.0)
+
+    def _throttled(self, kind):
+        """Return the child logger of ``kind``: each kind has its own throttle."""
         logger = self._kind_loggers.get(kind)
-        if logger is None:  # one child logger per kind: each kind has its own throttle
+        if logger is None:
             logger = self._kind_loggers[kind] = self.get_logger().get_child(kind)
-        logger.warning(f'bad input ({kind}): {text}', throttle_duration_sec=5.0)
+        return logger
 
     def parse(self, depth_msg, info_msg, mask_msg):
         """Decode and cross-check one matched triple.
@@ -346,39 +454,40 @@ class PoseEstimatorNode(Node):
         Returns:
             (depth, depth_scale, K, labels): (H, W) uint16 or float32 metres depth, metres
             per unit (or None), (3, 3) K pixels, (H, W) int32 labels; or None after counting
-            and logging the problem (bad message kinds: 'depth', 'camera_info', 'mask',
-            'size_mismatch', 'frame_id_mismatch').
+            and logging the problem (a kind of :data:`BAD_KINDS`).
 
         """
-        frames = {depth_msg.header.frame_id, info_msg.header.frame_id,
-                  mask_msg.header.frame_id}
-        if len(frames) != 1:
-            self._bad('frame_id_mismatch', f'depth {depth_msg.header.frame_id!r}, camera_info '
-                      f'{info_msg.header.frame_id!r} and mask {mask_msg.header.frame_id!r} '
-                      'must share one frame_id')
+        if not self.check_frame(depth_msg, info_msg, mask_msg):
             return None
+        max_pixels = self.params.max_pixels
         try:
-            depth, scale = conv.image_to_depth(depth_msg)
-        except ValueError as exc:
-            self._bad('depth', str(exc))
+            depth, scale = conv.image_to_depth(depth_msg, max_pixels)
+        except conv.MessageError as exc:
+            self._bad(f'depth_{exc.problem}', str(exc))
             return None
         try:
             K = conv.camera_info_to_matrix(info_msg)
-        except ValueError as exc:
-            self._bad('camera_info', str(exc))
+        except conv.MessageError as exc:
+            self._bad(f'camera_info_{exc.problem}', str(exc))
             return None
         try:
-            labels = conv.image_to_labels(mask_msg)
-        except ValueError as exc:
-            self._bad('mask', str(exc))
-            return None
-        info_shape = (int(info_msg.height), int(info_msg.width))
-        if not depth.shape == labels.shape == info_shape:
-            self._bad('size_mismatch', f'depth {depth.shape[1]}x{depth.shape[0]}, mask '
-                      f'{labels.shape[1]}x{labels.shape[0]} and camera_info '
-                      f'{info_shape[1]}x{info_shape[0]} (width x height) must agree')
+            labels = conv.image_to_labels(mask_msg, max_pixels)
+        except conv.MessageError as exc:
+            self._bad(f'mask_{exc.problem}', str(exc))
             return None
         return depth, scale, K, labels
+
+    def _no_valid_depth(self, depth, scale, params):
+        """Return True (after counting 'depth_no_valid') if no depth pixel is in range."""
+        metres = depth.astype(np.float32) * np.float32(scale) if scale is not None else depth
+        with np.errstate(invalid='ignore'):
+            valid = np.isfinite(metres) & (metres >= params.depth_min) & \
+                (metres <= params.depth_max)
+        if valid.any():
+            return False
+        self._bad('depth_no_valid', f'no depth pixel in [{params.depth_min}, '
+                  f'{params.depth_max}] m (all zero, NaN, infinite or out of range)')
+        return True
 
     def process(self, depth_msg, info_msg, mask_msg):
         """Estimate and publish the poses of one matched frame (worker thread).
@@ -401,11 +510,19 @@ class PoseEstimatorNode(Node):
             return None
         depth, scale, K, labels = parsed
         estimator = self.estimator
-        segments, skipped = labels_to_segments(
-            labels, len(estimator.class_table), self._label_ids, params.split_instances,
-            params.min_segment_points)
+        if self._no_valid_depth(depth, scale, params):
+            segments, skipped = [], Counter()
+        else:
+            segments, skipped = labels_to_segments(
+                labels, len(estimator.class_table), self._label_ids, params.split_instances,
+                params.min_segment_points, params.max_segments)
+        if skipped['too_many_segments']:
+            self._throttled('too_many_segments').warning(
+                f'{skipped["too_many_segments"]} segment(s) beyond max_segments = '
+                f'{params.max_segments} rejected (too_many_segments)',
+                throttle_duration_sec=5.0)
         t1 = time.perf_counter()
-        result = estimator.estimate_frame(depth, K, [s for s in segments], depth_scale=scale)
+        result = estimator.estimate_frame(depth, K, segments, depth_scale=scale)
         t2 = time.perf_counter()
         self.publish(depth_msg.header, result, params.publish_markers)
         t3 = time.perf_counter()
@@ -425,7 +542,7 @@ class PoseEstimatorNode(Node):
     # -- output -------------------------------------------------------------------------
     def _class_publisher(self, name):
         pub = self.pub_class.get(name)
-        if pub is None:
+        if pub is None:  # a class outside the start-up table (estimator swapped at run time)
             pub = self.create_publisher(PoseStamped, f'pose/{name}', 10)
             self.pub_class[name] = pub
         return pub
@@ -467,6 +584,9 @@ class PoseEstimatorNode(Node):
             for key in s.latency_last:
                 values[f'latency_{key}_ms'] = 1000.0 * s.latency_last[key]
                 values[f'latency_{key}_mean_ms'] = 1000.0 * s.latency_mean[key]
+            values['sync_pending'] = sum(self.sync.pending().values())
+            if s.last_bad:
+                values['last_bad_input'] = s.last_bad
             total_bad = sum(s.bad.values())
             new_bad, s.reported_bad = total_bad - s.reported_bad, total_bad
         if new_bad:
@@ -497,7 +617,12 @@ class PoseEstimatorNode(Node):
 
 def main(args=None):
     """Run the pose estimator node until shut down; exit code 1 if it cannot start."""
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as exc:  # rclpy's RCLError: malformed --ros-args
+        rclpy.logging.get_logger('pose_estimator').error(
+            f'cannot start: bad ROS arguments: {conv.rcl_error_text(exc)}')
+        return 1
     node = None
     code = 0
     try:

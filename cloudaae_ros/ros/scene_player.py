@@ -35,6 +35,7 @@ from std_msgs.msg import Header, String
 from cloudaae_ros.bop import BopDataset
 from cloudaae_ros.object_models import default_class_table
 from cloudaae_ros.resources import data_path
+from cloudaae_ros.ros import conversions as conv
 from cloudaae_ros.ros import parameters
 from cloudaae_ros.ros.conversions import (depth_to_image, labels_to_image,
                                           matrix_to_camera_info, pose_to_msg)
@@ -196,7 +197,12 @@ class ScenePlayerNode(Node):
 
 def main(args=None):
     """Run the scene player node until shut down (or done, with exit_when_done)."""
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as exc:  # rclpy's RCLError: malformed --ros-args
+        rclpy.logging.get_logger('scene_player').error(
+            f'cannot start: bad ROS arguments: {conv.rcl_error_text(exc)}')
+        return 1
     node = None
     code = 0
     try:
