@@ -7,9 +7,8 @@ from pathlib import Path
 import re
 
 import numpy as np
-import yaml
 
-from cloudaae_ros.resources import share_directory
+from cloudaae_ros.resources import load_yaml, share_directory
 
 _NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
 MODEL_SUFFIXES = ('.ply', '.obj', '.pcd', '.npz')
@@ -108,14 +107,7 @@ def load_class_table(path):
         ValueError: the YAML is malformed or the table invalid.
 
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f'class table not found: {path}')
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f'bad YAML in {path}: {exc}') from exc
-    return ClassTable.from_dict(data)
+    return ClassTable.from_dict(load_yaml(path, 'class table'))
 
 
 def default_class_table():

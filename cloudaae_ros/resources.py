@@ -51,3 +51,31 @@ def use_large_image_transport(env):
     """
     env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(config_path('fastdds_large_images.xml')))
     return env
+
+
+def load_yaml(path, what='YAML file'):
+    """Read a YAML file with one-line errors.
+
+    Args:
+        path: file path.
+        what: what the file is, for messages ('training config', 'class table', ...).
+
+    Returns:
+        the parsed document (``{}`` for an empty file).
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        ValueError: the YAML does not parse; the message names file, line and column.
+
+    """
+    import yaml
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f'{what} not found: {path}')
+    try:
+        return yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+        problem = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+        raise ValueError(f'bad YAML in {path}{where}: {problem}') from None

@@ -7,13 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
 from cloudaae_ros.losses import LossConfig
 from cloudaae_ros.network import NetworkConfig
 from cloudaae_ros.object_models import ClassTable, load_class_table
 from cloudaae_ros.pose_sources import FilePoseSource, KdePoseSource
-from cloudaae_ros.resources import share_directory
+from cloudaae_ros.resources import load_yaml, share_directory
 from cloudaae_ros.synthesis import SynthesisConfig
 
 
@@ -106,6 +105,10 @@ def _dataclass_from(cls, data, section):
     return cls(**data)
 
 
+SECTIONS = {'classes', 'pose_source', 'training', 'synthesis', 'network', 'loss'}
+POSE_SOURCE_KEYS = {'type', 'path', 'rotation_bandwidth'}
+
+
 def load_train_spec(path, overrides=None):
     """Read a training YAML (see ``config/train_ycbv.yaml``).
 
@@ -117,19 +120,23 @@ def load_train_spec(path, overrides=None):
         TrainSpec.
 
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f'training config not found: {path}')
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ValueError(f'bad YAML in {path}: {exc}') from exc
+    data = load_yaml(path, 'training config')
     if not isinstance(data, dict):
         raise ValueError(f'{path} must hold a mapping')
+    unknown = sorted(set(data) - SECTIONS)
+    if unknown:
+        raise ValueError(f'unknown sections in {path}: {", ".join(unknown)} '
+                         f'(known: {", ".join(sorted(SECTIONS))})')
     base = share_directory()
     classes = load_class_table(_resolve(data.get('classes', 'config/ycbv_classes.yaml'), base))
     default_source = {'type': 'file', 'path': 'data/ycbv/train_poses.npz'}
     source = dict(data.get('pose_source') or default_source)
+    bad = sorted(set(source) - POSE_SOURCE_KEYS)
+    if bad:
+        raise ValueError(f'unknown keys in section \'pose_source\': {", ".join(bad)} '
+                         f'(known: {", ".join(sorted(POSE_SOURCE_KEYS))})')
+    if 'path' not in source:
+        raise ValueError("section 'pose_source' needs a 'path'")
     if 'path' in source:
         source['path'] = str(_resolve(source['path'], base))
     train = _dataclass_from(TrainConfig, data.get('training'), 'training')

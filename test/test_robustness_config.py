@@ -5,8 +5,7 @@
 The commands run as subprocesses, in parallel: ``python -m cloudaae_ros train`` and
 ``synthesize`` exit 2 with one ``error:`` line on stderr; the pose_estimator node exits 1
 with one ``cannot start:`` line naming the problem (the parameter or the checkpoint file).
-Gaps of the training-config checks that the library does not close yet are marked xfail
-(strict: they turn into failures once fixed, to be unmarked).
+Unknown sections and unknown pose_source keys of a training YAML are refused by name.
 """
 
 import os
@@ -105,9 +104,6 @@ def test_train_config_errors_exit_2_with_one_error_line(tmp_path):
             (tmp_path / f'run_{name}').glob('ckpt-*')), name  # no training step ran
 
 
-@pytest.mark.xfail(strict=True, reason='library gap, cloudaae_ros/training.py: '
-                   'load_train_spec ignores unknown top-level keys (a typo such as '
-                   "'trainng:' silently trains with the defaults)")
 def test_unknown_top_level_key_is_refused(tmp_path):
     from cloudaae_ros.training import load_train_spec
     path = tmp_path / 'typo.yaml'
@@ -116,8 +112,6 @@ def test_unknown_top_level_key_is_refused(tmp_path):
         load_train_spec(path)
 
 
-@pytest.mark.xfail(strict=True, reason='library gap, cloudaae_ros/training.py: '
-                   'load_train_spec / build_pose_source ignore unknown keys of pose_source')
 def test_unknown_pose_source_key_is_refused(tmp_path):
     from cloudaae_ros.training import load_train_spec
     path = tmp_path / 'typo.yaml'
