@@ -63,6 +63,9 @@ class ScenePlayerParams:
                                range=(0.0, 3600.0), read_only=True)
     exit_when_done: bool = param(False, 'Exit after the last frame when loop is false.',
                                  read_only=True)
+    cache_frames: int = param(32, 'Frames kept in memory after their first read, so a loop '
+                              'does not decode PNGs again (0 = none).', range=(0, 100000),
+                              read_only=True)
 
     def __post_init__(self):
         """Validate the fields."""
@@ -119,6 +122,7 @@ class ScenePlayerNode(Node):
         self.pub_labels = self.create_publisher(String, 'ground_truth/labels', 10)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.done = Future()
+        self._cache = {}
         self.index = 0
         self.published = 0
         self._finishing = False
@@ -154,7 +158,7 @@ class ScenePlayerNode(Node):
             return
         scene_id, im_id = self.frame_ids[self.index]
         try:
-            self.publish_frame(self.dataset.load_frame(scene_id, im_id))
+            self.publish_frame(self._frame(scene_id, im_id))
         except (OSError, ValueError) as exc:
             self.get_logger().warning(f'skipping scene {scene_id} image {im_id}: {exc}',
                                       throttle_duration_sec=5.0)
@@ -163,6 +167,16 @@ class ScenePlayerNode(Node):
             self.index = 0
             # one more tick lets the last frame leave before 'done'
             self._finishing = not self.params.loop
+
+    def _frame(self, scene_id, im_id):
+        """Load a frame, from the bounded cache when it was read before."""
+        key = (scene_id, im_id)
+        frame = self._cache.get(key)
+        if frame is None:
+            frame = self.dataset.load_frame(scene_id, im_id)
+            if len(self._cache) < self.params.cache_frames:
+                self._cache[key] = frame
+        return frame
 
     def publish_frame(self, frame):
         """Publish one frame on every topic with one shared header.
