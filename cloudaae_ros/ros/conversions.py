@@ -495,3 +495,24 @@ def rcl_error_text(exc):
         if text.startswith(prefix):
             text = text[len(prefix):]
     return re.sub(r',? at \S+:\d+', '', text).strip()
+
+
+def init_ros(node_name, args=None):
+    """``rclpy.init`` that reports malformed ``--ros-args`` in one line instead of a trace.
+
+    Args:
+        node_name: logger name for the message.
+        args: command-line arguments for rclpy (None: sys.argv).
+
+    Returns:
+        True when rclpy is initialised, False after logging ``cannot start: ...``.
+
+    """
+    import rclpy
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as exc:  # rclpy's RCLError: malformed --ros-args
+        rclpy.logging.get_logger(node_name).error(
+            f'cannot start: bad ROS arguments: {rcl_error_text(exc)}')
+        return False
+    return True

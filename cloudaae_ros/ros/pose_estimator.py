@@ -617,11 +617,7 @@ class PoseEstimatorNode(Node):
 
 def main(args=None):
     """Run the pose estimator node until shut down; exit code 1 if it cannot start."""
-    try:
-        rclpy.init(args=args)
-    except RuntimeError as exc:  # rclpy's RCLError: malformed --ros-args
-        rclpy.logging.get_logger('pose_estimator').error(
-            f'cannot start: bad ROS arguments: {conv.rcl_error_text(exc)}')
+    if not conv.init_ros('pose_estimator', args):
         return 1
     node = None
     code = 0

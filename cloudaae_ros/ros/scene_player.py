@@ -211,11 +211,7 @@ class ScenePlayerNode(Node):
 
 def main(args=None):
     """Run the scene player node until shut down (or done, with exit_when_done)."""
-    try:
-        rclpy.init(args=args)
-    except RuntimeError as exc:  # rclpy's RCLError: malformed --ros-args
-        rclpy.logging.get_logger('scene_player').error(
-            f'cannot start: bad ROS arguments: {conv.rcl_error_text(exc)}')
+    if not conv.init_ros('scene_player', args):
         return 1
     node = None
     code = 0

@@ -17,7 +17,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from cloudaae_ros.resources import config_path
-from cloudaae_ros.ros.conversions import diagnostic_array, diagnostic_status
+from cloudaae_ros.ros.conversions import diagnostic_array, diagnostic_status, init_ros
 from cloudaae_ros.ros.parameters import check_fields, declare, param, ParameterError
 
 
@@ -102,7 +102,8 @@ class TrainerNode(Node):
 
 def main(args=None):
     """Run the node (Jazzy form); Ctrl-C writes a final checkpoint."""
-    rclpy.init(args=args)
+    if not init_ros('trainer', args):
+        return 1
     node = None
     code = 0
     try:
