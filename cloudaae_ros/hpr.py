@@ -102,13 +102,7 @@ def hpr_naive(points, gamma=REFERENCE_GAMMA):
 def hpr_open3d(points, gamma=REFERENCE_GAMMA):
     """Visible points of one cloud with Open3D's ``hidden_point_removal`` (baseline).
 
-    Args:
-        points: (N, 3) float, metres, camera frame.
-        gamma: flip exponent.
-
-    Returns:
-        (N,) bool visibility mask.
-
+    Same arguments and result as :func:`hpr_naive` (the tests check they agree).
     """
     import open3d as o3d
     points = _check_points(points)
