@@ -157,8 +157,14 @@ class ScenePlayerNode(Node):
                 self.done.set_result(True)
             return
         scene_id, im_id = self.frame_ids[self.index]
+        if not self.context.ok():  # shutting down (SIGINT/SIGTERM): publish nothing
+            return
         try:
             self.publish_frame(self._frame(scene_id, im_id))
+        except RuntimeError:  # rclpy's RCLError when the context closes mid-publish
+            if self.context.ok():
+                raise
+            return
         except (OSError, ValueError) as exc:
             self.get_logger().warning(f'skipping scene {scene_id} image {im_id}: {exc}',
                                       throttle_duration_sec=5.0)
