@@ -38,11 +38,9 @@ Parameters: see :class:`PoseEstimatorParams` and ``config/pose_estimator.yaml``.
 """
 
 from collections import Counter
-from dataclasses import dataclass
 import threading
 import time
 
-import cv2
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -55,12 +53,14 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 from visualization_msgs.msg import MarkerArray
 
-from cloudaae_ros.backprojection import SegmentConfig
 from cloudaae_ros.checkpoint import CheckpointError
-from cloudaae_ros.estimator import Estimator, EstimatorConfig
+from cloudaae_ros.estimator import Estimator
 from cloudaae_ros.ros import conversions as conv
 from cloudaae_ros.ros import parameters
-from cloudaae_ros.ros.parameters import param, ParameterError
+from cloudaae_ros.ros.parameters import ParameterError
+from cloudaae_ros.ros.pose_estimator_params import (  # noqa: F401 - re-exported
+    parse_label_map, PoseEstimatorParams, resolve_label_map)
+from cloudaae_ros.segmentation import labels_to_segments
 from cloudaae_ros.ros.sync import StampSynchronizer
 
 #: ``bad_<kind>`` counters of /diagnostics: '<topic>_<problem>' for a message that cannot be
@@ -70,159 +70,6 @@ BAD_KINDS = tuple(f'{topic}_{problem}' for topic in ('depth', 'mask')
                   for problem in conv.PROBLEMS if problem != 'intrinsics') + (
     'camera_info_intrinsics', 'frame_id_mismatch', 'size_mismatch', 'depth_no_valid',
     'estimator_error', 'callback_error')
-
-
-def parse_label_map(entries):
-    """Parse ``label_map`` entries 'L:class_name'.
-
-    Args:
-        entries: iterable of str, e.g. ('1:master_chef_can', '5:mustard_bottle').
-
-    Returns:
-        dict label (int >= 1) -> class name (str).
-
-    Raises:
-        ParameterError: an entry is not 'L:name' with an integer L >= 1, or L repeats.
-
-    """
-    out = {}
-    for entry in entries:
-        label, sep, name = str(entry).partition(':')
-        try:
-            value = int(label.strip())
-        except ValueError:
-            value = 0
-        if not sep or value < 1 or not name.strip():
-            raise ParameterError(f"parameter 'label_map' entry {entry!r} must be 'L:class_name' "
-                                 'with an integer label L >= 1')
-        if value in out:
-            raise ParameterError(f"parameter 'label_map' maps label {value} twice")
-        out[value] = name.strip()
-    return out
-
-
-@dataclass(frozen=True)
-class PoseEstimatorParams:
-    """Parameters of the pose estimator node (each is a ROS parameter)."""
-
-    checkpoint: str = param('', "Checkpoint directory or training run directory; '' = the "
-                            'bundled model (models/ycbv_default).', read_only=True)
-    device: str = param('auto', 'Inference device: auto, cpu, cuda or cuda:N (cpu, with a '
-                        'warning, when CUDA is absent).', read_only=True)
-    icp: bool = param(True, 'Refine every pose with point-to-point ICP on the segment.')
-    icp_iterations: int = param(10, 'ICP iterations.', range=(1, 100))
-    icp_max_distance: float = param(0.01, 'First ICP correspondence distance, m (times 0.9 '
-                                    'per iteration).', range=(0.0001, 0.5))
-    min_segment_points: int = param(50, 'Segments with fewer valid cleaned points are '
-                                    'rejected (too_few_points).', range=(1, 1000000))
-    depth_min: float = param(0.1, 'Nearest valid depth, m.', range=(0.0, 100.0))
-    depth_max: float = param(5.0, 'Farthest valid depth, m.', range=(0.001, 100.0))
-    sync_slop: float = param(0.01, 'Largest stamp spread of a matched depth / camera_info / '
-                             'mask triple, s (0 = exact stamps).', range=(0.0, 1.0))
-    label_map: tuple = param((), "Label image values to class names, entries 'L:class_name'; "
-                             'labels not listed are ignored. Empty: label L is class L - 1.')
-    split_instances: bool = param(False, 'Split each label into 8-connected components, one '
-                                  'pose per component.')
-    max_segments: int = param(32, 'Segments estimated per frame at most (label order); the '
-                              'rest are rejected (too_many_segments).', range=(1, 1000))
-    max_pixels: int = param(8388608, 'Largest accepted image, width * height pixels; larger '
-                            'images are refused before they are decoded.',
-                            range=(1, 268435456))
-    publish_markers: bool = param(True, 'Publish RViz markers on markers.')
-    diagnostics_period: float = param(1.0, 'Seconds between /diagnostics reports, s.',
-                                      range=(0.1, 60.0), read_only=True)
-
-    def __post_init__(self):
-        """Validate the fields and their combinations."""
-        parameters.check_fields(self)
-        if not self.depth_min < self.depth_max:
-            raise ParameterError(f"parameters 'depth_min' ({self.depth_min}) and 'depth_max' "
-                                 f'({self.depth_max}) must satisfy depth_min < depth_max')
-        try:
-            EstimatorConfig(device=self.device)
-        except ValueError as exc:
-            raise ParameterError(f"parameter 'device': {exc}") from None
-        parse_label_map(self.label_map)
-
-    def estimator_config(self):
-        """Return the EstimatorConfig of these parameters."""
-        return EstimatorConfig(
-            checkpoint=self.checkpoint, device=self.device, icp=self.icp,
-            icp_iterations=self.icp_iterations, icp_max_distance=self.icp_max_distance,
-            segment=SegmentConfig(min_points=self.min_segment_points,
-                                  depth_range=(self.depth_min, self.depth_max)))
-
-
-def resolve_label_map(label_map, class_table):
-    """Map label values to class ids.
-
-    Args:
-        label_map: dict label -> class name (from :func:`parse_label_map`).
-        class_table: cloudaae_ros.object_models.ClassTable.
-
-    Returns:
-        dict label -> class id.
-
-    Raises:
-        ParameterError: a class name is not in the table.
-
-    """
-    try:
-        return {label: class_table.id_of(name) for label, name in label_map.items()}
-    except KeyError as exc:
-        raise ParameterError(f"parameter 'label_map': {exc.args[0]}") from None
-
-
-def labels_to_segments(labels, num_classes, label_ids=None, split_instances=False,
-                       min_pixels=1, max_segments=None):
-    """Turn a label image into estimator segments.
-
-    Args:
-        labels: (H, W) int labels, values <= 0 are background.
-        num_classes: int, classes of the model.
-        label_ids: dict label -> class id, or None (label L is class L - 1).
-        split_instances: one segment per 8-connected component of each label.
-        min_pixels: components smaller than this (pixels) are skipped (split_instances).
-        max_segments: int, keep at most this many segments (the first in label order);
-            None = no limit.
-
-    Returns:
-        (segments, skipped): list of (class_id, (H, W) bool mask) in label order (then
-        component order), and a Counter of skipped labels/components by reason
-        ('unknown_label', 'small_component', 'too_many_segments'). No mask is built for
-        a segment beyond ``max_segments``.
-
-    """
-    segments, skipped = [], Counter()
-    limit = float('inf') if max_segments is None else int(max_segments)
-    for label in np.unique(labels):
-        label = int(label)
-        if label <= 0:
-            continue
-        if label_ids is not None:
-            class_id = label_ids.get(label)
-        else:
-            class_id = label - 1 if label - 1 < num_classes else None
-        if class_id is None:
-            skipped['unknown_label'] += 1
-            continue
-        if len(segments) >= limit and not split_instances:
-            skipped['too_many_segments'] += 1
-            continue
-        mask = labels == label
-        if not split_instances:
-            segments.append((class_id, mask))
-            continue
-        count, comp = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-        for c in range(1, count):
-            part = comp == c
-            if np.count_nonzero(part) < min_pixels:
-                skipped['small_component'] += 1
-            elif len(segments) >= limit:
-                skipped['too_many_segments'] += 1
-            else:
-                segments.append((class_id, part))
-    return segments, skipped
 
 
 class StartupError(RuntimeError):

@@ -1,0 +1,111 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Parameters of the pose estimator node and the label map they carry."""
+
+from dataclasses import dataclass
+
+from cloudaae_ros.backprojection import SegmentConfig
+from cloudaae_ros.estimator import EstimatorConfig
+from cloudaae_ros.ros import parameters
+from cloudaae_ros.ros.parameters import param, ParameterError
+
+
+def parse_label_map(entries):
+    """Parse ``label_map`` entries 'L:class_name'.
+
+    Args:
+        entries: iterable of str, e.g. ('1:master_chef_can', '5:mustard_bottle').
+
+    Returns:
+        dict label (int >= 1) -> class name (str).
+
+    Raises:
+        ParameterError: an entry is not 'L:name' with an integer L >= 1, or L repeats.
+
+    """
+    out = {}
+    for entry in entries:
+        label, sep, name = str(entry).partition(':')
+        try:
+            value = int(label.strip())
+        except ValueError:
+            value = 0
+        if not sep or value < 1 or not name.strip():
+            raise ParameterError(f"parameter 'label_map' entry {entry!r} must be 'L:class_name' "
+                                 'with an integer label L >= 1')
+        if value in out:
+            raise ParameterError(f"parameter 'label_map' maps label {value} twice")
+        out[value] = name.strip()
+    return out
+
+
+@dataclass(frozen=True)
+class PoseEstimatorParams:
+    """Parameters of the pose estimator node (each is a ROS parameter)."""
+
+    checkpoint: str = param('', "Checkpoint directory or training run directory; '' = the "
+                            'bundled model (models/ycbv_default).', read_only=True)
+    device: str = param('auto', 'Inference device: auto, cpu, cuda or cuda:N (cpu, with a '
+                        'warning, when CUDA is absent).', read_only=True)
+    icp: bool = param(True, 'Refine every pose with point-to-point ICP on the segment.')
+    icp_iterations: int = param(10, 'ICP iterations.', range=(1, 100))
+    icp_max_distance: float = param(0.01, 'First ICP correspondence distance, m (times 0.9 '
+                                    'per iteration).', range=(0.0001, 0.5))
+    min_segment_points: int = param(50, 'Segments with fewer valid cleaned points are '
+                                    'rejected (too_few_points).', range=(1, 1000000))
+    depth_min: float = param(0.1, 'Nearest valid depth, m.', range=(0.0, 100.0))
+    depth_max: float = param(5.0, 'Farthest valid depth, m.', range=(0.001, 100.0))
+    sync_slop: float = param(0.01, 'Largest stamp spread of a matched depth / camera_info / '
+                             'mask triple, s (0 = exact stamps).', range=(0.0, 1.0))
+    label_map: tuple = param((), "Label image values to class names, entries 'L:class_name'; "
+                             'labels not listed are ignored. Empty: label L is class L - 1.')
+    split_instances: bool = param(False, 'Split each label into 8-connected components, one '
+                                  'pose per component.')
+    max_segments: int = param(32, 'Segments estimated per frame at most (label order); the '
+                              'rest are rejected (too_many_segments).', range=(1, 1000))
+    max_pixels: int = param(8388608, 'Largest accepted image, width * height pixels; larger '
+                            'images are refused before they are decoded.',
+                            range=(1, 268435456))
+    publish_markers: bool = param(True, 'Publish RViz markers on markers.')
+    diagnostics_period: float = param(1.0, 'Seconds between /diagnostics reports, s.',
+                                      range=(0.1, 60.0), read_only=True)
+
+    def __post_init__(self):
+        """Validate the fields and their combinations."""
+        parameters.check_fields(self)
+        if not self.depth_min < self.depth_max:
+            raise ParameterError(f"parameters 'depth_min' ({self.depth_min}) and 'depth_max' "
+                                 f'({self.depth_max}) must satisfy depth_min < depth_max')
+        try:
+            EstimatorConfig(device=self.device)
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'device': {exc}") from None
+        parse_label_map(self.label_map)
+
+    def estimator_config(self):
+        """Return the EstimatorConfig of these parameters."""
+        return EstimatorConfig(
+            checkpoint=self.checkpoint, device=self.device, icp=self.icp,
+            icp_iterations=self.icp_iterations, icp_max_distance=self.icp_max_distance,
+            segment=SegmentConfig(min_points=self.min_segment_points,
+                                  depth_range=(self.depth_min, self.depth_max)))
+
+
+def resolve_label_map(label_map, class_table):
+    """Map label values to class ids.
+
+    Args:
+        label_map: dict label -> class name (from :func:`parse_label_map`).
+        class_table: cloudaae_ros.object_models.ClassTable.
+
+    Returns:
+        dict label -> class id.
+
+    Raises:
+        ParameterError: a class name is not in the table.
+
+    """
+    try:
+        return {label: class_table.id_of(name) for label, name in label_map.items()}
+    except KeyError as exc:
+        raise ParameterError(f"parameter 'label_map': {exc.args[0]}") from None

@@ -1,0 +1,60 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Label images to per-object segments (masks) for the estimator."""
+
+from collections import Counter
+
+import cv2
+import numpy as np
+
+
+def labels_to_segments(labels, num_classes, label_ids=None, split_instances=False,
+                       min_pixels=1, max_segments=None):
+    """Turn a label image into estimator segments.
+
+    Args:
+        labels: (H, W) int labels, values <= 0 are background.
+        num_classes: int, classes of the model.
+        label_ids: dict label -> class id, or None (label L is class L - 1).
+        split_instances: one segment per 8-connected component of each label.
+        min_pixels: components smaller than this (pixels) are skipped (split_instances).
+        max_segments: int, keep at most this many segments (the first in label order);
+            None = no limit.
+
+    Returns:
+        (segments, skipped): list of (class_id, (H, W) bool mask) in label order (then
+        component order), and a Counter of skipped labels/components by reason
+        ('unknown_label', 'small_component', 'too_many_segments'). No mask is built for
+        a segment beyond ``max_segments``.
+
+    """
+    segments, skipped = [], Counter()
+    limit = float('inf') if max_segments is None else int(max_segments)
+    for label in np.unique(labels):
+        label = int(label)
+        if label <= 0:
+            continue
+        if label_ids is not None:
+            class_id = label_ids.get(label)
+        else:
+            class_id = label - 1 if label - 1 < num_classes else None
+        if class_id is None:
+            skipped['unknown_label'] += 1
+            continue
+        if len(segments) >= limit and not split_instances:
+            skipped['too_many_segments'] += 1
+            continue
+        mask = labels == label
+        if not split_instances:
+            segments.append((class_id, mask))
+            continue
+        count, comp = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+        for c in range(1, count):
+            part = comp == c
+            if np.count_nonzero(part) < min_pixels:
+                skipped['small_component'] += 1
+            elif len(segments) >= limit:
+                skipped['too_many_segments'] += 1
+            else:
+                segments.append((class_id, part))
+    return segments, skipped
