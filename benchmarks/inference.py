@@ -22,7 +22,8 @@ from cloudaae_ros.bop import BopDataset
 from cloudaae_ros.estimator import Estimator, EstimatorConfig
 from cloudaae_ros.icp import refine_pose, refine_pose_open3d
 from cloudaae_ros.network import edge_conv_naive
-from cloudaae_ros.scene_rendering import render_bop_dataset, RenderConfig
+from cloudaae_ros.bop_writer import render_bop_dataset
+from cloudaae_ros.scene_rendering import RenderConfig
 
 
 def six_object_frame(root):

@@ -24,7 +24,8 @@ from rclpy.node import Node
 
 from benchmarks.common import machine, parser, result_line
 from cloudaae_ros.resources import use_large_image_transport
-from cloudaae_ros.scene_rendering import render_bop_dataset, RenderConfig
+from cloudaae_ros.bop_writer import render_bop_dataset
+from cloudaae_ros.scene_rendering import RenderConfig
 
 
 class Probe(Node):

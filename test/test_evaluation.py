@@ -17,7 +17,8 @@ from cloudaae_ros import evaluation as ev
 from cloudaae_ros.bop import BopDataset
 from cloudaae_ros.estimator import FrameResult
 from cloudaae_ros.object_models import default_class_table
-from cloudaae_ros.scene_rendering import render_bop_dataset, RenderConfig
+from cloudaae_ros.bop_writer import render_bop_dataset
+from cloudaae_ros.scene_rendering import RenderConfig
 
 SMALL = replace(RenderConfig().scaled(0.25), objects_per_scene=(3, 4),
                 class_ids=(1, 2, 3, 5, 6, 12), seed=3)  # 160 x 120, bowl (12) symmetric

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from cloudaae_ros.object_models import model_diameter
-from cloudaae_ros.scene_rendering import (camera_rays, load_meshes, render_bop_dataset,
-                                          render_frame, RenderConfig)
+from cloudaae_ros.bop_writer import render_bop_dataset
+from cloudaae_ros.scene_rendering import camera_rays, load_meshes, render_frame, RenderConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = RenderConfig().scaled(0.25)  # 160 x 120
