@@ -6,7 +6,6 @@ import os
 from pathlib import Path
 import time
 
-import numpy as np
 import torch
 
 from cloudaae_ros import checkpoint as ckpt
@@ -144,25 +143,13 @@ class Trainer:
         start, reason, rate = time.perf_counter(), 'max_steps', 0.0
         try:
             while self.step < cfg.max_steps:
-                if self.stop_requested:
-                    reason = 'stopped'
-                    break
-                t0 = time.perf_counter()
-                _, batch = next(stream)
-                self.data_wait = time.perf_counter() - t0  # > 0: workers are too few
-                self.last_terms = self.train_step(batch)
-                self.step += 1
-                self.samples += cfg.batch_size * self.world
-                rate = cfg.batch_size * self.world / max(time.perf_counter() - t0, 1e-9)
-                self._report(writer, bar, rate)
-                if on_step is not None:
-                    on_step(self, self.last_terms, rate)
-                if self.step % cfg.checkpoint_every == 0:
-                    self.save()
+                rate = self._step(stream, writer, bar, on_step)
                 early = stopper is not None and stopper.update(
                     self.last_terms['total'], cfg.batch_size * self.world)
-                if self._any_rank(early):
-                    reason = 'early_stopping'
+                # Collective on every step: all ranks leave the loop after the same step.
+                early, stop = self._any_rank(early, self.stop_requested)
+                if stop or early:
+                    reason = 'stopped' if stop else 'early_stopping'
                     break
         finally:
             stream.close()
@@ -175,13 +162,30 @@ class Trainer:
                 'seconds': time.perf_counter() - start, 'terms': self.last_terms,
                 'checkpoint': str(self.last_checkpoint), 'samples_per_s': rate}
 
-    def _any_rank(self, flag):
-        """Return whether ``flag`` is set on any rank (a collective: ranks stop together)."""
+    def _step(self, stream, writer, bar, on_step):
+        """Fetch a batch, train on it, report, checkpoint; return samples per second."""
+        cfg = self.spec.train
+        t0 = time.perf_counter()
+        _, batch = next(stream)
+        self.data_wait = time.perf_counter() - t0  # > 0: workers are too few
+        self.last_terms = self.train_step(batch)
+        self.step += 1
+        self.samples += cfg.batch_size * self.world
+        rate = cfg.batch_size * self.world / max(time.perf_counter() - t0, 1e-9)
+        self._report(writer, bar, rate)
+        if on_step is not None:
+            on_step(self, self.last_terms, rate)
+        if self.step % cfg.checkpoint_every == 0:
+            self.save()
+        return rate
+
+    def _any_rank(self, *flags):
+        """Return, per flag, whether it is set on any rank (a collective under DDP)."""
         if self.world == 1:
-            return bool(flag)
-        value = torch.tensor([1.0 if flag else 0.0], device=self.device)
+            return tuple(bool(f) for f in flags)
+        value = torch.tensor([1.0 if f else 0.0 for f in flags], device=self.device)
         torch.distributed.all_reduce(value, op=torch.distributed.ReduceOp.MAX)
-        return bool(value.item() > 0)
+        return tuple(bool(v > 0) for v in value.tolist())
 
     def _monitors(self, progress):
         if self.rank != 0:
@@ -209,9 +213,3 @@ class Trainer:
     def request_stop(self):
         """Ask the loop to stop after the current step (a final checkpoint is written)."""
         self.stop_requested = True
-
-
-def seed_everything(seed):
-    """Seed torch's global generator (weights init) deterministically."""
-    torch.manual_seed(int(seed))
-    return np.random.default_rng(int(seed))
