@@ -111,14 +111,15 @@ def main(args=None):
         while rclpy.ok() and node.thread.is_alive():
             rclpy.spin_once(node, timeout_sec=0.5)
     except (ValueError, FileNotFoundError) as exc:
-        print(f'trainer: error: {exc}', file=sys.stderr)
-        code = 2
+        rclpy.logging.get_logger('trainer').error(f'cannot start: {exc}')
+        code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
             node.stop()
-            node.publish_diagnostics()
+            if node.context.ok():
+                node.publish_diagnostics()
             if node.error:
                 code = 1
             node.destroy_node()
