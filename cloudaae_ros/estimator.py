@@ -136,7 +136,11 @@ class Estimator:
         self.net.to(self.device).eval()
         self.checkpoint_dir = directory
         self.meta = meta
-        self._models = [m.points for m in load_object_models(self.class_table)]
+        try:
+            self._models = [m.points for m in load_object_models(self.class_table)]
+        except (FileNotFoundError, ValueError) as exc:
+            raise ckpt.CheckpointError(f'object models of checkpoint {directory}: {exc}') \
+                from exc
         self._trees = [cKDTree(p) for p in self._models]
         self._icp_models = [_subsample(p, config.icp_model_points) for p in self._models]
         self.icp_config = IcpConfig(config.icp_iterations, config.icp_max_distance,
@@ -144,6 +148,42 @@ class Estimator:
         threads = config.threads or os.cpu_count() or 1
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix='estimator') \
             if threads > 1 else None
+
+    def reconfigure(self, config):
+        """Apply a new EstimatorConfig without reloading when checkpoint and device agree.
+
+        Args:
+            config: EstimatorConfig.
+
+        Returns:
+            this estimator (changed in place), or a new one if checkpoint or device differ.
+
+        """
+        if not isinstance(config, EstimatorConfig):
+            raise TypeError('config must be an EstimatorConfig')
+        if (config.checkpoint, config.device, config.icp_model_points, config.threads) != (
+                self.config.checkpoint, self.config.device, self.config.icp_model_points,
+                self.config.threads):
+            self.close()
+            return Estimator(config)
+        self.icp_config = IcpConfig(config.icp_iterations, config.icp_max_distance,
+                                    config.icp_decay)
+        self.config = config
+        return self
+
+    def close(self):
+        """Stop the worker threads (the estimator still works, single-threaded)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __enter__(self):
+        """Enter a with block."""
+        return self
+
+    def __exit__(self, *exc):
+        """Close on leaving a with block."""
+        self.close()
 
     @property
     def num_points(self):
@@ -192,13 +232,12 @@ class Estimator:
         dist, _ = self._trees[int(class_id)].query(local, distance_upper_bound=1.0)
         return float(np.mean(dist <= self.config.score_radius))
 
-    def estimate_segments(self, segments, rng=None):
+    def estimate_segments(self, segments):
         """Estimate poses of already back-projected segments.
 
         Args:
             segments: list of (class_id, sampled (n, 3), observed (M, 3)) arrays in metres:
                 the network input and the full cleaned segment used by ICP and score.
-            rng: unused; kept for signature symmetry.
 
         Returns:
             (list of PoseEstimate, timings dict with ``network`` and ``icp`` seconds).

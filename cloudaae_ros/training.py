@@ -4,6 +4,7 @@
 
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
+import warnings
 
 import numpy as np
 import torch
@@ -27,7 +28,11 @@ def resolve_device(name, check_only=False):
     if name == 'auto':
         name = 'cuda' if torch.cuda.is_available() else 'cpu'
     if name.startswith('cuda') and not torch.cuda.is_available():
+        warnings.warn(f'device {name!r} requested but CUDA is not available: using the CPU',
+                      RuntimeWarning, stacklevel=2)
         return torch.device('cpu')
+    if name.startswith('cuda:') and int(name[5:]) >= torch.cuda.device_count():
+        raise ValueError(f'device {name!r}: only {torch.cuda.device_count()} CUDA device(s)')
     return torch.device(name)
 
 
@@ -137,8 +142,7 @@ def load_train_spec(path, overrides=None):
                          f'(known: {", ".join(sorted(POSE_SOURCE_KEYS))})')
     if 'path' not in source:
         raise ValueError("section 'pose_source' needs a 'path'")
-    if 'path' in source:
-        source['path'] = str(_resolve(source['path'], base))
+    source['path'] = str(_resolve(source['path'], base))
     train = _dataclass_from(TrainConfig, data.get('training'), 'training')
     if overrides:
         train = replace(train, **{k: v for k, v in overrides.items() if v is not None})

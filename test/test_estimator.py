@@ -97,7 +97,8 @@ def test_cuda_request_falls_back_to_cpu():
     import torch
     if torch.cuda.is_available():
         pytest.skip('CUDA present: no fallback to test')
-    assert str(Estimator(EstimatorConfig(device='cuda')).device) == 'cpu'
+    with pytest.warns(RuntimeWarning, match='using the CPU'):
+        assert str(Estimator(EstimatorConfig(device='cuda')).device) == 'cpu'
 
 
 @pytest.mark.skipif(not __import__('torch').cuda.is_available(), reason='needs CUDA')
@@ -148,3 +149,30 @@ def test_icp_model_subsampling(frame):
         EstimatorConfig(icp_model_points=-1)
     with pytest.raises(ValueError, match='threads'):
         EstimatorConfig(threads=-1)
+
+
+def test_reconfigure_keeps_weights_and_close_stops_threads(frame):
+    est = Estimator(EstimatorConfig(device='cpu', threads=2))
+    net = est.net
+    same = est.reconfigure(replace(est.config, icp_iterations=3, icp_max_distance=0.02))
+    assert same is est and est.net is net
+    assert est.icp_config.iterations == 3 and est.icp_config.max_distance == 0.02
+    other = est.reconfigure(replace(est.config, threads=1))
+    assert other is not est and other._pool is None
+    with other:
+        g = frame.gts[0]
+        assert other.estimate_frame(frame.depth_raw, frame.K, [(g.obj_id - 1, g.mask_visib)],
+                                    depth_scale=frame.depth_scale).estimates
+    with pytest.raises(TypeError, match='EstimatorConfig'):
+        est.reconfigure({'icp': False})
+
+
+def test_cuda_index_out_of_range_is_refused():
+    import torch
+    from cloudaae_ros.training import resolve_device
+    if not torch.cuda.is_available():
+        with pytest.warns(RuntimeWarning, match='CUDA is not available'):
+            assert str(resolve_device('cuda:3')) == 'cpu'
+    else:
+        with pytest.raises(ValueError, match='CUDA device'):
+            resolve_device(f'cuda:{torch.cuda.device_count()}')

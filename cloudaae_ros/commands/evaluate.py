@@ -77,9 +77,10 @@ def main(argv=None):
         raise ValueError(f'--max-frames must be >= 1, got {args.max_frames}')
     out, plot, summary = _outputs(args)
     dataset = BopDataset(args.dataset, args.split)
-    estimator = Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
-                                          icp=args.icp))
-    result = ev.evaluate_dataset(dataset, estimator, args.max_frames, _progress(args.quiet))
+    with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
+                                   icp=args.icp)) as estimator:
+        result = ev.evaluate_dataset(dataset, estimator, args.max_frames,
+                                     _progress(args.quiet))
     table = result.table()
     for path in (out, plot, summary):
         path.parent.mkdir(parents=True, exist_ok=True)

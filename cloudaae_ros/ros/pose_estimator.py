@@ -171,10 +171,12 @@ class PoseEstimatorNode(Node):
 
     def _apply_params(self, params):
         """Bring the estimator and label map in line with ``params`` (worker thread)."""
-        if params.estimator_config() != self._applied.estimator_config():
-            self.estimator = self._factory(params.estimator_config())
+        self._applied = params  # once, even if it fails: no reload attempt on every frame
+        if params.estimator_config() != getattr(self.estimator, 'config', None):
+            reconfigure = getattr(self.estimator, 'reconfigure', None)
+            self.estimator = reconfigure(params.estimator_config()) if reconfigure \
+                else self._factory(params.estimator_config())
         self._label_ids = self._resolve_labels(params)
-        self._applied = params
 
     # -- input --------------------------------------------------------------------------
     def _callback(self, key):
@@ -459,6 +461,9 @@ class PoseEstimatorNode(Node):
             self._cv.notify()
         if self._worker.is_alive():
             self._worker.join(timeout=10.0)
+        close = getattr(self.estimator, 'close', None)
+        if close is not None:
+            close()
         return super().destroy_node()
 
 
