@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 APT_STAMP := $(VENV)/.apt
 
-.PHONY: all setup test demo lint benchmarks clean
+.PHONY: all setup test demo benchmarks clean
 
 all: test
 

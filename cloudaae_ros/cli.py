@@ -22,7 +22,7 @@ COMMANDS = {
     'trainer': ('cloudaae_ros.ros.trainer', 'ROS 2 trainer node'),
 }
 ROS_COMMANDS = ('pose_estimator', 'scene_player', 'trainer')
-EXPECTED_ERRORS = (FileNotFoundError, ValueError, KeyError, TypeError)
+EXPECTED_ERRORS = (FileNotFoundError, ValueError, KeyError)  # KeyError: unknown class name
 
 
 def main(argv=None):

@@ -92,9 +92,15 @@ def _check_inputs(model_points, observed, R, t):
     for name, arr in (('model_points', model_points), ('observed', observed)):
         if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0:
             raise ValueError(f'{name} must have shape (N, 3) with N > 0, got {arr.shape}')
+    R = np.asarray(R, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    if R.shape != (3, 3):
+        raise ValueError(f'R must have shape (3, 3), got {R.shape}')
+    if t.size != 3:
+        raise ValueError(f't must have 3 elements, got shape {t.shape}')
     pose = np.eye(4)
-    pose[:3, :3] = np.asarray(R, dtype=np.float64)
-    pose[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
+    pose[:3, :3] = R
+    pose[:3, 3] = t.reshape(3)
     if not np.all(np.isfinite(pose)):
         raise ValueError('initial pose must be finite')
     return model_points, observed, pose

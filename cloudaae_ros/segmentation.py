@@ -28,6 +28,9 @@ def labels_to_segments(labels, num_classes, label_ids=None, split_instances=Fals
         a segment beyond ``max_segments``.
 
     """
+    labels = np.asarray(labels)
+    if labels.ndim != 2:
+        raise ValueError(f'labels must be a (H, W) image, got shape {labels.shape}')
     segments, skipped = [], Counter()
     limit = float('inf') if max_segments is None else int(max_segments)
     for label in np.unique(labels):

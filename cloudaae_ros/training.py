@@ -69,7 +69,7 @@ class TrainConfig:
     prefetch: int = 4
     device: str = 'auto'
     log_every: int = 10
-    early_stopping: bool = False
+    early_stopping: bool = True
     epoch_samples: int = 80000
     min_improvement: float = 0.1
     patience: int = 1

@@ -15,7 +15,7 @@ training:
   prefetch: 4
   device: auto
   log_every: 10
-  early_stopping: false
+  early_stopping: true    # the paper's rule; max_steps stays a cap
   epoch_samples: 80000
   min_improvement: 0.1
   patience: 1

@@ -90,3 +90,11 @@ def test_icp_input_validation(ycbv_points):
         refine_pose(pts[:, :2], pts, np.eye(3), np.zeros(3))
     with pytest.raises(ValueError, match='initial pose must be finite'):
         refine_pose(pts, pts, np.eye(3), np.array([np.nan, 0, 0]))
+
+
+def test_icp_pose_shape_validation(ycbv_points):
+    pts = ycbv_points[0]
+    with pytest.raises(ValueError, match=r'R must have shape \(3, 3\)'):
+        refine_pose(pts, pts, np.ones(3), np.zeros(3))
+    with pytest.raises(ValueError, match='t must have 3 elements'):
+        refine_pose(pts, pts, np.eye(3), np.zeros(4))

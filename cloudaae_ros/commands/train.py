@@ -22,7 +22,8 @@ def build_parser():
     p.add_argument('--checkpoint-every', type=int, default=None)
     p.add_argument('--workers', type=int, default=None)
     p.add_argument('--seed', type=int, default=None)
-    p.add_argument('--early-stopping', action='store_true', default=None)
+    p.add_argument('--early-stopping', action=argparse.BooleanOptionalAction, default=None,
+                   help="the paper's early-stopping rule (default from the YAML: on)")
     p.add_argument('--resume', action='store_true', help='continue from the latest checkpoint')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return p
