@@ -24,6 +24,7 @@ from cloudaae_ros.network import CloudAAE, NetworkConfig
 from cloudaae_ros.object_models import ClassTable, load_object_models
 from cloudaae_ros.resources import default_checkpoint
 from cloudaae_ros.rotations import axis_angle_to_matrix
+from cloudaae_ros.synthesis import encode_segments
 from cloudaae_ros.training import resolve_device
 
 
@@ -217,13 +218,11 @@ class Estimator:
                              f'{points.shape} and {class_ids.shape}')
         for c in class_ids:
             self._check_class(c)
-        mean = points.mean(1, keepdims=True)  # (B, 1, 3)
-        onehot = np.eye(len(self.class_table), dtype=np.float32)[class_ids]  # (B, C)
-        onehot = np.broadcast_to(onehot[:, None, :], points.shape[:2] + onehot.shape[1:])
-        x = torch.from_numpy(np.concatenate([points - mean, onehot], -1)).to(self.device)
+        inputs, mean = encode_segments(points, class_ids, len(self.class_table))
+        x = torch.from_numpy(inputs).to(self.device)
         axis_angle, translation = self.net.predict_pose(x)
         R = axis_angle_to_matrix(axis_angle.double()).cpu().numpy()
-        t = translation.double().cpu().numpy() + mean[:, 0, :]
+        t = translation.double().cpu().numpy() + mean
         return R, t
 
     def score(self, class_id, observed, R, t):

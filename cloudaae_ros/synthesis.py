@@ -227,36 +227,36 @@ class Synthesizer:
         rows = np.arange(b)[:, None]
         idx = sample_indices(vis_occ, cfg.n_points, rng)
         observed = posed[rows, idx] + rng.normal(0.0, cfg.noise_sigma, (b, cfg.n_points, 3))
-        mean = observed.mean(1)  # (B, 3)
+        inputs, mean = encode_segments(observed, class_ids, self.num_classes)
         target = posed[rows, sample_indices(vis_clean, cfg.n_target, rng)] - mean[:, None]
-        onehot = np.zeros((b, cfg.n_points, self.num_classes), dtype=np.float32)
-        onehot[np.arange(b), :, class_ids] = 1.0
-        inputs = np.concatenate([(observed - mean[:, None]).astype(np.float32), onehot], -1)
         return SyntheticBatch(inputs, mean.astype(np.float32), target.astype(np.float32),
                               class_ids, R.astype(np.float32), t.astype(np.float32),
                               observed.astype(np.float32), vis_occ.sum(1).astype(np.int64))
 
 
-def encode_segment(points, class_id, num_classes):
-    """Build the network input of one observed segment.
+def encode_segments(points, class_ids, num_classes):
+    """Build network inputs from observed segments (training and inference alike).
 
     Args:
-        points: (n, 3) float, metres, camera frame (already resampled to n).
-        class_id: int class index.
+        points: (B, n, 3) float, metres, camera frame (already resampled to n).
+        class_ids: (B,) int class indices.
         num_classes: C.
 
     Returns:
-        inputs: (n, 3 + C) float32, centred points and one-hot class.
-        mean: (3,) float32, metres.
+        inputs: (B, n, 3 + C) float32, points minus their mean and the one-hot class.
+        mean: (B, 3) float64, metres: the segment means mu.
 
     """
     points = np.asarray(points, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
-        raise ValueError(f'points must have shape (n, 3) with n > 0, got {points.shape}')
-    if not 0 <= int(class_id) < num_classes:
-        raise ValueError(f'class_id {class_id} out of range 0..{num_classes - 1}')
-    mean = points.mean(0)
-    onehot = np.zeros((len(points), num_classes), dtype=np.float32)
-    onehot[:, int(class_id)] = 1.0
-    return np.concatenate([(points - mean).astype(np.float32), onehot], 1), \
-        mean.astype(np.float32)
+    class_ids = np.asarray(class_ids, dtype=np.int64).reshape(-1)
+    if points.ndim != 3 or points.shape[2] != 3 or points.shape[1] == 0:
+        raise ValueError(f'points must have shape (B, n, 3) with n > 0, got {points.shape}')
+    if len(class_ids) != len(points):
+        raise ValueError(f'{len(class_ids)} class ids for {len(points)} segments')
+    if len(class_ids) and (class_ids.min() < 0 or class_ids.max() >= num_classes):
+        raise ValueError(f'class ids must be in 0..{num_classes - 1}, got {class_ids}')
+    mean = points.mean(1)  # (B, 3)
+    onehot = np.zeros(points.shape[:2] + (num_classes,), dtype=np.float32)
+    onehot[np.arange(len(points)), :, class_ids] = 1.0
+    centred = (points - mean[:, None, :]).astype(np.float32)
+    return np.concatenate([centred, onehot], -1), mean

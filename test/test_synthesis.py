@@ -10,7 +10,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from cloudaae_ros.hpr import hpr_naive, hpr_with_occluders
-from cloudaae_ros.synthesis import (draw_occluders, encode_segment, LINEMOD_SYNTHESIS,
+from cloudaae_ros.synthesis import (draw_occluders, encode_segments, LINEMOD_SYNTHESIS,
                                     sample_indices, SynthesisConfig, Synthesizer,
                                     YCBV_SYNTHESIS)
 
@@ -176,17 +176,30 @@ def test_sample_indices(rng):
         sample_indices(np.zeros((2, 4), dtype=bool), 3, rng)
 
 
-def test_encode_segment():
-    pts = np.arange(12, dtype=np.float64).reshape(4, 3)
-    inputs, mean = encode_segment(pts, 2, 5)
-    assert inputs.shape == (4, 8) and inputs.dtype == np.float32
-    np.testing.assert_allclose(mean, pts.mean(0))
-    np.testing.assert_allclose(inputs[:, :3], pts - pts.mean(0))
-    np.testing.assert_array_equal(inputs[:, 3:], np.tile([0, 0, 1, 0, 0], (4, 1)))
-    with pytest.raises(ValueError, match=r'points must have shape \(n, 3\) with n > 0'):
-        encode_segment(np.zeros((0, 3)), 0, 5)
-    with pytest.raises(ValueError, match=r'class_id 5 out of range 0\.\.4'):
-        encode_segment(pts, 5, 5)
+def test_encode_segments():
+    pts = np.arange(24, dtype=np.float64).reshape(2, 4, 3)
+    inputs, mean = encode_segments(pts, [2, 0], 5)
+    assert inputs.shape == (2, 4, 8) and inputs.dtype == np.float32
+    np.testing.assert_allclose(mean, pts.mean(1))
+    np.testing.assert_allclose(inputs[:, :, :3], pts - pts.mean(1, keepdims=True))
+    np.testing.assert_array_equal(inputs[0, :, 3:], np.tile([0, 0, 1, 0, 0], (4, 1)))
+    np.testing.assert_array_equal(inputs[1, :, 3:], np.tile([1, 0, 0, 0, 0], (4, 1)))
+    with pytest.raises(ValueError, match=r'points must have shape \(B, n, 3\) with n > 0'):
+        encode_segments(np.zeros((1, 0, 3)), [0], 5)
+    with pytest.raises(ValueError, match=r'class ids must be in 0\.\.4'):
+        encode_segments(pts, [5, 0], 5)
+    with pytest.raises(ValueError, match='1 class ids for 2 segments'):
+        encode_segments(pts, [1], 5)
+
+
+def test_synthesis_inputs_are_encoded_segments(ycbv_points, ycbv_pose_source):
+    rng = np.random.default_rng(3)
+    synth = Synthesizer(ycbv_points, SynthesisConfig(parallel=False))
+    ids, R, t = ycbv_pose_source.draw(3, rng)
+    batch = synth.synthesize(ids, R, t, rng)
+    inputs, mean = encode_segments(batch.observed, ids, 21)
+    np.testing.assert_allclose(batch.inputs, inputs, atol=1e-6)
+    np.testing.assert_allclose(batch.mean, mean, atol=1e-6)
 
 
 def test_presets():
