@@ -78,39 +78,40 @@ def _wait(node, predicate, timeout):
 
 
 def score(listener, models, table):
-    """Print one line per ground-truth object and return (answered, total, errors)."""
-    answered, total, errors = 0, 0, []
+    """Print one line per ground-truth object and return (answered, total, errors).
+
+    Args:
+        listener: DemoListener after the run.
+        models: list of ObjectModel by class id.
+        table: ClassTable.
+
+    Returns:
+        answered (int), total (int), errors: list of (error metres, diameter metres).
+
+    """
+    answered, total, errors, diameters = 0, 0, [], {}
     for stamp in sorted(listener.truth):
         labels, poses = listener.truth[stamp]
         found = {name: (R, t) for name, R, t, _f in listener.estimates.get(stamp, [])}
         print(f"frame scene {labels['scene_id']} image {labels['im_id']}:")
         for name, (R_gt, t_gt) in zip(labels['classes'], poses):
+            if name not in table.names:  # an object the model does not know
+                continue
             total += 1
-            cid = table.id_of(name)
             if name not in found:
                 print(f'  {name:20s} no estimate')
                 continue
+            cid = table.id_of(name)
             R, t = found[name]
-            metric = adds if table.classes[cid].symmetric else add
-            err = metric(R, t, R_gt, t_gt, models[cid])
-            diam = models_diameter(models, cid)
+            symmetric = table.classes[cid].symmetric
+            err = (adds if symmetric else add)(R, t, R_gt, t_gt, models[cid].points)
+            diam = diameters.setdefault(cid, models[cid].diameter)
             errors.append((err, diam))
             answered += 1
             print(f"  {name:20s} t=[{t[0]:+.3f} {t[1]:+.3f} {t[2]:+.3f}] m  "
-                  f"{'ADD-S' if table.classes[cid].symmetric else 'ADD'} "
-                  f'{err * 1000:6.1f} mm ({err / diam * 100:5.1f}% of diameter)')
+                  f"{'ADD-S' if symmetric else 'ADD'} {err * 1000:6.1f} mm "
+                  f'({err / diam * 100:5.1f}% of diameter)')
     return answered, total, errors
-
-
-_DIAMETERS = {}
-
-
-def models_diameter(models, cid):
-    """Diameter of class ``cid``'s model points, metres (cached)."""
-    if cid not in _DIAMETERS:
-        from cloudaae_ros.object_models import model_diameter
-        _DIAMETERS[cid] = model_diameter(models[cid])
-    return _DIAMETERS[cid]
 
 
 def build_parser():
@@ -128,7 +129,7 @@ def main(argv=None):
     """Run the demo; return 0 when every frame was answered."""
     args = build_parser().parse_args(argv)
     table = default_class_table()
-    models = [m.points for m in load_object_models(table)]
+    models = load_object_models(table)
     use_large_image_transport(os.environ)
     rclpy.init()
     listener = DemoListener(table.names)

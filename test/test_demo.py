@@ -1,0 +1,27 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""The README's main job: ``python -m cloudaae_ros demo`` answers every demo object over DDS."""
+
+import os
+import random
+import re
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_demo_answers_every_object():
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(201, 230)), PYTHONUNBUFFERED='1')
+    run = subprocess.run([sys.executable, '-m', 'cloudaae_ros', 'demo', '--rate', '2'],
+                         capture_output=True, text=True, timeout=180, env=env)
+    out = run.stdout
+    assert run.returncode == 0, out + run.stderr
+    summary = re.search(r'summary: (\d+) frames, (\d+)/(\d+) objects answered', out)
+    assert summary, out
+    frames, answered, total = map(int, summary.groups())
+    assert frames == 6 and answered == total == 24
+    assert len(re.findall(r'ADD(-S)? +[\d.]+ mm', out)) == 24
+    assert 'Traceback' not in run.stderr
