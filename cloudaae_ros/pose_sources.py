@@ -138,6 +138,7 @@ class KdePoseSource:
             raise ValueError('rotation_bandwidth must be >= 0')
         self.frustum = frustum
         self.rotation_bandwidth = float(rotation_bandwidth)
+        self._base = FilePoseSource(self.class_id, self.axis_angle, self.translation)
         self.bandwidth = {}
         for c in np.unique(self.class_id):
             t = self.translation[self.class_id == c]
@@ -149,8 +150,8 @@ class KdePoseSource:
         """Draw poses; same contract as :meth:`FilePoseSource.draw`."""
         if not isinstance(rng, np.random.Generator):
             raise TypeError('rng must be a numpy.random.Generator')
-        base = FilePoseSource(self.class_id, self.axis_angle, self.translation)
-        cls_out, r_out, t_out = base.draw(count, rng, class_ids)
+        base = self._base
+        cls_out, r_out, t_out = base.draw(count, rng, class_ids)  # classes; poses redrawn
         todo = np.ones(len(cls_out), dtype=bool)
         for _ in range(max_tries):
             idx = np.flatnonzero(todo)
