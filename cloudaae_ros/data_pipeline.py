@@ -4,7 +4,7 @@
 
 Batch ``s`` of rank ``r`` depends only on ``(seed, s, r)``, so a resumed run sees the
 same data as an uninterrupted one, whatever the number of workers. Prefetching is
-bounded: at most ``prefetch`` batches are in flight, so memory stays flat.
+bounded: at most ``max(prefetch, workers)`` batches are in flight, so memory stays flat.
 """
 
 from collections import deque

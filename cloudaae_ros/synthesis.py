@@ -84,7 +84,8 @@ class SyntheticBatch:
         R: (B, 3, 3) float32 rotation (object to camera).
         t: (B, 3) float32 translation, metres.
         observed: (B, n, 3) float32, metres: the segment before centring.
-        visible_count: (B,) int64 object points left after occluded HPR.
+        visible_count: (B,) int64 object points the input was sampled from: those left
+            after occluded HPR, or the clean visible set where occluders left too few.
 
     """
 
