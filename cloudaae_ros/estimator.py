@@ -21,7 +21,7 @@ from cloudaae_ros.backprojection import (depth_to_metres, prepare_segment, Segme
                                          SegmentRejected)
 from cloudaae_ros.icp import IcpConfig, refine_pose
 from cloudaae_ros.network import CloudAAE, NetworkConfig
-from cloudaae_ros.object_models import ClassTable, load_object_models
+from cloudaae_ros.object_models import ClassTable, load_object_models, subsample_evenly
 from cloudaae_ros.resources import default_checkpoint
 from cloudaae_ros.rotations import axis_angle_to_matrix
 from cloudaae_ros.synthesis import encode_segments
@@ -143,7 +143,7 @@ class Estimator:
             raise ckpt.CheckpointError(f'object models of checkpoint {directory}: {exc}') \
                 from exc
         self._trees = [cKDTree(p) for p in self._models]
-        self._icp_models = [_subsample(p, config.icp_model_points) for p in self._models]
+        self._icp_models = [subsample_evenly(p, config.icp_model_points) for p in self._models]
         self.icp_config = IcpConfig(config.icp_iterations, config.icp_max_distance,
                                     config.icp_decay)
         threads = config.threads or os.cpu_count() or 1
@@ -322,13 +322,6 @@ class Estimator:
         estimates = [_with_index(e, index[k]) for k, e in enumerate(estimates)]
         timings = {'backprojection': t1 - t0, **timings, 'total': time.perf_counter() - t0}
         return FrameResult(estimates, rejected, timings)
-
-
-def _subsample(points, count):
-    """Evenly spaced rows of ``points`` (N, 3): ``count`` of them, or all if 0 or >= N."""
-    if count == 0 or count >= len(points):
-        return points
-    return points[np.linspace(0, len(points) - 1, count).round().astype(np.int64)]
 
 
 def _with_index(estimate, index):

@@ -249,6 +249,12 @@ def _load_open3d_points(path, count, rng):
     return np.asarray(cloud.points, dtype=np.float32)
 
 
+def _existing(path):
+    if not Path(path).is_file():
+        raise FileNotFoundError(f'model file not found: {path}')
+    return path
+
+
 def load_object_models(table, count=2048, rng=None):
     """Load every class's model points.
 
@@ -268,13 +274,40 @@ def load_object_models(table, count=2048, rng=None):
         raise TypeError('table must be a ClassTable')
     rng = np.random.default_rng(0) if rng is None else rng
     models = []
+    if table.points_file:
+        with np.load(_existing(table.points_file)) as data:
+            if 'points' not in data:
+                raise ValueError(f'{table.points_file} has no "points" array')
+            stacked = data['points']
+        if stacked.ndim != 3 or stacked.shape[0] < len(table) or stacked.shape[2] < 3:
+            raise ValueError(f'{table.points_file}: "points" must be (K >= {len(table)}, N, '
+                             f'>=3), got {stacked.shape}')
     for info in table.classes:
         if table.points_file:
-            pts = load_model_points(table.points_file, index=info.class_id)
+            pts = stacked[info.class_id, :, :3].astype(np.float32)
+            if not np.all(np.isfinite(pts)):
+                raise ValueError(f'{table.points_file}: object {info.class_id} has '
+                                 'non-finite points')
         else:
             pts = load_model_points(info.model, count=count, rng=rng)
         models.append(ObjectModel(info.name, info.class_id, pts, info.symmetric))
     return models
+
+
+def subsample_evenly(points, count):
+    """Evenly spaced rows of ``points``: deterministic subsampling.
+
+    Args:
+        points: (N, ...) array.
+        count: rows to keep; 0 or >= N keeps all.
+
+    Returns:
+        (min(count, N), ...) array (``points`` itself when nothing is dropped).
+
+    """
+    if count <= 0 or count >= len(points):
+        return points
+    return points[np.linspace(0, len(points) - 1, count).round().astype(np.int64)]
 
 
 def stack_model_points(models, count=None):
@@ -291,7 +324,6 @@ def stack_model_points(models, count=None):
     count = min(len(m.points) for m in models) if count is None else int(count)
     out = np.empty((len(models), count, 3), dtype=np.float32)
     for i, m in enumerate(models):
-        idx = np.linspace(0, len(m.points) - 1, count).round().astype(np.int64) \
-            if len(m.points) >= count else np.arange(count) % len(m.points)
-        out[i] = m.points[idx]
+        out[i] = subsample_evenly(m.points, count) if len(m.points) >= count \
+            else m.points[np.arange(count) % len(m.points)]
     return out

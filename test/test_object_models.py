@@ -185,3 +185,25 @@ def test_stack_model_points():
     up = stack_model_points([a, b], count=6)
     np.testing.assert_array_equal(up[1], b.points[[0, 1, 2, 3, 0, 1]])  # cycles when short
     np.testing.assert_array_equal(stack_model_points([a, b]), out)  # deterministic
+
+
+def test_subsample_evenly():
+    from cloudaae_ros.object_models import subsample_evenly
+    pts = np.arange(30, dtype=np.float64).reshape(10, 3)
+    out = subsample_evenly(pts, 4)
+    assert out.shape == (4, 3)
+    np.testing.assert_array_equal(out[[0, -1]], pts[[0, -1]])
+    assert subsample_evenly(pts, 0) is pts and subsample_evenly(pts, 10) is pts
+
+
+def test_points_file_too_small_for_table(tmp_path):
+    from cloudaae_ros.object_models import ClassTable, load_object_models
+    np.savez(tmp_path / 'pts.npz', points=np.zeros((1, 8, 3), dtype=np.float32))
+    table = ClassTable.from_dict({'points_file': str(tmp_path / 'pts.npz'), 'classes': [
+        {'id': 0, 'name': 'a', 'model': ''}, {'id': 1, 'name': 'b', 'model': ''}]})
+    with pytest.raises(ValueError, match=r'"points" must be \(K >= 2'):
+        load_object_models(table)
+    missing = ClassTable.from_dict({'points_file': str(tmp_path / 'nope.npz'),
+                                    'classes': [{'id': 0, 'name': 'a', 'model': ''}]})
+    with pytest.raises(FileNotFoundError, match='nope.npz'):
+        load_object_models(missing)

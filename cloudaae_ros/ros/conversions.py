@@ -25,6 +25,7 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker
 
 from cloudaae_ros.backprojection import check_intrinsics
+from cloudaae_ros.object_models import subsample_evenly
 from cloudaae_ros.rotations import matrix_to_quaternion, quaternion_to_matrix
 
 #: depth encoding -> (numpy dtype, metres per unit or None for metres)
@@ -375,8 +376,7 @@ def model_marker(points, R, t, header, marker_id, class_id=0, ns='models', max_p
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f'points must have shape (N, 3), got {pts.shape}')
-    if len(pts) > max_points:
-        pts = pts[np.linspace(0, len(pts) - 1, max_points).round().astype(np.int64)]
+    pts = subsample_evenly(pts, max_points)
     marker = Marker()
     marker.header = header
     marker.ns = ns
