@@ -13,4 +13,5 @@
     max_frames: 0             # 0 = all; read-only
     start_delay: 0.0          # seconds before the first frame; read-only
     exit_when_done: false     # with loop false: exit after the last frame; read-only
+    wait_for_subscribers: false  # hold the first frame until all outputs are subscribed
     cache_frames: 32          # frames kept in memory after their first read (0 = none); read-only

@@ -15,7 +15,7 @@ import pytest
 @pytest.mark.slow
 def test_demo_answers_every_object():
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(201, 230)), PYTHONUNBUFFERED='1')
-    run = subprocess.run([sys.executable, '-m', 'cloudaae_ros', 'demo', '--rate', '2'],
+    run = subprocess.run([sys.executable, '-m', 'cloudaae_ros', 'demo', '--rate', '1'],
                          capture_output=True, text=True, timeout=180, env=env)
     out = run.stdout
     assert run.returncode == 0, out + run.stderr

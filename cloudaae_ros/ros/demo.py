@@ -144,7 +144,7 @@ def main(argv=None):
         player = _spawn('cloudaae_ros.ros.scene_player', {
             'dataset': args.dataset or "''", 'rate_hz': args.rate, 'loop': 'false',
             'exit_when_done': 'true', 'depth_encoding': args.depth_encoding,
-            'start_delay': 2.0})
+            'wait_for_subscribers': 'true', 'start_delay': 1.0})
         procs.append(player)
         _wait(listener, lambda: player.poll() is not None, args.timeout)
         _wait(listener, lambda: all(s in listener.estimates for s in listener.truth), 10.0)

@@ -63,6 +63,9 @@ class ScenePlayerParams:
                                range=(0.0, 3600.0), read_only=True)
     exit_when_done: bool = param(False, 'Exit after the last frame when loop is false.',
                                  read_only=True)
+    wait_for_subscribers: bool = param(False, 'Hold the first frame until every output '
+                                       'topic (depth, camera_info, mask, ground_truth/*) has '
+                                       'a matched subscriber.', read_only=True)
     cache_frames: int = param(32, 'Frames kept in memory after their first read, so a loop '
                               'does not decode PNGs again (0 = none).', range=(0, 100000),
                               read_only=True)
@@ -149,7 +152,15 @@ class ScenePlayerNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
+    def _subscribed(self):
+        """Return True when every output publisher has a matched subscription."""
+        pubs = (self.pub_depth, self.pub_info, self.pub_mask, self.pub_gt, self.pub_labels)
+        return all(p.get_subscription_count() > 0 for p in pubs)
+
     def _tick(self):
+        if self.published == 0 and self.params.wait_for_subscribers and \
+                not self._subscribed():
+            return
         if self._finishing:
             self.timer.cancel()
             self.get_logger().info(f'done: published {self.published} frames')
