@@ -100,16 +100,7 @@ def adds(R_est, t_est, R_gt, t_gt, pts):
 def adds_naive(R_est, t_est, R_gt, t_gt, pts):
     """O(N^2) reference implementation of :func:`adds` (for tests; small N only).
 
-    Args:
-        R_est: (3, 3) float, estimated rotation.
-        t_est: (3,) or (3, 1) float, estimated translation, metres.
-        R_gt: (3, 3) float, ground-truth rotation.
-        t_gt: (3,) or (3, 1) float, ground-truth translation, metres.
-        pts: (N, 3) float, model points in the model frame, metres.
-
-    Returns:
-        float, metres.
-
+    Same arguments and result as :func:`adds`.
     """
     R_est, t_est = _as_pose(R_est, t_est, 'est')
     R_gt, t_gt = _as_pose(R_gt, t_gt, 'gt')
