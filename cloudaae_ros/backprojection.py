@@ -198,13 +198,16 @@ def backproject(depth, K, mask, depth_scale=None, depth_range=(0.1, 5.0)):
         (M, 3) float32, metres, camera frame, in row-major pixel order.
 
     """
-    z = depth_to_metres(depth, depth_scale)
+    depth = np.asarray(depth)
+    depth_to_metres(depth[:1, :1], depth_scale)  # validate shape, dtype and scale only
     K = check_intrinsics(K)
-    mask = _check_mask(mask, z.shape)
+    mask = _check_mask(mask, depth.shape)
     near, far = _check_range(depth_range)
-    valid = mask & (z > 0) & (z >= near) & (z <= far)  # (H, W)
-    v, u = np.nonzero(valid)  # row-major order
-    zz = z[v, u].astype(np.float64)  # (M,)
+    v, u = np.nonzero(mask)  # row-major order; only the segment's pixels are decoded
+    z = depth_to_metres(depth[v, u][None, :], depth_scale)[0]  # (P,)
+    keep = (z > 0) & (z >= near) & (z <= far)
+    v, u = v[keep], u[keep]
+    zz = z[keep].astype(np.float64)  # (M,)
     x = (u - K[0, 2] - K[0, 1] * (v - K[1, 2]) / K[1, 1]) * zz / K[0, 0]
     y = (v - K[1, 2]) * zz / K[1, 1]
     return np.stack([x, y, zz], axis=1).astype(np.float32)  # (M, 3)

@@ -17,8 +17,7 @@ from scipy.spatial import cKDTree
 import torch
 
 from cloudaae_ros import checkpoint as ckpt
-from cloudaae_ros.backprojection import (depth_to_metres, prepare_segment, SegmentConfig,
-                                         SegmentRejected)
+from cloudaae_ros.backprojection import prepare_segment, SegmentConfig, SegmentRejected
 from cloudaae_ros.icp import IcpConfig, refine_pose
 from cloudaae_ros.network import CloudAAE, NetworkConfig
 from cloudaae_ros.object_models import ClassTable, load_object_models, subsample_evenly
@@ -301,13 +300,12 @@ class Estimator:
         cfg = replace(self.config.segment, n=self.num_points)
         for class_id, _mask in segments:
             self._check_class(class_id)
-        if segments:
-            depth = depth_to_metres(depth, depth_scale)  # once per frame, not per segment
         rngs = rng.spawn(len(segments))  # one stream per segment: order-independent
 
         def prepare(i):
             try:
-                return prepare_segment(depth, K, segments[i][1], cfg, rngs[i])
+                return prepare_segment(depth, K, segments[i][1], cfg, rngs[i],
+                                       depth_scale=depth_scale)
             except SegmentRejected as exc:
                 return exc
         accepted, rejected, index = [], [], []
