@@ -42,9 +42,9 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'pose_estimator = cloudaae_ros.ros.pose_estimator:main',
-            'trainer = cloudaae_ros.ros.trainer:main',
-            'scene_player = cloudaae_ros.ros.scene_player:main',
+            'pose_estimator = cloudaae_ros.ros.pose_estimator_node:main',
+            'trainer = cloudaae_ros.ros.trainer_node:main',
+            'scene_player = cloudaae_ros.ros.scene_player_node:main',
             'cloudaae = cloudaae_ros.cli:main',
         ],
     },

@@ -4,9 +4,15 @@
 
 import argparse
 import os
+from pathlib import Path
 import platform
 import statistics
+import sys
 import time
+
+REPO = Path(__file__).resolve().parents[1]
+# Benchmarks may use the tests' helpers (the slow references of the fast ops), never the reverse.
+sys.path.insert(0, str(REPO / 'test'))
 
 
 def parser(description):

@@ -17,13 +17,13 @@ import numpy as np
 import torch
 
 from benchmarks.common import machine, parser, result_line, timed
-from cloudaae_ros.backprojection import prepare_segment
-from cloudaae_ros.bop import BopDataset
-from cloudaae_ros.estimator import Estimator, EstimatorConfig
-from cloudaae_ros.icp import refine_pose, refine_pose_open3d
-from cloudaae_ros.network import edge_conv_naive
-from cloudaae_ros.bop_writer import render_bop_dataset
-from cloudaae_ros.scene_rendering import RenderConfig
+from reference_ops import edge_conv_naive
+from cloudaae_ros.geometry.backprojection import prepare_segment
+from cloudaae_ros.data.bop_dataset import BopDataset
+from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
+from cloudaae_ros.geometry.icp import refine_pose, refine_pose_open3d
+from cloudaae_ros.data.bop_rendering import render_bop_dataset
+from cloudaae_ros.data.scene_rendering import RenderConfig
 
 
 def six_object_frame(root):

@@ -24,8 +24,8 @@ from rclpy.node import Node
 
 from benchmarks.common import machine, parser, result_line
 from cloudaae_ros.resources import use_large_image_transport
-from cloudaae_ros.bop_writer import render_bop_dataset
-from cloudaae_ros.scene_rendering import RenderConfig
+from cloudaae_ros.data.bop_rendering import render_bop_dataset
+from cloudaae_ros.data.scene_rendering import RenderConfig
 
 
 class Probe(Node):
@@ -79,13 +79,13 @@ def main(argv=None):
         render_bop_dataset(tmp, 1, 10, RenderConfig(objects_per_scene=(5, 5), seed=5))
         rclpy.init()
         probe = Probe()
-        est = spawn('cloudaae_ros.ros.pose_estimator', {
+        est = spawn('cloudaae_ros.ros.pose_estimator_node', {
             'checkpoint': args.checkpoint, 'device': args.device, 'publish_markers': 'false'},
             env)
         spin_for(probe, 1.0)
         while probe.count_subscribers('depth') == 0 and est.poll() is None:
             spin_for(probe, 0.2)
-        player = spawn('cloudaae_ros.ros.scene_player', {
+        player = spawn('cloudaae_ros.ros.scene_player_node', {
             'dataset': tmp, 'rate_hz': args.rate, 'loop': 'true'}, env)
         try:
             spin_for(probe, 5.0)  # warm-up

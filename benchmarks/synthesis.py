@@ -12,12 +12,12 @@ import sys
 import numpy as np
 
 from benchmarks.common import machine, parser, result_line, timed
-from cloudaae_ros.hpr import hpr_open3d
-from cloudaae_ros.object_models import default_class_table, load_object_models, \
+from cloudaae_ros.geometry.hpr import hpr_open3d
+from cloudaae_ros.data.object_models import default_class_table, load_object_models, \
     stack_model_points
-from cloudaae_ros.pose_sources import FilePoseSource
+from cloudaae_ros.data.pose_sources import FilePoseSource
 from cloudaae_ros.resources import data_path
-from cloudaae_ros.synthesis import draw_occluders, sample_indices, Synthesizer
+from cloudaae_ros.data.synthesis import draw_occluders, sample_indices, Synthesizer
 
 
 def naive_synthesize(synth, class_ids, R, t, rng):

@@ -13,10 +13,11 @@ import time
 
 
 from benchmarks.common import machine, parser, result_line
-from cloudaae_ros import losses, network
-from cloudaae_ros.data_pipeline import BatchStream
-from cloudaae_ros.trainer import Trainer
-from cloudaae_ros.training import load_train_spec
+from reference_ops import edge_conv_naive
+from cloudaae_ros.model import losses, network
+from cloudaae_ros.data.batch_stream import BatchStream
+from cloudaae_ros.training.trainer import Trainer
+from cloudaae_ros.training.config import load_train_spec
 from cloudaae_ros.resources import config_path
 
 
@@ -52,7 +53,7 @@ def main(argv=None):
         run_steps(trainer, stream, 1)  # warm-up
         fast = run_steps(trainer, stream, steps)
         fwd_edge, chamfer = network.EdgeConv.forward, losses.chamfer_distance
-        network.EdgeConv.forward = lambda self, x: network.edge_conv_naive(self, x)
+        network.EdgeConv.forward = lambda self, x: edge_conv_naive(self, x)
         losses.chamfer_distance = dense_chamfer
         try:
             naive = run_steps(trainer, stream, max(1, steps // 2))

@@ -17,9 +17,9 @@ COMMANDS = {
     'evaluate': ('cloudaae_ros.commands.evaluate', 'evaluate on a BOP dataset'),
     'export': ('cloudaae_ros.commands.export', 'export a weights-only checkpoint'),
     'demo': ('cloudaae_ros.ros.demo', 'run the live demo over ROS 2'),
-    'pose_estimator': ('cloudaae_ros.ros.pose_estimator', 'ROS 2 pose estimator node'),
-    'scene_player': ('cloudaae_ros.ros.scene_player', 'ROS 2 scene player node'),
-    'trainer': ('cloudaae_ros.ros.trainer', 'ROS 2 trainer node'),
+    'pose_estimator': ('cloudaae_ros.ros.pose_estimator_node', 'ROS 2 pose estimator node'),
+    'scene_player': ('cloudaae_ros.ros.scene_player_node', 'ROS 2 scene player node'),
+    'trainer': ('cloudaae_ros.ros.trainer_node', 'ROS 2 trainer node'),
 }
 ROS_COMMANDS = ('pose_estimator', 'scene_player', 'trainer')
 EXPECTED_ERRORS = (FileNotFoundError, ValueError, KeyError)  # KeyError: unknown class name

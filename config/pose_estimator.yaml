@@ -1,6 +1,6 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-# Parameters of the pose_estimator node (cloudaae_ros.ros.pose_estimator).
+# Parameters of the pose_estimator node (cloudaae_ros.ros.pose_estimator_node).
 # ros2 run cloudaae_ros pose_estimator --ros-args --params-file config/pose_estimator.yaml
 # `ros2 param describe /pose_estimator <name>` shows each description and range.
 /**:

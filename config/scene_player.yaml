@@ -1,6 +1,6 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-# Parameters of the scene_player node (cloudaae_ros.ros.scene_player).
+# Parameters of the scene_player node (cloudaae_ros.ros.scene_player_node).
 # ros2 run cloudaae_ros scene_player --ros-args --params-file config/scene_player.yaml
 /**:
   ros__parameters:

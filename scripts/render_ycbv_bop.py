@@ -12,12 +12,12 @@ from pathlib import Path
 import sys
 
 try:
-    from cloudaae_ros.bop_writer import render_bop_dataset
-    from cloudaae_ros.scene_rendering import RenderConfig
+    from cloudaae_ros.data.bop_rendering import render_bop_dataset
+    from cloudaae_ros.data.scene_rendering import RenderConfig
 except ImportError:  # run from the source tree without installing
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from cloudaae_ros.bop_writer import render_bop_dataset
-    from cloudaae_ros.scene_rendering import RenderConfig
+    from cloudaae_ros.data.bop_rendering import render_bop_dataset
+    from cloudaae_ros.data.scene_rendering import RenderConfig
 
 
 def parse_args(argv=None):

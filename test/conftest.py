@@ -40,7 +40,7 @@ def ycbv_points():
 @pytest.fixture(scope='session')
 def ycbv_pose_source():
     """FilePoseSource over the bundled YCB-V training poses."""
-    from cloudaae_ros.pose_sources import FilePoseSource
+    from cloudaae_ros.data.pose_sources import FilePoseSource
     return FilePoseSource.from_file(YCBV / 'train_poses.npz')
 
 

@@ -1,11 +1,12 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.backprojection: depth decoding, back-projection, segment prep."""
+"""Tests for cloudaae_ros.geometry.backprojection: depth decoding, back-projection, segments."""
 
 import numpy as np
 import pytest
 
-from cloudaae_ros import backprojection as bp
+from cloudaae_ros.geometry import backprojection as bp
+import reference_ops as ref
 
 K = np.array([[572.4, 0.0, 32.3], [0.0, 573.6, 24.1], [0.0, 0.0, 1.0]])
 H, W = 48, 64
@@ -58,8 +59,8 @@ def test_matches_naive_reference(skew):
     depth[rng.random((12, 16)) < 0.2] = np.nan
     mask = rng.random((12, 16)) < 0.7
     fast = bp.backproject(depth, Ks, mask, depth_range=(0.3, 1.8))
-    np.testing.assert_allclose(fast, bp.backproject_naive(depth, Ks, mask, depth_range=(0.3, 1.8)),
-                               atol=1e-6)
+    slow = ref.backproject_naive(depth, Ks, mask, depth_range=(0.3, 1.8))
+    np.testing.assert_allclose(fast, slow, atol=1e-6)
     np.testing.assert_allclose(bp.project(fast, Ks), bp.project(fast, Ks).round(), atol=1e-3)
 
 
@@ -119,7 +120,7 @@ def test_outlier_mask_matches_naive(dtype):
     rng = np.random.default_rng(4)
     pts = np.concatenate([_blob(rng, 120, dtype), np.array([[0.3, 0.3, 1.2]], dtype)])
     fast = bp.statistical_outlier_mask(pts, 8, 2.0)
-    np.testing.assert_array_equal(fast, bp.statistical_outlier_mask_naive(pts, 8, 2.0))
+    np.testing.assert_array_equal(fast, ref.statistical_outlier_mask_naive(pts, 8, 2.0))
     assert not fast[-1]
 
 

@@ -1,6 +1,6 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.bop on a tiny BOP dataset written into tmp_path."""
+"""Tests for cloudaae_ros.data.bop_dataset on a tiny BOP dataset written into tmp_path."""
 
 import json
 import os
@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
-from cloudaae_ros import bop
-from cloudaae_ros.backprojection import backproject
-from cloudaae_ros.rotations import random_rotations
+from cloudaae_ros.data import bop_dataset as bop
+from cloudaae_ros.geometry.backprojection import backproject
+from cloudaae_ros.geometry.rotations import random_rotations
 
 H, W = 12, 16
 K = [500.0, 0.0, 8.0, 0.0, 510.0, 6.0, 0.0, 0.0, 1.0]

@@ -1,6 +1,6 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.checkpoint: round trip, atomic writes, safe loading, pruning."""
+"""Tests for cloudaae_ros.model.checkpoint: round trip, atomic writes, safe loading, pruning."""
 
 import json
 
@@ -8,8 +8,8 @@ import pytest
 import torch
 from torch import nn
 
-from cloudaae_ros import checkpoint as ckpt
-from cloudaae_ros.checkpoint import CheckpointError
+from cloudaae_ros.model import checkpoint as ckpt
+from cloudaae_ros.model.checkpoint import CheckpointError
 
 
 class _Payload:

@@ -8,11 +8,11 @@ import shutil
 import numpy as np
 import pytest
 
-from cloudaae_ros.bop import BopDataset
-from cloudaae_ros.checkpoint import CheckpointError
-from cloudaae_ros.estimator import Estimator, EstimatorConfig
+from cloudaae_ros.data.bop_dataset import BopDataset
+from cloudaae_ros.model.checkpoint import CheckpointError
+from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
 from cloudaae_ros.resources import data_path, default_checkpoint
-from cloudaae_ros.rotations import axis_angle_to_matrix, geodesic_angle
+from cloudaae_ros.geometry.rotations import axis_angle_to_matrix, geodesic_angle
 
 
 @pytest.fixture(scope='module')
@@ -169,7 +169,7 @@ def test_reconfigure_keeps_weights_and_close_stops_threads(frame):
 
 def test_cuda_index_out_of_range_is_refused():
     import torch
-    from cloudaae_ros.training import resolve_device
+    from cloudaae_ros.model.device import resolve_device
     if not torch.cuda.is_available():
         with pytest.warns(RuntimeWarning, match='CUDA is not available'):
             assert str(resolve_device('cuda:3')) == 'cpu'

@@ -1,6 +1,6 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.evaluation and ``python -m cloudaae_ros evaluate``.
+"""Tests for cloudaae_ros.evaluation.dataset_evaluation and ``python -m cloudaae_ros evaluate``.
 
 A tiny BOP set (1 scene x 2 images, 160 x 120) is rendered once into a tmp dir; scoring is
 checked with an oracle estimator that returns (perturbed) ground-truth poses.
@@ -14,11 +14,11 @@ import pytest
 
 from cloudaae_ros import cli
 from cloudaae_ros import evaluation as ev
-from cloudaae_ros.bop import BopDataset
-from cloudaae_ros.estimator import FrameResult
-from cloudaae_ros.object_models import default_class_table
-from cloudaae_ros.bop_writer import render_bop_dataset
-from cloudaae_ros.scene_rendering import RenderConfig
+from cloudaae_ros.data.bop_dataset import BopDataset
+from cloudaae_ros.inference.estimator import FrameResult
+from cloudaae_ros.data.object_models import default_class_table
+from cloudaae_ros.data.bop_rendering import render_bop_dataset
+from cloudaae_ros.data.scene_rendering import RenderConfig
 
 SMALL = replace(RenderConfig().scaled(0.25), objects_per_scene=(3, 4),
                 class_ids=(1, 2, 3, 5, 6, 12), seed=3)  # 160 x 120, bowl (12) symmetric
@@ -35,9 +35,9 @@ def bop_root(tmp_path_factory):
 @pytest.fixture(scope='module')
 def checkpoint(tmp_path_factory):
     import torch
-    from cloudaae_ros.checkpoint import save_checkpoint
-    from cloudaae_ros.network import CloudAAE, NetworkConfig
-    from cloudaae_ros.training import portable_table
+    from cloudaae_ros.model.checkpoint import save_checkpoint
+    from cloudaae_ros.model.network import CloudAAE, NetworkConfig
+    from cloudaae_ros.training.config import portable_table
     torch.manual_seed(0)
     cfg = NetworkConfig(num_classes=21, n_points=64, n_target=64, k=4, edge_channels=(16, 16),
                         latent_size=64, decoder_hidden=(64,), head_hidden=(32,))

@@ -1,13 +1,14 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.hpr: batched exact HPR against the naive reference and Open3D."""
+"""Tests for cloudaae_ros.geometry.hpr: batched exact HPR vs the naive reference and Open3D."""
 
 import numpy as np
 import pytest
 
-from cloudaae_ros.hpr import (flip_radius, hpr_naive, hpr_open3d, hpr_with_occluders,
-                              REFERENCE_GAMMA, spherical_flip)
-from cloudaae_ros.synthesis import draw_occluders, SynthesisConfig
+from cloudaae_ros.geometry.hpr import (flip_radius, hpr_open3d, hpr_with_occluders,
+                                       REFERENCE_GAMMA, spherical_flip)
+from cloudaae_ros.data.synthesis import draw_occluders, SynthesisConfig
+from reference_ops import hpr_naive
 
 
 def _posed(ycbv_points, source, count, rng, class_ids=None):

@@ -5,8 +5,8 @@
 import numpy as np
 import pytest
 
-from cloudaae_ros.icp import IcpConfig, kabsch, refine_pose, refine_pose_open3d
-from cloudaae_ros.rotations import axis_angle_to_matrix, geodesic_angle
+from cloudaae_ros.geometry.icp import IcpConfig, kabsch, refine_pose, refine_pose_open3d
+from cloudaae_ros.geometry.rotations import axis_angle_to_matrix, geodesic_angle
 
 
 def _scene(points, rng, noise=0.001, keep=900):

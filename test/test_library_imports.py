@@ -30,7 +30,8 @@ def _is_ros(module):
 
 def test_library_files_found():
     names = {_module_name(p) for p in _library_files()}
-    assert {'cloudaae_ros.synthesis', 'cloudaae_ros.network', 'cloudaae_ros.trainer',
+    assert {'cloudaae_ros.data.synthesis', 'cloudaae_ros.model.network',
+            'cloudaae_ros.training.trainer',
             'cloudaae_ros.commands.train'} <= names
     assert not any(n.startswith('cloudaae_ros.ros') for n in names)
 

@@ -1,6 +1,6 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.losses: Chamfer (fast vs naive), geodesic, translation, total."""
+"""Tests for cloudaae_ros.model.losses: Chamfer (fast vs naive), geodesic, translation, total."""
 
 import math
 
@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from cloudaae_ros.losses import (chamfer_distance, chamfer_distance_naive, geodesic_loss,
-                                 LossConfig, nearest_indices, total_loss, translation_loss)
-from cloudaae_ros.rotations import axis_angle_to_matrix
+from cloudaae_ros.model.losses import (chamfer_distance, geodesic_loss, LossConfig,
+                                       nearest_indices, total_loss, translation_loss)
+from cloudaae_ros.geometry.rotations import axis_angle_to_matrix
+from reference_ops import chamfer_distance_naive
 
 DTYPES = [torch.float32, torch.float64]
 

@@ -1,12 +1,13 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.metrics: ADD, ADD-S, correctness test, accuracy curve and AUC."""
+"""Tests for cloudaae_ros.evaluation.metrics: ADD, ADD-S, correctness, accuracy curve, AUC."""
 
 import numpy as np
 import pytest
 
-from cloudaae_ros import metrics
-from cloudaae_ros.rotations import axis_angle_to_matrix, random_rotations
+from cloudaae_ros.evaluation import metrics
+import reference_ops as ref
+from cloudaae_ros.geometry.rotations import axis_angle_to_matrix, random_rotations
 
 DTYPES = [np.float32, np.float64]
 EYE = np.eye(3)
@@ -66,7 +67,7 @@ def test_adds_le_add_and_matches_naive(dtype):
         t_gt = rng.normal(0, 0.02, 3).astype(dtype)
         e_add = metrics.add(R_est, t_est, R_gt, t_gt, pts)
         e_adds = metrics.adds(R_est, t_est, R_gt, t_gt, pts)
-        e_naive = metrics.adds_naive(R_est, t_est, R_gt, t_gt, pts)
+        e_naive = ref.adds_naive(R_est, t_est, R_gt, t_gt, pts)
         assert e_adds <= e_add + 1e-12
         assert e_adds == pytest.approx(e_naive, rel=1e-9, abs=1e-12)
 

@@ -1,6 +1,6 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.network: shapes, EdgeConv fast path, k-NN, config, overfitting."""
+"""Tests for cloudaae_ros.model.network: shapes, EdgeConv fast path, k-NN, config, overfitting."""
 
 from dataclasses import replace
 
@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from cloudaae_ros import network
-from cloudaae_ros.losses import total_loss
-from cloudaae_ros.network import (CloudAAE, EdgeConv, edge_conv_naive, knn_indices,
-                                  NetworkConfig)
-from cloudaae_ros.synthesis import Synthesizer, YCBV_SYNTHESIS
-from cloudaae_ros.training import batch_to_tensors
+from cloudaae_ros.model import network
+from cloudaae_ros.model.losses import total_loss
+from cloudaae_ros.model.network import (CloudAAE, EdgeConv, knn_indices, NetworkConfig)
+from cloudaae_ros.data.synthesis import Synthesizer, YCBV_SYNTHESIS
+from cloudaae_ros.training.config import batch_to_tensors
+from reference_ops import edge_conv_naive
 
 SMALL = NetworkConfig(n_points=64, n_target=64, latent_size=128, decoder_hidden=(256, 256),
                       head_hidden=(256, 128))

@@ -1,16 +1,15 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.object_models: class table, model loading, sampling, diameter."""
+"""Tests for cloudaae_ros.data.object_models: class table, model loading, sampling, diameter."""
 
 import itertools
 
 import numpy as np
 import pytest
 
-from cloudaae_ros.object_models import (ClassTable, default_class_table, load_class_table,
-                                        load_model_points, load_object_models,
-                                        model_diameter, ObjectModel, sample_mesh_surface,
-                                        stack_model_points)
+from cloudaae_ros.data.object_models import (ClassTable, default_class_table, load_class_table,
+                                             load_model_points, load_object_models, model_diameter,
+                                             ObjectModel, sample_mesh_surface, stack_model_points)
 
 SYMMETRIC = {12, 15, 18, 19, 20}
 YCBV_NAMES = [
@@ -188,7 +187,7 @@ def test_stack_model_points():
 
 
 def test_subsample_evenly():
-    from cloudaae_ros.object_models import subsample_evenly
+    from cloudaae_ros.data.object_models import subsample_evenly
     pts = np.arange(30, dtype=np.float64).reshape(10, 3)
     out = subsample_evenly(pts, 4)
     assert out.shape == (4, 3)
@@ -197,7 +196,7 @@ def test_subsample_evenly():
 
 
 def test_points_file_too_small_for_table(tmp_path):
-    from cloudaae_ros.object_models import ClassTable, load_object_models
+    from cloudaae_ros.data.object_models import ClassTable, load_object_models
     np.savez(tmp_path / 'pts.npz', points=np.zeros((1, 8, 3), dtype=np.float32))
     table = ClassTable.from_dict({'points_file': str(tmp_path / 'pts.npz'), 'classes': [
         {'id': 0, 'name': 'a', 'model': ''}, {'id': 1, 'name': 'b', 'model': ''}]})

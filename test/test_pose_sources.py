@@ -1,12 +1,12 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.pose_sources: pose-file draws, the KDE and its frustum."""
+"""Tests for cloudaae_ros.data.pose_sources: pose-file draws, the KDE and its frustum."""
 
 import numpy as np
 import pytest
 
-from cloudaae_ros.pose_sources import FilePoseSource, Frustum, KdePoseSource
-from cloudaae_ros.rotations import axis_angle_to_matrix, geodesic_angle
+from cloudaae_ros.data.pose_sources import FilePoseSource, Frustum, KdePoseSource
+from cloudaae_ros.geometry.rotations import axis_angle_to_matrix, geodesic_angle
 
 
 def _few_poses(rng, classes=(0, 3), per_class=20):

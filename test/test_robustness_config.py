@@ -105,7 +105,7 @@ def test_train_config_errors_exit_2_with_one_error_line(tmp_path):
 
 
 def test_unknown_top_level_key_is_refused(tmp_path):
-    from cloudaae_ros.training import load_train_spec
+    from cloudaae_ros.training.config import load_train_spec
     path = tmp_path / 'typo.yaml'
     path.write_text(_absolute(TRAIN_YAML).replace('training:', 'trainng:'))
     with pytest.raises(ValueError, match='trainng'):
@@ -113,7 +113,7 @@ def test_unknown_top_level_key_is_refused(tmp_path):
 
 
 def test_unknown_pose_source_key_is_refused(tmp_path):
-    from cloudaae_ros.training import load_train_spec
+    from cloudaae_ros.training.config import load_train_spec
     path = tmp_path / 'typo.yaml'
     path.write_text(_absolute(TRAIN_YAML).replace('  type: file', '  type: file\n  pth: x'))
     with pytest.raises(ValueError, match='pth'):
@@ -154,7 +154,8 @@ def test_pose_estimator_start_up_errors_exit_1_with_one_line(tmp_path):
     ]
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)),
                RCUTILS_COLORIZED_OUTPUT='0', OMP_NUM_THREADS='1')
-    results = _run_all([[sys.executable, '-m', 'cloudaae_ros.ros.pose_estimator', '--ros-args',
+    node = 'cloudaae_ros.ros.pose_estimator_node'
+    results = _run_all([[sys.executable, '-m', node, '--ros-args',
                          '-p', 'device:=cpu', *args] for args, _ in cases], env=env)
     for (args, expected), (code, stdout, stderr) in zip(cases, results):
         text = stdout + stderr

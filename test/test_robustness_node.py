@@ -39,21 +39,20 @@ from geometry_msgs.msg import PoseStamped  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
-from cloudaae_ros.bop import BopDataset  # noqa: E402
-from cloudaae_ros.estimator import Estimator, EstimatorConfig  # noqa: E402
-from cloudaae_ros.object_models import default_class_table  # noqa: E402
+from cloudaae_ros.data.bop_dataset import BopDataset  # noqa: E402
+from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig  # noqa: E402
+from cloudaae_ros.data.object_models import default_class_table  # noqa: E402
 from cloudaae_ros.resources import (data_path, default_checkpoint,  # noqa: E402
                                     use_large_image_transport)
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
 from cloudaae_ros.ros.parameters import ParameterError  # noqa: E402
-from cloudaae_ros.ros.pose_estimator import (BAD_KINDS, labels_to_segments,  # noqa: E402
-                                             PoseEstimatorNode, PoseEstimatorParams)
-from cloudaae_ros.ros.scene_player import label_image  # noqa: E402
+from cloudaae_ros.ros.pose_estimator_node import (BAD_KINDS, labels_to_segments,  # noqa: E402
+                                                  PoseEstimatorNode, PoseEstimatorParams)
+from cloudaae_ros.ros.scene_player_node import label_image  # noqa: E402
+
+import node_driver as ov  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:  # the overload helpers live in benchmarks/
-    sys.path.insert(0, str(REPO))
-from benchmarks import overload as ov  # noqa: E402
 
 pytestmark = pytest.mark.skipif(not (default_checkpoint() / 'config.json').is_file(),
                                 reason='needs the bundled model models/ycbv_default')
@@ -284,7 +283,7 @@ def dds(tmp_path_factory):
         log_path = tmp / 'pose_estimator.log'
         with open(log_path, 'w') as log:
             proc = subprocess.Popen(
-                [sys.executable, '-m', 'cloudaae_ros.ros.pose_estimator', '--ros-args',
+                [sys.executable, '-m', 'cloudaae_ros.ros.pose_estimator_node', '--ros-args',
                  '-p', 'device:=cpu', '-p', 'diagnostics_period:=0.5',
                  '-p', 'min_segment_points:=20', '-p', 'max_segments:=8',
                  '-p', 'publish_markers:=false'],

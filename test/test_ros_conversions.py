@@ -20,7 +20,7 @@ from visualization_msgs.msg import Marker  # noqa: E402
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
 from cloudaae_ros.ros import parameters  # noqa: E402
 from cloudaae_ros.ros.parameters import param, ParameterError  # noqa: E402
-from cloudaae_ros.rotations import random_rotations  # noqa: E402
+from cloudaae_ros.geometry.rotations import random_rotations  # noqa: E402
 
 K = np.array([[500.0, 0.0, 8.0], [0.0, 510.0, 6.0], [0.0, 0.0, 1.0]])
 HEADER = Header(stamp=Time(sec=12, nanosec=345), frame_id='cam')

@@ -35,17 +35,17 @@ from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 from std_msgs.msg import Header, String  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from cloudaae_ros.bop import BopDataset  # noqa: E402
-from cloudaae_ros.estimator import FrameResult, PoseEstimate  # noqa: E402
-from cloudaae_ros.metrics import add_or_adds  # noqa: E402
-from cloudaae_ros.object_models import default_class_table, load_object_models  # noqa: E402
+from cloudaae_ros.data.bop_dataset import BopDataset  # noqa: E402
+from cloudaae_ros.inference.estimator import FrameResult, PoseEstimate  # noqa: E402
+from cloudaae_ros.evaluation.metrics import add_or_adds  # noqa: E402
+from cloudaae_ros.data.object_models import default_class_table, load_object_models  # noqa: E402
 from cloudaae_ros.resources import data_path, default_checkpoint  # noqa: E402
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
 from cloudaae_ros.ros.parameters import ParameterError  # noqa: E402
-from cloudaae_ros.ros.pose_estimator import (labels_to_segments, parse_label_map,  # noqa: E402
-                                             PoseEstimatorNode, PoseEstimatorParams,
-                                             StartupError)
-from cloudaae_ros.ros.scene_player import label_image  # noqa: E402
+from cloudaae_ros.ros.pose_estimator_node import (labels_to_segments,  # noqa: E402
+                                                  parse_label_map, PoseEstimatorNode,
+                                                  PoseEstimatorParams, StartupError)
+from cloudaae_ros.ros.scene_player_node import label_image  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 BUNDLED = (default_checkpoint() / 'config.json').is_file()
@@ -225,9 +225,9 @@ def test_node_startup_error_on_bad_label_map():
 # -- over DDS, separate processes --------------------------------------------------------------
 def _write_random_checkpoint(directory):
     import torch
-    from cloudaae_ros.checkpoint import save_checkpoint
-    from cloudaae_ros.network import CloudAAE, NetworkConfig
-    from cloudaae_ros.training import portable_table
+    from cloudaae_ros.model.checkpoint import save_checkpoint
+    from cloudaae_ros.model.network import CloudAAE, NetworkConfig
+    from cloudaae_ros.training.config import portable_table
     torch.manual_seed(0)
     cfg = NetworkConfig(num_classes=len(TABLE), n_points=256, n_target=256, k=8,
                         edge_channels=(16, 16, 16, 32), latent_size=32, decoder_hidden=(32,),
@@ -348,7 +348,7 @@ class Listener:
 @pytest.fixture(scope='module')
 def estimator(ros_env):
     """The real pose_estimator process (bundled or random-init checkpoint, CPU)."""
-    proc = _start('cloudaae_ros.ros.pose_estimator', ros_env, 'pose_estimator.log',
+    proc = _start('cloudaae_ros.ros.pose_estimator_node', ros_env, 'pose_estimator.log',
                   '--params-file', str(REPO / 'config' / 'pose_estimator.yaml'),
                   '-p', f'checkpoint:={ros_env["checkpoint"]}', '-p', 'device:=cpu',
                   '-p', 'diagnostics_period:=0.5', '-p', 'min_segment_points:=20')
@@ -376,7 +376,7 @@ def _answered(lst):
 @pytest.mark.parametrize('encoding', ['16UC1', '32FC1'])
 def test_scene_player_to_estimator(ros_env, estimator, listener, encoding):
     frame_id = f'test_cam_{encoding.lower()}'
-    player = _start('cloudaae_ros.ros.scene_player', ros_env, f'player_{encoding}.log',
+    player = _start('cloudaae_ros.ros.scene_player_node', ros_env, f'player_{encoding}.log',
                     '--params-file', str(REPO / 'config' / 'scene_player.yaml'),
                     '-p', f'depth_encoding:={encoding}', '-p', f'frame_id:={frame_id}',
                     '-p', 'rate_hz:=3.0')
@@ -513,14 +513,14 @@ def test_runtime_parameter_changes(ros_env, estimator, listener):
 
 @pytest.mark.ros
 def test_bad_start_up_exits_with_one_clear_line(ros_env, tmp_path):
+    estimator = 'cloudaae_ros.ros.pose_estimator_node'
+    player = 'cloudaae_ros.ros.scene_player_node'
     cases = [
-        ('cloudaae_ros.ros.pose_estimator', ['-p', 'icp_iterations:=1000'], 'icp_iterations'),
-        ('cloudaae_ros.ros.pose_estimator', ['-p', 'depth_min:=6.0'], 'depth_min < depth_max'),
-        ('cloudaae_ros.ros.pose_estimator', ['-p', f'checkpoint:={tmp_path / "missing"}'],
-         'cannot load checkpoint'),
-        ('cloudaae_ros.ros.scene_player', ['-p', 'depth_encoding:=rgb8'], 'depth_encoding'),
-        ('cloudaae_ros.ros.scene_player', ['-p', f'dataset:={tmp_path / "none"}'],
-         'BOP dataset root not found'),
+        (estimator, ['-p', 'icp_iterations:=1000'], 'icp_iterations'),
+        (estimator, ['-p', 'depth_min:=6.0'], 'depth_min < depth_max'),
+        (estimator, ['-p', f'checkpoint:={tmp_path / "missing"}'], 'cannot load checkpoint'),
+        (player, ['-p', 'depth_encoding:=rgb8'], 'depth_encoding'),
+        (player, ['-p', f'dataset:={tmp_path / "none"}'], 'BOP dataset root not found'),
     ]
     procs = [(subprocess.Popen([sys.executable, '-m', module, '--ros-args', *args],
                                env=ros_env['env'], cwd=REPO, stdout=subprocess.PIPE,

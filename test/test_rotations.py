@@ -1,15 +1,15 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.rotations: conversions, round trips, geodesic angle, errors."""
+"""Tests for cloudaae_ros.geometry.rotations: conversions, round trips, geodesic angle, errors."""
 
 import numpy as np
 import pytest
 import torch
 
-from cloudaae_ros.rotations import (axis_angle_to_matrix, axis_angle_to_quaternion,
-                                    geodesic_angle, matrix_to_axis_angle,
-                                    matrix_to_quaternion, quaternion_to_axis_angle,
-                                    quaternion_to_matrix, random_rotations)
+from cloudaae_ros.geometry.rotations import (axis_angle_to_matrix, axis_angle_to_quaternion,
+                                             geodesic_angle, matrix_to_axis_angle,
+                                             matrix_to_quaternion, quaternion_to_axis_angle,
+                                             quaternion_to_matrix, random_rotations)
 
 DTYPES = [np.float32, np.float64]
 ATOL = {np.float32: 2e-5, np.float64: 1e-10}

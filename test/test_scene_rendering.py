@@ -1,6 +1,6 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.scene_rendering: ray-cast depth, occlusion, noise, BOP output."""
+"""Tests for cloudaae_ros.data.scene_rendering: ray-cast depth, occlusion, noise, BOP output."""
 
 from dataclasses import replace
 import importlib.util
@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
-from cloudaae_ros.object_models import model_diameter
-from cloudaae_ros.bop_writer import render_bop_dataset
-from cloudaae_ros.scene_rendering import camera_rays, load_meshes, render_frame, RenderConfig
+from cloudaae_ros.data.object_models import model_diameter
+from cloudaae_ros.data.bop_rendering import render_bop_dataset
+from cloudaae_ros.data.scene_rendering import camera_rays, load_meshes, render_frame, RenderConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = RenderConfig().scaled(0.25)  # 160 x 120
@@ -172,7 +172,7 @@ def _check_poses(root, scene, im_id, gt, depth, cam):
 
 
 def test_bop_reader_reads_output(tmp_path, meshes):
-    bop = pytest.importorskip('cloudaae_ros.bop')
+    bop = pytest.importorskip('cloudaae_ros.data.bop_dataset')
     render_bop_dataset(tmp_path, 1, 1, FAST, meshes=meshes)
     data = bop.BopDataset(tmp_path, 'test')
     frame = data.load_frame(0, 0)

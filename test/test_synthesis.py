@@ -1,6 +1,6 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.synthesis on the real YCB-V models and poses."""
+"""Tests for cloudaae_ros.data.synthesis on the real YCB-V models and poses."""
 
 import copy
 from dataclasses import replace
@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from cloudaae_ros.hpr import hpr_naive, hpr_with_occluders
-from cloudaae_ros.synthesis import (draw_occluders, encode_segments, LINEMOD_SYNTHESIS,
-                                    sample_indices, SynthesisConfig, Synthesizer,
-                                    YCBV_SYNTHESIS)
+from cloudaae_ros.geometry.hpr import hpr_with_occluders
+from cloudaae_ros.data.synthesis import (draw_occluders, encode_segments, LINEMOD_SYNTHESIS,
+                                         sample_indices, SynthesisConfig, Synthesizer,
+                                         YCBV_SYNTHESIS)
+from reference_ops import hpr_naive
 
 SIGMA = 0.0013
 LARGE = np.array([1, 10, 15, 11])  # cracker box, pitcher, wood block, bleach: sparse points

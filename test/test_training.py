@@ -21,12 +21,12 @@ import numpy as np
 import pytest
 import torch
 
-from cloudaae_ros import checkpoint as ckpt
-from cloudaae_ros.data_pipeline import batch_rng, BatchStream, make_batch
-from cloudaae_ros.network import CloudAAE
-from cloudaae_ros.trainer import distributed_context, EarlyStopping, Trainer
-from cloudaae_ros.training import (build_pose_source, checkpoint_config, load_train_spec,
-                                   resolve_device, TrainConfig)
+from cloudaae_ros.model import checkpoint as ckpt
+from cloudaae_ros.data.batch_stream import batch_rng, BatchStream, make_batch
+from cloudaae_ros.model.network import CloudAAE
+from cloudaae_ros.training.trainer import distributed_context, EarlyStopping, Trainer
+from cloudaae_ros.training.config import (build_pose_source, checkpoint_config, load_train_spec,
+                                          resolve_device, TrainConfig)
 
 REPO = Path(__file__).resolve().parents[1]
 MESHES = REPO / 'data' / 'ycbv' / 'meshes'
@@ -47,8 +47,8 @@ DDP_WORKER = """
 import json, sys
 import torch
 torch.set_num_threads(1)
-from cloudaae_ros.training import load_train_spec
-from cloudaae_ros.trainer import Trainer
+from cloudaae_ros.training.config import load_train_spec
+from cloudaae_ros.training.trainer import Trainer
 config, output, dump, early = sys.argv[1:5]
 rank = int(__import__('os').environ['RANK'])
 overrides = {'max_steps': 3}

@@ -69,8 +69,8 @@ def _meta(args, estimator, result):
 
 def main(argv=None):
     """Run the evaluation; return 0 (errors raise ValueError / FileNotFoundError)."""
-    from cloudaae_ros.bop import BopDataset
-    from cloudaae_ros.estimator import Estimator, EstimatorConfig
+    from cloudaae_ros.data.bop_dataset import BopDataset
+    from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
     from cloudaae_ros import evaluation as ev
     args = build_parser().parse_args(argv)
     if args.max_frames is not None and args.max_frames < 1:

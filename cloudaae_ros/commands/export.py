@@ -32,7 +32,7 @@ def export_checkpoint(checkpoint, output, notes=None):
         Path of the written model directory.
 
     """
-    from cloudaae_ros import checkpoint as ckpt
+    from cloudaae_ros.model import checkpoint as ckpt
     source = ckpt.resolve_checkpoint(checkpoint)
     config = ckpt.read_config(source)
     ckpt.load_weights(source)  # refuse to export corrupt weights

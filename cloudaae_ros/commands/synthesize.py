@@ -27,10 +27,10 @@ def build_parser():
 
 def synthesize_class(class_name, count, classes, poses, seed):
     """Synthesise ``count`` segments of one class; returns (table, SyntheticBatch)."""
-    from cloudaae_ros.object_models import load_class_table, load_object_models, \
+    from cloudaae_ros.data.object_models import load_class_table, load_object_models, \
         stack_model_points
-    from cloudaae_ros.pose_sources import FilePoseSource
-    from cloudaae_ros.synthesis import Synthesizer
+    from cloudaae_ros.data.pose_sources import FilePoseSource
+    from cloudaae_ros.data.synthesis import Synthesizer
     if count < 1:
         raise ValueError(f'--count must be >= 1, got {count}')
     table = load_class_table(classes)

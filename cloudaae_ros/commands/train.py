@@ -31,8 +31,8 @@ def build_parser():
 
 def main(argv=None):
     """Run training; Ctrl-C or SIGTERM writes a final checkpoint and exits cleanly."""
-    from cloudaae_ros.trainer import Trainer
-    from cloudaae_ros.training import load_train_spec
+    from cloudaae_ros.training.trainer import Trainer
+    from cloudaae_ros.training.config import load_train_spec
     args = build_parser().parse_args(argv)
     overrides = {'device': args.device, 'max_steps': args.max_steps,
                  'batch_size': args.batch_size, 'checkpoint_every': args.checkpoint_every,

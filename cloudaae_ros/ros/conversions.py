@@ -24,9 +24,9 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker
 
-from cloudaae_ros.backprojection import check_intrinsics
-from cloudaae_ros.object_models import subsample_evenly
-from cloudaae_ros.rotations import matrix_to_quaternion, quaternion_to_matrix
+from cloudaae_ros.geometry.backprojection import check_intrinsics
+from cloudaae_ros.data.object_models import subsample_evenly
+from cloudaae_ros.geometry.rotations import matrix_to_quaternion, quaternion_to_matrix
 
 #: depth encoding -> (numpy dtype, metres per unit or None for metres)
 DEPTH_ENCODINGS = {'16UC1': (np.dtype(np.uint16), 0.001), '32FC1': (np.dtype(np.float32), None)}

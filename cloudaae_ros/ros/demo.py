@@ -22,8 +22,8 @@ from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from cloudaae_ros.metrics import add, adds
-from cloudaae_ros.object_models import default_class_table, load_object_models
+from cloudaae_ros.evaluation.metrics import add, adds
+from cloudaae_ros.data.object_models import default_class_table, load_object_models
 from cloudaae_ros.resources import use_large_image_transport
 from cloudaae_ros.ros.conversions import msg_to_pose
 from cloudaae_ros.ros.sync import stamp_to_ns
@@ -135,13 +135,13 @@ def main(argv=None):
     listener = DemoListener(table.names)
     procs = []
     try:
-        procs.append(_spawn('cloudaae_ros.ros.pose_estimator', {
+        procs.append(_spawn('cloudaae_ros.ros.pose_estimator_node', {
             'checkpoint': args.checkpoint or "''", 'device': 'auto'}))
         if not _wait(listener, lambda: listener.count_subscribers('depth') > 0
                      or procs[0].poll() is not None, 60.0) or procs[0].poll() is not None:
             print('error: pose_estimator did not start', file=sys.stderr)
             return 1
-        player = _spawn('cloudaae_ros.ros.scene_player', {
+        player = _spawn('cloudaae_ros.ros.scene_player_node', {
             'dataset': args.dataset or "''", 'rate_hz': args.rate, 'loop': 'false',
             'exit_when_done': 'true', 'depth_encoding': args.depth_encoding,
             'wait_for_subscribers': 'true', 'start_delay': 1.0})

@@ -4,8 +4,8 @@
 
 from dataclasses import dataclass
 
-from cloudaae_ros.backprojection import SegmentConfig
-from cloudaae_ros.estimator import EstimatorConfig
+from cloudaae_ros.geometry.backprojection import SegmentConfig
+from cloudaae_ros.inference.estimator import EstimatorConfig
 from cloudaae_ros.ros import parameters
 from cloudaae_ros.ros.parameters import param, ParameterError
 
@@ -96,7 +96,7 @@ def resolve_label_map(label_map, class_table):
 
     Args:
         label_map: dict label -> class name (from :func:`parse_label_map`).
-        class_table: cloudaae_ros.object_models.ClassTable.
+        class_table: cloudaae_ros.data.object_models.ClassTable.
 
     Returns:
         dict label -> class id.

@@ -16,15 +16,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 import torch
 
-from cloudaae_ros import checkpoint as ckpt
-from cloudaae_ros.backprojection import prepare_segment, SegmentConfig, SegmentRejected
-from cloudaae_ros.icp import IcpConfig, refine_pose
-from cloudaae_ros.network import CloudAAE, NetworkConfig
-from cloudaae_ros.object_models import ClassTable, load_object_models, subsample_evenly
+from cloudaae_ros.model import checkpoint as ckpt
+from cloudaae_ros.model.device import resolve_device
+from cloudaae_ros.geometry.backprojection import prepare_segment, SegmentConfig, SegmentRejected
+from cloudaae_ros.geometry.icp import IcpConfig, refine_pose
+from cloudaae_ros.model.network import CloudAAE, NetworkConfig
+from cloudaae_ros.data.object_models import ClassTable, load_object_models, subsample_evenly
 from cloudaae_ros.resources import default_checkpoint
-from cloudaae_ros.rotations import axis_angle_to_matrix
-from cloudaae_ros.synthesis import encode_segments
-from cloudaae_ros.training import resolve_device
+from cloudaae_ros.data.synthesis import encode_segments
 
 
 @dataclass(frozen=True)
@@ -219,8 +218,8 @@ class Estimator:
             self._check_class(c)
         inputs, mean = encode_segments(points, class_ids, len(self.class_table))
         x = torch.from_numpy(inputs).to(self.device)
-        axis_angle, translation = self.net.predict_pose(x)
-        R = axis_angle_to_matrix(axis_angle.double()).cpu().numpy()
+        rotation, translation = self.net.predict_pose_matrix(x)
+        R = rotation.double().cpu().numpy()
         t = translation.double().cpu().numpy() + mean
         return R, t
 

@@ -53,14 +53,14 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 from visualization_msgs.msg import MarkerArray
 
-from cloudaae_ros.checkpoint import CheckpointError
-from cloudaae_ros.estimator import Estimator
+from cloudaae_ros.model.checkpoint import CheckpointError
+from cloudaae_ros.inference.estimator import Estimator
 from cloudaae_ros.ros import conversions as conv
 from cloudaae_ros.ros import parameters
 from cloudaae_ros.ros.parameters import ParameterError
-from cloudaae_ros.ros.pose_estimator_params import (  # noqa: F401 - re-exported
-    parse_label_map, PoseEstimatorParams, resolve_label_map)
-from cloudaae_ros.segmentation import labels_to_segments
+from cloudaae_ros.ros.pose_estimator_params import (parse_label_map,  # noqa: F401 - re-exported
+                                                    PoseEstimatorParams, resolve_label_map)
+from cloudaae_ros.inference.segmentation import labels_to_segments
 from cloudaae_ros.ros.sync import StampSynchronizer
 
 #: ``bad_<kind>`` counters of /diagnostics: '<topic>_<problem>' for a message that cannot be

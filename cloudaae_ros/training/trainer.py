@@ -8,14 +8,14 @@ import time
 
 import torch
 
-from cloudaae_ros import checkpoint as ckpt
-from cloudaae_ros.data_pipeline import BatchStream
-from cloudaae_ros.losses import total_loss
-from cloudaae_ros.network import CloudAAE
-from cloudaae_ros.object_models import load_object_models, stack_model_points
-from cloudaae_ros.synthesis import Synthesizer
-from cloudaae_ros.training import (batch_to_tensors, build_pose_source, checkpoint_config,
-                                   resolve_device, TrainSpec)
+from cloudaae_ros.model import checkpoint as ckpt
+from cloudaae_ros.data.batch_stream import BatchStream
+from cloudaae_ros.model.losses import total_loss
+from cloudaae_ros.model.network import CloudAAE
+from cloudaae_ros.data.object_models import load_object_models, stack_model_points
+from cloudaae_ros.data.synthesis import Synthesizer
+from cloudaae_ros.training.config import (batch_to_tensors, build_pose_source, checkpoint_config,
+                                          resolve_device, TrainSpec)
 
 
 def distributed_context():

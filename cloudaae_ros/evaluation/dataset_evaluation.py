@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cloudaae_ros.metrics import accuracy_curve, add, adds, auc, is_correct
+from cloudaae_ros.evaluation.metrics import accuracy_curve, add, adds, auc, is_correct
 
 BOP_HEADER = ('scene_id', 'im_id', 'obj_id', 'score', 'R', 't', 'time')
 MAX_THRESHOLD = 0.1  # metres, the YCB-V AUC range
@@ -154,8 +154,8 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None):
     """Estimate every ground-truth instance of a BOP split and compute its errors.
 
     Args:
-        dataset: :class:`cloudaae_ros.bop.BopDataset`.
-        estimator: :class:`cloudaae_ros.estimator.Estimator`.
+        dataset: :class:`cloudaae_ros.data.bop_dataset.BopDataset`.
+        estimator: :class:`cloudaae_ros.inference.estimator.Estimator`.
         max_frames: None (all) or int >= 1, stop after this many images.
         progress: None or callable(done_frames, total_frames), called after each image.
 

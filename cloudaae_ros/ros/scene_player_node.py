@@ -32,13 +32,13 @@ from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header, String
 
-from cloudaae_ros.bop import BopDataset
-from cloudaae_ros.object_models import default_class_table
+from cloudaae_ros.data.bop_dataset import BopDataset
+from cloudaae_ros.data.object_models import default_class_table
 from cloudaae_ros.resources import data_path
 from cloudaae_ros.ros import conversions as conv
 from cloudaae_ros.ros import parameters
-from cloudaae_ros.ros.conversions import (depth_to_image, labels_to_image,
-                                          matrix_to_camera_info, pose_to_msg)
+from cloudaae_ros.ros.conversions import (depth_to_image, labels_to_image, matrix_to_camera_info,
+                                          pose_to_msg)
 from cloudaae_ros.ros.parameters import param
 
 
@@ -81,7 +81,7 @@ def label_image(frame):
     """Build the label image of a BOP frame.
 
     Args:
-        frame: cloudaae_ros.bop.BopFrame.
+        frame: cloudaae_ros.data.bop_dataset.BopFrame.
 
     Returns:
         (H, W) uint16 labels: the obj_id of the first ground-truth instance whose visible
@@ -199,7 +199,7 @@ class ScenePlayerNode(Node):
         """Publish one frame on every topic with one shared header.
 
         Args:
-            frame: cloudaae_ros.bop.BopFrame.
+            frame: cloudaae_ros.data.bop_dataset.BopFrame.
 
         Returns:
             std_msgs/Header used for the frame.

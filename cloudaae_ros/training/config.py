@@ -1,39 +1,20 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Training with on-line synthesis (SPEC section 4): config, loop, checkpoints, DDP."""
+"""Training configuration (SPEC section 4): the recipe file, pose sources, batch tensors."""
 
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
-import warnings
 
 import numpy as np
 import torch
 
-from cloudaae_ros.losses import LossConfig
-from cloudaae_ros.network import NetworkConfig
-from cloudaae_ros.object_models import ClassTable, load_class_table
-from cloudaae_ros.pose_sources import FilePoseSource, KdePoseSource
+from cloudaae_ros.model.losses import LossConfig
+from cloudaae_ros.model.network import NetworkConfig
+from cloudaae_ros.data.object_models import ClassTable, load_class_table
+from cloudaae_ros.data.pose_sources import FilePoseSource, KdePoseSource
 from cloudaae_ros.resources import load_yaml, share_directory
-from cloudaae_ros.synthesis import SynthesisConfig
-
-
-def resolve_device(name, check_only=False):
-    """Map ``auto``/``cpu``/``cuda``/``cuda:N`` to a torch.device (CPU if CUDA is absent)."""
-    name = str(name)
-    if name not in ('auto', 'cpu', 'cuda') and not (
-            name.startswith('cuda:') and name[5:].isdigit()):
-        raise ValueError(f'device must be auto, cpu, cuda or cuda:N, got {name!r}')
-    if check_only:
-        return None
-    if name == 'auto':
-        name = 'cuda' if torch.cuda.is_available() else 'cpu'
-    if name.startswith('cuda') and not torch.cuda.is_available():
-        warnings.warn(f'device {name!r} requested but CUDA is not available: using the CPU',
-                      RuntimeWarning, stacklevel=2)
-        return torch.device('cpu')
-    if name.startswith('cuda:') and int(name[5:]) >= torch.cuda.device_count():
-        raise ValueError(f'device {name!r}: only {torch.cuda.device_count()} CUDA device(s)')
-    return torch.device(name)
+from cloudaae_ros.data.synthesis import SynthesisConfig
+from cloudaae_ros.model.device import resolve_device
 
 
 @dataclass(frozen=True)

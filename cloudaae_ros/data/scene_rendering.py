@@ -12,7 +12,7 @@ visible masks with exact occlusion; each object cast alone gives its full mask. 
 Kinect-like noise ``sigma(z) = a + b (z - z0)^2``, random and edge dropout, and mm
 quantisation; masks get a random 1..n px erosion/dilation and boundary flips.
 
-BOP layout (written by :mod:`cloudaae_ros.bop_writer`): ``models/obj_XXXXXX.ply`` (mm,
+BOP layout (written by :mod:`cloudaae_ros.data.bop_rendering`): ``models/obj_XXXXXX.ply`` (mm,
 ``obj_id = class_id + 1``), ``models_info.json``,
 ``<split>/<scene_id:06d>/scene_{camera,gt,gt_info}.json``, ``depth/<im_id:06d>.png``
 (uint16 mm, ``depth_scale`` 1.0), ``mask/`` and ``mask_visib/<im_id:06d>_<gt_idx:06d>.png``
@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from cloudaae_ros.rotations import axis_angle_to_matrix, random_rotations
+from cloudaae_ros.geometry.rotations import axis_angle_to_matrix, random_rotations
 
 YCBV_K = (1066.778, 0.0, 312.9869, 0.0, 1067.487, 241.3109, 0.0, 0.0, 1.0)
 # Rotations putting each of the six object-frame faces (+-x, +-y, +-z) on the table.
@@ -158,7 +158,7 @@ def load_meshes(class_table=None):
 
     """
     import open3d as o3d
-    from cloudaae_ros.object_models import default_class_table
+    from cloudaae_ros.data.object_models import default_class_table
     table = default_class_table() if class_table is None else class_table
     meshes = []
     for info in table.classes:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cloudaae_ros.rotations import axis_angle_to_matrix
+from cloudaae_ros.geometry.rotations import axis_angle_to_matrix
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,8 @@ import warnings
 import torch
 from torch import nn
 
+from cloudaae_ros.geometry.rotations import axis_angle_to_matrix
+
 
 @dataclass(frozen=True)
 class NetworkConfig:
@@ -154,25 +156,6 @@ class EdgeConv(nn.Module):
         return torch.relu(edge).sum(2) * (1.0 / self.k)  # mean over neighbours, (B, N, C_out)
 
 
-def edge_conv_naive(layer, x):
-    """Reference EdgeConv: gather ``[q_i, q_j - q_i]`` first, then the shared layer.
-
-    Args:
-        layer: EdgeConv whose weights are used.
-        x: (B, N, C_in) point features.
-
-    Returns:
-        (B, N, C_out) features; equals ``layer(x)``.
-
-    """
-    idx = knn_indices(x.detach(), layer.k)
-    neigh = _gather(x, idx)  # (B, N, k, C_in)
-    centre = x[:, :, None, :].expand_as(neigh)
-    edge = layer.linear(torch.cat([centre, neigh - centre], -1))  # (B, N, k, C_out)
-    edge = layer.bn(edge.reshape(-1, edge.shape[-1])).reshape(edge.shape)
-    return torch.relu(edge).mean(2)
-
-
 def _mlp(sizes, last_plain, momentum):
     """FC stack; batch norm + ReLU after every layer except a plain output layer."""
     layers = []
@@ -260,3 +243,16 @@ class CloudAAE(nn.Module):
         """
         z = self.encode(x)
         return self.rotation_head(z), self.translation_head(z)
+
+    def predict_pose_matrix(self, x):
+        """Pose heads only, the rotation as a matrix: what the estimator calls.
+
+        Args:
+            x: (B, n, 3 + C) float32 network input.
+
+        Returns:
+            (R (B, 3, 3) float64 rotation, translation (B, 3) metres relative to the mean).
+
+        """
+        axis_angle, translation = self.predict_pose(x)
+        return axis_angle_to_matrix(axis_angle.double()), translation

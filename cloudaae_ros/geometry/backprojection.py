@@ -213,21 +213,6 @@ def backproject(depth, K, mask, depth_scale=None, depth_range=(0.1, 5.0)):
     return np.stack([x, y, zz], axis=1).astype(np.float32)  # (M, 3)
 
 
-def backproject_naive(depth, K, mask, depth_scale=None, depth_range=(0.1, 5.0)):
-    """Slow per-pixel reference of :func:`backproject` (same arguments and result)."""
-    z = depth_to_metres(depth, depth_scale)
-    K_inv = np.linalg.inv(check_intrinsics(K))
-    mask = _check_mask(mask, z.shape)
-    near, far = _check_range(depth_range)
-    out = []
-    for v in range(z.shape[0]):
-        for u in range(z.shape[1]):
-            d = float(z[v, u])
-            if mask[v, u] and d > 0 and near <= d <= far:
-                out.append(K_inv @ np.array([u, v, 1.0]) * d)
-    return np.array(out, dtype=np.float32).reshape(-1, 3)
-
-
 def project(points, K):
     """Project camera-frame points to pixel coordinates.
 
@@ -276,19 +261,6 @@ def statistical_outlier_mask(points, k, std_ratio):
         return np.ones(len(pts), dtype=bool)
     dists, _ = cKDTree(pts).query(pts, k=k + 1)  # (M, k + 1), column 0 is the point itself
     mean_d = dists[:, 1:].mean(axis=1)  # (M,)
-    return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
-
-
-def statistical_outlier_mask_naive(points, k, std_ratio):
-    """O(M^2) reference of :func:`statistical_outlier_mask` (same arguments and result)."""
-    pts = _check_points(points).astype(np.float64)
-    k = min(int(k), len(pts) - 1)
-    if k < 1:
-        return np.ones(len(pts), dtype=bool)
-    mean_d = np.empty(len(pts))
-    for i, p in enumerate(pts):
-        d = np.sort([np.linalg.norm(p - q) for j, q in enumerate(pts) if j != i])
-        mean_d[i] = d[:k].mean()
     return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
 
 

@@ -13,7 +13,7 @@ import multiprocessing as mp
 
 import numpy as np
 
-from cloudaae_ros.synthesis import Synthesizer
+from cloudaae_ros.data.synthesis import Synthesizer
 
 _WORKER = {}
 

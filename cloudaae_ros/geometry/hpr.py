@@ -84,21 +84,6 @@ def _hull_vertex_mask(flipped):
     return mask
 
 
-def hpr_naive(points, gamma=REFERENCE_GAMMA):
-    """Visible points of one cloud seen from the origin; the plain reference.
-
-    Args:
-        points: (N, 3) float, metres, camera frame.
-        gamma: flip exponent.
-
-    Returns:
-        (N,) bool visibility mask.
-
-    """
-    points = _check_points(points)
-    return _hull_vertex_mask(spherical_flip(points, flip_radius(points, gamma)))
-
-
 def hpr_open3d(points, gamma=REFERENCE_GAMMA):
     """Visible points of one cloud with Open3D's ``hidden_point_removal`` (baseline).
 

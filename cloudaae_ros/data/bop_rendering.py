@@ -2,7 +2,7 @@
 # Licensed under the Apache License, Version 2.0
 """Write rendered YCB-V scenes as a BOP-layout dataset (models, scenes, depth, masks).
 
-Scenes come from :mod:`cloudaae_ros.scene_rendering`; this module lays them out as the
+Scenes come from :mod:`cloudaae_ros.data.scene_rendering`; this module lays them out as the
 BOP toolkit expects: ``models/`` in millimetres with ``models_info.json`` and, per scene,
 ``scene_camera.json``, ``scene_gt.json``, ``scene_gt_info.json``, ``depth/``, ``mask/``,
 ``mask_visib/``, plus ``test_targets_bop19.json``.
@@ -15,8 +15,8 @@ import time
 import cv2
 import numpy as np
 
-from cloudaae_ros.scene_rendering import (load_meshes, RenderConfig, render_frame,
-                                          sample_camera, sample_table_layout)
+from cloudaae_ros.data.scene_rendering import (load_meshes, RenderConfig, render_frame,
+                                               sample_camera, sample_table_layout)
 
 
 def _table_mesh(config, world_to_cam):
@@ -43,7 +43,7 @@ def write_models(root, meshes, obj_ids):
 
     """
     import open3d as o3d
-    from cloudaae_ros.object_models import model_diameter
+    from cloudaae_ros.data.object_models import model_diameter
     folder = Path(root) / 'models'
     folder.mkdir(parents=True, exist_ok=True)
     info = {}

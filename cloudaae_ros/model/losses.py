@@ -8,7 +8,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 import torch
 
-from cloudaae_ros.rotations import axis_angle_to_matrix
+from cloudaae_ros.geometry.rotations import axis_angle_to_matrix
 
 _CLAMP = 1.0 - 1e-6
 
@@ -83,19 +83,6 @@ def chamfer_distance(a, b, squared=False):
     if not squared:
         ab, ba = (ab + 1e-12).sqrt(), (ba + 1e-12).sqrt()
     return ab.mean(1) + ba.mean(1)  # (B,)
-
-
-def chamfer_distance_naive(a, b, squared=False):
-    """Loop reference of :func:`chamfer_distance` (same arguments and result)."""
-    _check_clouds(a, b)
-    out = []
-    for x, y in zip(a, b):
-        d = torch.stack([((y - p) ** 2).sum(-1) for p in x])  # (N, M)
-        ab, ba = d.min(1).values, d.min(0).values
-        if not squared:
-            ab, ba = ab.sqrt(), ba.sqrt()
-        out.append(ab.mean() + ba.mean())
-    return torch.stack(out)
 
 
 def geodesic_loss(R_pred, R_gt):

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from cloudaae_ros.hpr import hpr_with_occluders, REFERENCE_GAMMA
+from cloudaae_ros.geometry.hpr import hpr_with_occluders, REFERENCE_GAMMA
 
 
 @dataclass(frozen=True)

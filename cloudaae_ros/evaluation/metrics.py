@@ -97,21 +97,6 @@ def adds(R_est, t_est, R_gt, t_gt, pts):
     return float(dists.mean())  # mean over (N,)
 
 
-def adds_naive(R_est, t_est, R_gt, t_gt, pts):
-    """O(N^2) reference implementation of :func:`adds` (for tests; small N only).
-
-    Same arguments and result as :func:`adds`.
-    """
-    R_est, t_est = _as_pose(R_est, t_est, 'est')
-    R_gt, t_gt = _as_pose(R_gt, t_gt, 'gt')
-    pts = _as_points(pts)
-    est = _transform(R_est, t_est, pts)
-    total = 0.0
-    for p in _transform(R_gt, t_gt, pts):
-        total += min(float(np.sqrt(((q - p) ** 2).sum())) for q in est)
-    return total / len(pts)
-
-
 def add_or_adds(R_est, t_est, R_gt, t_gt, pts, symmetric):
     """ADD-S for symmetric objects, ADD otherwise (the LineMOD protocol).
 

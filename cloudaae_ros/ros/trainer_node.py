@@ -51,8 +51,8 @@ class TrainerNode(Node):
     def __init__(self):
         """Declare parameters, build the trainer, start the training thread."""
         super().__init__('trainer')
-        from cloudaae_ros.trainer import Trainer
-        from cloudaae_ros.training import load_train_spec
+        from cloudaae_ros.training.trainer import Trainer
+        from cloudaae_ros.training.config import load_train_spec
         self.params = declare(self, TrainerParams)
         p = self.params
         overrides = {'max_steps': p.max_steps or None, 'device': p.device or None}

@@ -1,0 +1,33 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Data stage: object models, poses, synthesis, batches, BOP datasets.
+
+Object models and their class table, pose sources, on-line synthesis of training segments,
+the worker batch stream that feeds training, BOP dataset reading, and rendered BOP test
+sets (ray-cast scenes written in the BOP layout).
+"""
+
+from cloudaae_ros.data.object_models import (  # noqa: F401
+    ClassInfo, ClassTable, load_class_table, default_class_table, ObjectModel, model_diameter,
+    sample_mesh_surface, load_model_points, load_object_models, subsample_evenly,
+    stack_model_points, MODEL_SUFFIXES)
+
+from cloudaae_ros.data.pose_sources import (  # noqa: F401
+    Frustum, FilePoseSource, KdePoseSource)
+
+from cloudaae_ros.data.synthesis import (  # noqa: F401
+    SynthesisConfig, SyntheticBatch, draw_occluders, sample_indices, Synthesizer,
+    encode_segments, LINEMOD_SYNTHESIS, YCBV_SYNTHESIS)
+
+from cloudaae_ros.data.batch_stream import (  # noqa: F401
+    batch_rng, make_batch, BatchStream)
+
+from cloudaae_ros.data.bop_dataset import (  # noqa: F401
+    BopGt, BopFrame, read_json, read_png, read_ply_vertices, BopDataset)
+
+from cloudaae_ros.data.scene_rendering import (  # noqa: F401
+    RenderConfig, load_meshes, camera_rays, add_depth_noise, jitter_mask, render_frame,
+    sample_table_layout, sample_camera, YCBV_K)
+
+from cloudaae_ros.data.bop_rendering import (  # noqa: F401
+    write_models, render_bop_dataset)

@@ -1,0 +1,13 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Evaluation stage: pose metrics and evaluation on BOP datasets.
+
+ADD, ADD-S, ADD(-S), accuracy curves and AUC (bop_toolkit argument order), BOP19 CSV.
+"""
+
+from cloudaae_ros.evaluation.metrics import (  # noqa: F401
+    add, adds, add_or_adds, add_batch, adds_batch, is_correct, accuracy_curve, auc)
+
+from cloudaae_ros.evaluation.dataset_evaluation import (  # noqa: F401
+    EvalRecord, EvaluationResult, evaluate_dataset, score_records, format_table, write_bop_csv,
+    BopCsvRow, read_bop_csv, plot_curves, write_summary, BOP_HEADER, MAX_THRESHOLD, FRACTION)

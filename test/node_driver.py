@@ -1,0 +1,223 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Test helper: the driver side of the pose_estimator node (frames in, poses out).
+
+Used by the robustness tests and by ``benchmarks/overload.py`` (benchmarks may import test
+helpers; tests never import benchmarks).
+"""
+
+
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
+
+from cloudaae_ros.data.bop_dataset import BopDataset
+from cloudaae_ros.resources import data_path
+from cloudaae_ros.ros import conversions as conv
+from cloudaae_ros.ros.scene_player_node import label_image
+
+
+def demo_frames(frame_id='overload_cam', step=1):
+    """Build the messages of every bundled demo frame.
+
+    Args:
+        frame_id: str, frame_id of the headers.
+        step: int, keep every ``step``-th pixel (K scaled to match); 1 = full size.
+
+    Returns:
+        list of (depth, camera_info, mask, number of objects) with headers to re-stamp.
+
+    """
+    dataset = BopDataset(data_path('demo_scenes'))
+    out = []
+    for scene_id in dataset.scene_ids():
+        for im_id in dataset.image_ids(scene_id):
+            frame = dataset.load_frame(scene_id, im_id)
+            depth, labels = frame.depth_raw[::step, ::step], label_image(frame)[::step, ::step]
+            K = frame.K * np.array([[1.0 / step], [1.0 / step], [1.0]])
+            h, w = depth.shape
+            header = Header(frame_id=frame_id)
+            out.append((conv.depth_to_image(depth, header, '16UC1'),
+                        conv.matrix_to_camera_info(K, w, h, header),
+                        conv.labels_to_image(labels, header, '16UC1'), len(frame.gts)))
+    return out
+
+
+class Driver:
+    """A node that sends frames to the estimator and records every answer (own thread).
+
+    Attributes:
+        answers: dict stamp ns -> (arrival ns, number of poses, frame_id).
+        diagnostics: list of (arrival ns, dict key -> str) of the pose_estimator status.
+
+    """
+
+    def __init__(self, name='overload_driver'):
+        """Create the node on a fresh context and spin it on a daemon thread."""
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node(name, context=self.ctx)
+        self.lock = threading.Lock()
+        self.answers, self.diagnostics = {}, []
+        self.node.create_subscription(PoseArray, 'poses', self._on_poses, 100)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
+        self.pubs = {k: self.node.create_publisher(t, k, 10) for k, t in (
+            ('depth', Image), ('camera_info', CameraInfo), ('mask', Image))}
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def now_ns(self):
+        """Return the node clock (system time), ns."""
+        return self.node.get_clock().now().nanoseconds
+
+    def _on_poses(self, msg):
+        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        with self.lock:
+            self.answers[stamp] = (self.now_ns(), len(msg.poses), msg.header.frame_id)
+
+    def _on_diag(self, msg):
+        for status in msg.status:
+            if status.name.startswith('pose_estimator'):
+                with self.lock:
+                    self.diagnostics.append((self.now_ns(),
+                                             {kv.key: kv.value for kv in status.values}))
+
+    def wait(self, predicate, timeout):
+        """Wait until ``predicate()`` (called under the lock) is true; return it."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            with self.lock:
+                if predicate():
+                    return True
+            time.sleep(0.02)
+        return False
+
+    def wait_for_estimator(self, timeout=60.0):
+        """Wait until the estimator subscribes and reports; return True when it does."""
+        return self.wait(lambda: self.diagnostics and all(
+            p.get_subscription_count() > 0 for p in self.pubs.values()), timeout)
+
+    def send(self, frame, stamp_ns=None):
+        """Publish one frame (camera_info, mask, then depth) stamped now; return the stamp."""
+        stamp_ns = self.now_ns() if stamp_ns is None else stamp_ns
+        for msg in frame[:3]:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+        depth, info, mask = frame[:3]
+        for key, msg in (('camera_info', info), ('mask', mask), ('depth', depth)):
+            self.pubs[key].publish(msg)
+        return stamp_ns
+
+    def last_diagnostics(self, after_ns=0):
+        """Return the newest pose_estimator diagnostics dict received after ``after_ns``."""
+        with self.lock:
+            for arrival, values in reversed(self.diagnostics):
+                if arrival >= after_ns:
+                    return values
+        return {}
+
+    def close(self):
+        """Stop spinning and shut the context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def measure_processing(driver, frames, count=4, timeout=60.0):
+    """Send frames one at a time, each after the previous answer.
+
+    Returns:
+        median seconds from stamp to answer (processing plus transport).
+
+    """
+    latencies = []
+    for i in range(count):
+        frame = frames[i % len(frames)]
+        for _ in range(3):  # best-effort input: resend if lost
+            stamp = driver.send(frame)
+            if driver.wait(lambda: stamp in driver.answers, timeout / 3):
+                break
+        with driver.lock:
+            if stamp in driver.answers:
+                latencies.append((driver.answers[stamp][0] - stamp) / 1e9)
+    if not latencies:
+        raise RuntimeError('the estimator answered no frame')
+    return float(np.median(latencies[1:] if len(latencies) > 1 else latencies))
+
+
+def overload(driver, frames, rate_hz, seconds, window, settle=5.0):
+    """Publish frames at ``rate_hz`` for ``seconds`` and summarise the answers per window.
+
+    Args:
+        driver: Driver.
+        frames: list from :func:`demo_frames`.
+        rate_hz: float, frames per second sent.
+        seconds: float, how long to send.
+        window: float, seconds of sending per reported window.
+        settle: float, seconds to wait for the last answers.
+
+    Returns:
+        dict: 'windows' (list of dicts start_s, sent, answered, p50_ms, p95_ms), 'sent',
+        'answered', 'wrong_answers' (answers with the wrong pose count or frame_id),
+        'dropped' (mailbox drops from /diagnostics over the run), 'sync_dropped'.
+
+    """
+    def diag_counts():
+        d = driver.last_diagnostics()
+        return (int(d.get('frames_dropped', 0)),
+                sum(int(v) for k, v in d.items() if k.startswith('sync_dropped_')))
+    dropped0, sync0 = diag_counts()
+    sent = []  # (stamp ns, expected poses, frame_id)
+    period = 1.0 / rate_hz
+    start = time.monotonic()
+    next_t = start
+    i = 0
+    while time.monotonic() - start < seconds:
+        frame = frames[i % len(frames)]
+        sent.append((driver.send(frame), frame[3], frame[0].header.frame_id))
+        i += 1
+        next_t += period
+        time.sleep(max(0.0, next_t - time.monotonic()))
+    last = sent[-1][0]
+    driver.wait(lambda: last in driver.answers, settle)
+    with driver.lock:
+        reports = len(driver.diagnostics)
+    # the second report from now was written after the last frame: it holds the final counts
+    driver.wait(lambda: len(driver.diagnostics) >= reports + 2, settle)
+    dropped1, sync1 = diag_counts()
+    t0 = sent[0][0]
+    windows, wrong = [], 0
+    with driver.lock:
+        answers = dict(driver.answers)
+    for w in range(max(1, int(np.ceil(seconds / window)))):
+        lo, hi = t0 + w * window * 1e9, t0 + (w + 1) * window * 1e9
+        rows = [s for s in sent if lo <= s[0] < hi]
+        lat = [(answers[s][0] - s) / 1e6 for s, _, _ in rows if s in answers]
+        windows.append({'start_s': w * window, 'sent': len(rows), 'answered': len(lat),
+                        'p50_ms': float(np.percentile(lat, 50)) if lat else float('nan'),
+                        'p95_ms': float(np.percentile(lat, 95)) if lat else float('nan')})
+    for s, n, frame_id in sent:
+        if s in answers and answers[s][1:] != (n, frame_id):
+            wrong += 1
+    return {'windows': windows, 'sent': len(sent),
+            'answered': sum(1 for s, _, _ in sent if s in answers), 'wrong_answers': wrong,
+            'dropped': dropped1 - dropped0, 'sync_dropped': sync1 - sync0}
+
+
+def spawn_estimator(env, params):
+    """Start the pose_estimator node process with ``-p`` parameters."""
+    cmd = [sys.executable, '-m', 'cloudaae_ros.ros.pose_estimator_node', '--ros-args']
+    for k, v in params.items():
+        cmd += ['-p', f'{k}:={v}']
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL)

@@ -1,0 +1,109 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Slow, plainly written references of the library's fast vectorised ops.
+
+Tests prove each fast op equals its reference here; the benchmarks time the pair.
+They live with the tests, not in the library.
+"""
+
+import numpy as np
+import torch
+
+from cloudaae_ros.evaluation.metrics import _as_points, _as_pose, _transform
+from cloudaae_ros.geometry.backprojection import (_check_mask, _check_points, _check_range,
+                                                  check_intrinsics, depth_to_metres)
+from cloudaae_ros.geometry.hpr import _check_points as _check_cloud
+from cloudaae_ros.geometry.hpr import (_hull_vertex_mask, flip_radius, REFERENCE_GAMMA,
+                                       spherical_flip)
+from cloudaae_ros.model.losses import _check_clouds
+from cloudaae_ros.model.network import _gather, knn_indices
+
+
+def backproject_naive(depth, K, mask, depth_scale=None, depth_range=(0.1, 5.0)):
+    """Slow per-pixel reference of ``backprojection.backproject`` (same arguments, result)."""
+    z = depth_to_metres(depth, depth_scale)
+    K_inv = np.linalg.inv(check_intrinsics(K))
+    mask = _check_mask(mask, z.shape)
+    near, far = _check_range(depth_range)
+    out = []
+    for v in range(z.shape[0]):
+        for u in range(z.shape[1]):
+            d = float(z[v, u])
+            if mask[v, u] and d > 0 and near <= d <= far:
+                out.append(K_inv @ np.array([u, v, 1.0]) * d)
+    return np.array(out, dtype=np.float32).reshape(-1, 3)
+
+
+def statistical_outlier_mask_naive(points, k, std_ratio):
+    """O(M^2) reference of ``statistical_outlier_mask`` (same arguments and result)."""
+    pts = _check_points(points).astype(np.float64)
+    k = min(int(k), len(pts) - 1)
+    if k < 1:
+        return np.ones(len(pts), dtype=bool)
+    mean_d = np.empty(len(pts))
+    for i, p in enumerate(pts):
+        d = np.sort([np.linalg.norm(p - q) for j, q in enumerate(pts) if j != i])
+        mean_d[i] = d[:k].mean()
+    return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
+
+
+def hpr_naive(points, gamma=REFERENCE_GAMMA):
+    """Visible points of one cloud seen from the origin; the plain reference.
+
+    Args:
+        points: (N, 3) float, metres, camera frame.
+        gamma: flip exponent.
+
+    Returns:
+        (N,) bool visibility mask.
+
+    """
+    points = _check_cloud(points)
+    return _hull_vertex_mask(spherical_flip(points, flip_radius(points, gamma)))
+
+
+def chamfer_distance_naive(a, b, squared=False):
+    """Loop reference of ``losses.chamfer_distance`` (same arguments and result)."""
+    _check_clouds(a, b)
+    out = []
+    for x, y in zip(a, b):
+        d = torch.stack([((y - p) ** 2).sum(-1) for p in x])  # (N, M)
+        ab, ba = d.min(1).values, d.min(0).values
+        if not squared:
+            ab, ba = ab.sqrt(), ba.sqrt()
+        out.append(ab.mean() + ba.mean())
+    return torch.stack(out)
+
+
+def adds_naive(R_est, t_est, R_gt, t_gt, pts):
+    """O(N^2) reference implementation of ``metrics.adds`` (small N only).
+
+    Same arguments and result as ``metrics.adds``.
+    """
+    R_est, t_est = _as_pose(R_est, t_est, 'est')
+    R_gt, t_gt = _as_pose(R_gt, t_gt, 'gt')
+    pts = _as_points(pts)
+    est = _transform(R_est, t_est, pts)
+    total = 0.0
+    for p in _transform(R_gt, t_gt, pts):
+        total += min(float(np.sqrt(((q - p) ** 2).sum())) for q in est)
+    return total / len(pts)
+
+
+def edge_conv_naive(layer, x):
+    """Reference EdgeConv: gather ``[q_i, q_j - q_i]`` first, then the shared layer.
+
+    Args:
+        layer: EdgeConv whose weights are used.
+        x: (B, N, C_in) point features.
+
+    Returns:
+        (B, N, C_out) features; equals ``layer(x)``.
+
+    """
+    idx = knn_indices(x.detach(), layer.k)
+    neigh = _gather(x, idx)  # (B, N, k, C_in)
+    centre = x[:, :, None, :].expand_as(neigh)
+    edge = layer.linear(torch.cat([centre, neigh - centre], -1))  # (B, N, k, C_out)
+    edge = layer.bn(edge.reshape(-1, edge.shape[-1])).reshape(edge.shape)
+    return torch.relu(edge).mean(2)
