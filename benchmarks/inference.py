@@ -19,7 +19,7 @@ import torch
 from benchmarks.common import machine, parser, result_line, timed
 from reference_ops import edge_conv_naive
 from cloudaae_ros.geometry.backprojection import prepare_segment
-from cloudaae_ros.data.bop_dataset import BopDataset
+from cloudaae_ros.data.bop_dataset import BopDataset, frame_segments
 from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
 from cloudaae_ros.geometry.icp import refine_pose, refine_pose_open3d
 from cloudaae_ros.data.bop_rendering import render_bop_dataset
@@ -52,7 +52,7 @@ def main(argv=None):
     est = Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device))
     with tempfile.TemporaryDirectory() as tmp:
         frame = six_object_frame(tmp)
-    segs = [(g.obj_id - 1, g.mask_visib) for g in frame.gts]
+    segs = frame_segments(frame)
     rng = np.random.default_rng(0)
     cfg = replace(est.config.segment, n=est.num_points)
     prepared = [(c, prepare_segment(frame.depth_raw, frame.K, m, cfg, rng,

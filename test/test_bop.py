@@ -206,3 +206,15 @@ def test_ply_parser_agrees_with_open3d(dataset):
         path = os.path.join(root, 'models', name)
         ref = np.asarray(o3d.io.read_point_cloud(path).points)
         np.testing.assert_allclose(bop.read_ply_vertices(path), ref, rtol=1e-6)
+
+
+def test_obj_id_class_id_rule():
+    assert bop.obj_id_to_class_id(1) == 0
+    assert bop.obj_id_to_class_id(np.uint16(21), num_classes=21) == 20
+    assert bop.class_id_to_obj_id(bop.obj_id_to_class_id(7)) == 7
+    with pytest.raises(ValueError, match='maps to class 21, but the model has classes 0..20'):
+        bop.obj_id_to_class_id(22, num_classes=21)
+    with pytest.raises(ValueError, match='obj_id must be an int >= 1'):
+        bop.obj_id_to_class_id(0)
+    with pytest.raises(ValueError, match='class id must be an int >= 0'):
+        bop.class_id_to_obj_id(-1)

@@ -8,7 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
-from cloudaae_ros.data.bop_dataset import BopDataset
+from cloudaae_ros.data.bop_dataset import BopDataset, frame_segments, obj_id_to_class_id
 from cloudaae_ros.model.checkpoint import CheckpointError
 from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
 from cloudaae_ros.resources import data_path, default_checkpoint
@@ -60,7 +60,7 @@ def test_refine_improves_a_perturbed_pose(estimator, ycbv_points, rng):
 
 
 def test_estimate_frame_answers_every_segment(estimator, frame):
-    segments = [(g.obj_id - 1, g.mask_visib) for g in frame.gts]
+    segments = frame_segments(frame)
     segments.append((0, np.zeros_like(frame.gts[0].mask_visib)))  # an empty mask
     res = estimator.estimate_frame(frame.depth_raw, frame.K, segments,
                                    depth_scale=frame.depth_scale)
@@ -69,13 +69,13 @@ def test_estimate_frame_answers_every_segment(estimator, frame):
     assert res.rejected[0][1].reason == 'empty_mask'
     assert set(res.timings) == {'backprojection', 'network', 'icp', 'total'}
     for est, gt in zip(res.estimates, frame.gts):
-        assert est.class_id == gt.obj_id - 1
+        assert est.class_id == obj_id_to_class_id(gt.obj_id)
         assert 0.0 <= est.score <= 1.0
         assert np.linalg.norm(est.t - gt.t) < 0.1  # weak bound: the segment is found
 
 
 def test_estimate_frame_float_depth_matches_uint16(estimator, frame):
-    segments = [(g.obj_id - 1, g.mask_visib) for g in frame.gts[:2]]
+    segments = frame_segments(frame)[:2]
     a = estimator.estimate_frame(frame.depth_raw, frame.K, segments,
                                  depth_scale=frame.depth_scale)
     b = estimator.estimate_frame(frame.depth, frame.K, segments)
@@ -128,7 +128,7 @@ def test_errors(estimator, tmp_path, ycbv_points):
 
 
 def test_threads_do_not_change_results(frame):
-    segments = [(g.obj_id - 1, g.mask_visib) for g in frame.gts]
+    segments = frame_segments(frame)
     one = Estimator(EstimatorConfig(device='cpu', threads=1))
     two = Estimator(EstimatorConfig(device='cpu', threads=2))
     a = one.estimate_frame(frame.depth_raw, frame.K, segments, depth_scale=frame.depth_scale)

@@ -7,27 +7,27 @@ the worker batch stream that feeds training, BOP dataset reading, and rendered B
 sets (ray-cast scenes written in the BOP layout).
 """
 
-from cloudaae_ros.data.object_models import (  # noqa: F401
-    ClassInfo, ClassTable, load_class_table, default_class_table, ObjectModel, model_diameter,
-    sample_mesh_surface, load_model_points, load_object_models, subsample_evenly,
-    stack_model_points, MODEL_SUFFIXES)
+from cloudaae_ros.data.object_models import (ClassInfo, ClassTable, load_class_table,  # noqa: F401
+                                             default_class_table, ObjectModel, model_diameter,
+                                             sample_mesh_surface, load_model_points,
+                                             load_object_models, subsample_evenly,
+                                             stack_model_points, MODEL_SUFFIXES)
 
-from cloudaae_ros.data.pose_sources import (  # noqa: F401
-    Frustum, FilePoseSource, KdePoseSource)
+from cloudaae_ros.data.pose_sources import (Frustum, FilePoseSource, KdePoseSource)  # noqa: F401
 
-from cloudaae_ros.data.synthesis import (  # noqa: F401
-    SynthesisConfig, SyntheticBatch, draw_occluders, sample_indices, Synthesizer,
-    encode_segments, LINEMOD_SYNTHESIS, YCBV_SYNTHESIS)
+from cloudaae_ros.data.synthesis import (SynthesisConfig, SyntheticBatch,  # noqa: F401
+                                         draw_occluders, sample_indices, Synthesizer,
+                                         encode_segments, LINEMOD_SYNTHESIS, YCBV_SYNTHESIS)
 
-from cloudaae_ros.data.batch_stream import (  # noqa: F401
-    batch_rng, make_batch, BatchStream)
+from cloudaae_ros.data.batch_stream import (batch_rng, make_batch, BatchStream)  # noqa: F401
 
-from cloudaae_ros.data.bop_dataset import (  # noqa: F401
-    BopGt, BopFrame, read_json, read_png, read_ply_vertices, BopDataset)
+from cloudaae_ros.data.bop_dataset import (obj_id_to_class_id, class_id_to_obj_id,  # noqa: F401
+                                           frame_segments, BopGt, BopFrame, read_json, read_png,
+                                           read_ply_vertices, BopDataset)
 
-from cloudaae_ros.data.scene_rendering import (  # noqa: F401
-    RenderConfig, load_meshes, camera_rays, add_depth_noise, jitter_mask, render_frame,
-    sample_table_layout, sample_camera, YCBV_K)
+from cloudaae_ros.data.scene_rendering import (RenderConfig, load_meshes,  # noqa: F401
+                                               camera_rays, add_depth_noise, jitter_mask,
+                                               render_frame, sample_table_layout, sample_camera,
+                                               YCBV_K)
 
-from cloudaae_ros.data.bop_rendering import (  # noqa: F401
-    write_models, render_bop_dataset)
+from cloudaae_ros.data.bop_rendering import (write_models, render_bop_dataset)  # noqa: F401

@@ -16,6 +16,8 @@ Layout read here (lengths in the files are millimetres, everything returned is m
     <root>/<split>/<scene_id:06d>/rgb/<im_id:06d>.png (or .jpg)   optional
 
 Poses map model points into the camera frame (OpenCV): ``x_cam = R @ x_model + t``.
+Object ids map to network classes by the YCB-V numbering: ``obj_id`` k is class k - 1
+(:func:`obj_id_to_class_id`, the one place that rule is written).
 """
 
 import json
@@ -30,6 +32,38 @@ _PLY_TYPES = {'char': 'i1', 'int8': 'i1', 'uchar': 'u1', 'uint8': 'u1', 'short':
               'int16': 'i2', 'ushort': 'u2', 'uint16': 'u2', 'int': 'i4', 'int32': 'i4',
               'uint': 'u4', 'uint32': 'u4', 'float': 'f4', 'float32': 'f4', 'double': 'f8',
               'float64': 'f8'}
+
+
+def obj_id_to_class_id(obj_id, num_classes=None):
+    """Return the network class of a BOP ``obj_id`` (obj_id k is class k - 1).
+
+    Args:
+        obj_id: int >= 1, BOP object id (also the label-image value of that object).
+        num_classes: None, or the number of classes the class id must be below.
+
+    Raises:
+        ValueError: obj_id < 1, or the class is not below ``num_classes``.
+
+    """
+    if isinstance(obj_id, bool) or not isinstance(obj_id, (int, np.integer)) or obj_id < 1:
+        raise ValueError(f'BOP obj_id must be an int >= 1, got {obj_id!r}')
+    class_id = int(obj_id) - 1
+    if num_classes is not None and class_id >= num_classes:
+        raise ValueError(f'BOP obj_id {obj_id} maps to class {class_id}, but the model has '
+                         f'classes 0..{num_classes - 1}')
+    return class_id
+
+
+def class_id_to_obj_id(class_id):
+    """Return the BOP ``obj_id`` of a network class (the inverse of obj_id_to_class_id)."""
+    if isinstance(class_id, bool) or not isinstance(class_id, (int, np.integer)) or class_id < 0:
+        raise ValueError(f'class id must be an int >= 0, got {class_id!r}')
+    return int(class_id) + 1
+
+
+def frame_segments(frame):
+    """Return the estimator's segments of a frame: [(class id, mask_visib (H, W) bool)]."""
+    return [(obj_id_to_class_id(g.obj_id), g.mask_visib) for g in frame.gts]
 
 
 @dataclass(frozen=True, eq=False)

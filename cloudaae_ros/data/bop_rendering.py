@@ -15,6 +15,7 @@ import time
 import cv2
 import numpy as np
 
+from cloudaae_ros.data.bop_dataset import obj_id_to_class_id
 from cloudaae_ros.data.scene_rendering import (load_meshes, RenderConfig, render_frame,
                                                sample_camera, sample_table_layout)
 
@@ -48,7 +49,7 @@ def write_models(root, meshes, obj_ids):
     folder.mkdir(parents=True, exist_ok=True)
     info = {}
     for obj_id in sorted(int(i) for i in obj_ids):
-        verts, tris = meshes[obj_id - 1]
+        verts, tris = meshes[obj_id_to_class_id(obj_id)]
         mm = np.asarray(verts, dtype=np.float64) * 1000.0
         mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mm),
                                          o3d.utility.Vector3iVector(np.asarray(tris, np.int32)))

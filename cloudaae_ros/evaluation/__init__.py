@@ -5,9 +5,12 @@
 ADD, ADD-S, ADD(-S), accuracy curves and AUC (bop_toolkit argument order), BOP19 CSV.
 """
 
-from cloudaae_ros.evaluation.metrics import (  # noqa: F401
-    add, adds, add_or_adds, add_batch, adds_batch, is_correct, accuracy_curve, auc)
+from cloudaae_ros.evaluation.metrics import (add, adds, add_or_adds, add_batch,  # noqa: F401
+                                             adds_batch, is_correct, accuracy_curve, auc)
 
-from cloudaae_ros.evaluation.dataset_evaluation import (  # noqa: F401
-    EvalRecord, EvaluationResult, evaluate_dataset, score_records, format_table, write_bop_csv,
-    BopCsvRow, read_bop_csv, plot_curves, write_summary, BOP_HEADER, MAX_THRESHOLD, FRACTION)
+from cloudaae_ros.evaluation.dataset_evaluation import (EvalRecord, ObjectTables,  # noqa: F401
+                                                        EvaluationResult, evaluate_dataset,
+                                                        score_records, format_table, write_bop_csv,
+                                                        BopCsvRow, read_bop_csv, plot_curves,
+                                                        write_summary, BOP_HEADER, MAX_THRESHOLD,
+                                                        FRACTION)

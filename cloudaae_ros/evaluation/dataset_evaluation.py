@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from cloudaae_ros.data.bop_dataset import frame_segments, obj_id_to_class_id
 from cloudaae_ros.evaluation.metrics import accuracy_curve, add, adds, auc, is_correct
 
 BOP_HEADER = ('scene_id', 'im_id', 'obj_id', 'score', 'R', 't', 'time')
@@ -107,14 +108,6 @@ class EvaluationResult:
         return score_records(self.records, self.diameters, self.symmetric, self.names)
 
 
-def _class_of(obj_id, table):
-    class_id = int(obj_id) - 1
-    if not 0 <= class_id < len(table):
-        raise ValueError(f'BOP obj_id {obj_id} maps to class {class_id}, but the model has '
-                         f'classes 0..{len(table) - 1}')
-    return class_id
-
-
 def _frame_records(frame, result, seconds, points, symmetric):
     """Return the records of one frame (estimates matched to gts by segment index)."""
     by_index = {e.segment_index: e for e in result.estimates}
@@ -127,21 +120,39 @@ def _frame_records(frame, result, seconds, points, symmetric):
             R, t = np.asarray(est.R, np.float64), np.asarray(est.t, np.float64).reshape(3)
             score = float(est.score)
             e_add, e_adds = add(R, t, gt.R, gt.t, pts), adds(R, t, gt.R, gt.t, pts)
-        out.append(EvalRecord(frame.scene_id, frame.im_id, gt.obj_id, gt.obj_id - 1, R, t,
+        out.append(EvalRecord(frame.scene_id, frame.im_id, gt.obj_id,
+                              obj_id_to_class_id(gt.obj_id), R, t,
                               gt.R, gt.t, score, seconds, e_add, e_adds,
                               symmetric[gt.obj_id], gt.gt_index))
     return out
 
 
-def _object_tables(dataset, estimator, obj_ids, cache):
-    """Fill ``cache`` (points, diameters, symmetric, names) for new ``obj_ids``."""
-    points, diameters, symmetric, names = cache
+class ObjectTables(NamedTuple):
+    """Per-object data of a dataset, each a dict keyed by BOP obj_id, filled lazily.
+
+    Attributes:
+        points: obj_id -> (N, 3) float model points, metres.
+        diameters: obj_id -> diameter, metres.
+        symmetric: obj_id -> bool, scored with ADD-S.
+        names: obj_id -> class name.
+
+    """
+
+    points: dict
+    diameters: dict
+    symmetric: dict
+    names: dict
+
+
+def _fill_object_tables(dataset, estimator, obj_ids, tables):
+    """Add the entries of new ``obj_ids`` to ``tables`` (an :class:`ObjectTables`)."""
+    points, diameters, symmetric, names = tables
     info = dataset.models_info
     table = estimator.class_table
     for obj_id in obj_ids:
         if obj_id in points:
             continue
-        class_id = _class_of(obj_id, table)
+        class_id = obj_id_to_class_id(obj_id, len(table))
         if obj_id not in info:
             raise ValueError(f'obj_id {obj_id} is not in {dataset.root}/models/models_info.json')
         points[obj_id] = dataset.model_points(obj_id)  # (N, 3) metres
@@ -173,22 +184,22 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None):
     total = sum(len(dataset.image_ids(s)) for s in dataset.scene_ids())
     total = total if max_frames is None else min(total, int(max_frames))
     start = time.perf_counter()
-    cache = ({}, {}, {}, {})
+    tables = ObjectTables({}, {}, {}, {})
     records, done = [], 0
     for frame in dataset.frames():
-        _object_tables(dataset, estimator, [g.obj_id for g in frame.gts], cache)
-        segments = [(g.obj_id - 1, g.mask_visib) for g in frame.gts]
+        _fill_object_tables(dataset, estimator, [g.obj_id for g in frame.gts], tables)
+        segments = frame_segments(frame)
         t0 = time.perf_counter()
         result = estimator.estimate_frame(frame.depth_raw, frame.K, segments,
                                           depth_scale=frame.depth_scale)
         seconds = time.perf_counter() - t0
-        records += _frame_records(frame, result, seconds, cache[0], cache[2])
+        records += _frame_records(frame, result, seconds, tables.points, tables.symmetric)
         done += 1
         if progress is not None:
             progress(done, total)
         if done >= total:
             break
-    return EvaluationResult(records, done, cache[1], cache[2], cache[3],
+    return EvaluationResult(records, done, tables.diameters, tables.symmetric, tables.names,
                             time.perf_counter() - start)
 
 

@@ -7,6 +7,8 @@ from collections import Counter
 import cv2
 import numpy as np
 
+from cloudaae_ros.data.bop_dataset import obj_id_to_class_id
+
 
 def labels_to_segments(labels, num_classes, label_ids=None, split_instances=False,
                        min_pixels=1, max_segments=None):
@@ -40,7 +42,8 @@ def labels_to_segments(labels, num_classes, label_ids=None, split_instances=Fals
         if label_ids is not None:
             class_id = label_ids.get(label)
         else:
-            class_id = label - 1 if label - 1 < num_classes else None
+            class_id = obj_id_to_class_id(label)  # the label image holds BOP obj_ids
+            class_id = class_id if class_id < num_classes else None
         if class_id is None:
             skipped['unknown_label'] += 1
             continue
