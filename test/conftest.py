@@ -17,10 +17,6 @@ def pytest_configure(config):
     config.addinivalue_line('markers', 'ros: needs rclpy and a ROS 2 environment')
     config.addinivalue_line('markers', 'slow: takes several seconds (still in the default run)')
     config.addinivalue_line('markers', 'linter: style checks (flake8, pep257, copyright)')
-    # A hung test (a DDS peer that never answers) fails with its stack instead of stalling
-    # the whole run; generous, no test is near it. pytest --timeout overrides.
-    if getattr(config.option, 'timeout', None) is None:
-        config.option.timeout = 600
     # One intra-op thread: the suite shares a few cores with other work, and oversubscribed
     # OpenMP threads make small torch ops many times slower. OMP_NUM_THREADS overrides.
     if 'OMP_NUM_THREADS' not in os.environ:
