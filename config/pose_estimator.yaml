@@ -19,4 +19,6 @@
     max_segments: 32          # segments estimated per frame; the rest: too_many_segments
     max_pixels: 8388608       # width * height; larger images are refused before decoding
     publish_markers: true
+    publish_overlay: true     # overlay image, drawn only while someone subscribes
+    input_qos: auto           # auto (follow the publishers) | sensor_data | reliable
     diagnostics_period: 1.0   # seconds; read-only

@@ -24,15 +24,15 @@ from std_msgs.msg import Header
 from cloudaae_ros.data.bop_dataset import BopDataset
 from cloudaae_ros.resources import data_path
 from cloudaae_ros.ros import conversions as conv
-from cloudaae_ros.ros.scene_player_node import label_image
 
 
-def demo_frames(frame_id='overload_cam', step=1):
+def demo_frames(frame_id='overload_cam', step=1, depth_encoding='16UC1'):
     """Build the messages of every bundled demo frame.
 
     Args:
         frame_id: str, frame_id of the headers.
         step: int, keep every ``step``-th pixel (K scaled to match); 1 = full size.
+        depth_encoding: '16UC1' (millimetres) or '32FC1' (metres).
 
     Returns:
         list of (depth, camera_info, mask, number of objects) with headers to re-stamp.
@@ -40,16 +40,9 @@ def demo_frames(frame_id='overload_cam', step=1):
     """
     dataset = BopDataset(data_path('demo_scenes'))
     out = []
-    for scene_id in dataset.scene_ids():
-        for im_id in dataset.image_ids(scene_id):
-            frame = dataset.load_frame(scene_id, im_id)
-            depth, labels = frame.depth_raw[::step, ::step], label_image(frame)[::step, ::step]
-            K = frame.K * np.array([[1.0 / step], [1.0 / step], [1.0]])
-            h, w = depth.shape
-            header = Header(frame_id=frame_id)
-            out.append((conv.depth_to_image(depth, header, '16UC1'),
-                        conv.matrix_to_camera_info(K, w, h, header),
-                        conv.labels_to_image(labels, header, '16UC1'), len(frame.gts)))
+    for frame in dataset.frames():
+        msgs = conv.frame_to_messages(frame, Header(frame_id=frame_id), depth_encoding, step)
+        out.append((*msgs, len(frame.gts)))
     return out
 
 
@@ -62,8 +55,15 @@ class Driver:
 
     """
 
-    def __init__(self, name='overload_driver'):
-        """Create the node on a fresh context and spin it on a daemon thread."""
+    def __init__(self, name='overload_driver', qos=10):
+        """Create the node on a fresh context and spin it on a daemon thread.
+
+        Args:
+            name: str, node name.
+            qos: QoSProfile (or history depth) of the depth, camera_info and mask
+                publishers; 10 = reliable, keep last 10 (the rclpy default).
+
+        """
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = Node(name, context=self.ctx)
@@ -71,7 +71,7 @@ class Driver:
         self.answers, self.diagnostics = {}, []
         self.node.create_subscription(PoseArray, 'poses', self._on_poses, 100)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
-        self.pubs = {k: self.node.create_publisher(t, k, 10) for k, t in (
+        self.pubs = {k: self.node.create_publisher(t, k, qos) for k, t in (
             ('depth', Image), ('camera_info', CameraInfo), ('mask', Image))}
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)

@@ -107,3 +107,15 @@ def edge_conv_naive(layer, x):
     edge = layer.linear(torch.cat([centre, neigh - centre], -1))  # (B, N, k, C_out)
     edge = layer.bn(edge.reshape(-1, edge.shape[-1])).reshape(edge.shape)
     return torch.relu(edge).mean(2)
+
+
+def any_depth_in_range_naive(depth, depth_scale, depth_min, depth_max):
+    """Reference of ``any_depth_in_range``: convert every pixel to metres, then compare."""
+    metres = np.asarray(depth).astype(np.float64)
+    if depth_scale is not None:
+        metres = metres * depth_scale
+    found = False
+    for value in metres.reshape(-1):
+        if np.isfinite(value) and depth_min <= value <= depth_max:
+            found = True
+    return found

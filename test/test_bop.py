@@ -218,3 +218,17 @@ def test_obj_id_class_id_rule():
         bop.obj_id_to_class_id(0)
     with pytest.raises(ValueError, match='class id must be an int >= 0'):
         bop.class_id_to_obj_id(-1)
+
+
+def test_label_image_first_gt_wins():
+    from cloudaae_ros.resources import data_path
+    frame = bop.BopDataset(data_path('demo_scenes')).load_frame(0, 0)
+    labels = bop.label_image(frame)
+    assert labels.dtype == np.uint16 and labels.shape == frame.depth_raw.shape
+    first = frame.gts[0]
+    assert np.all(labels[first.mask_visib] == first.obj_id)
+    assert set(np.unique(labels)) == {0} | {g.obj_id for g in frame.gts}
+    overlap = frame.gts[1].mask_visib & first.mask_visib
+    assert np.all(labels[overlap] == first.obj_id)
+    with pytest.raises(TypeError, match='frame must be a BopFrame'):
+        bop.label_image(frame.depth_raw)

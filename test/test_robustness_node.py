@@ -46,9 +46,8 @@ from cloudaae_ros.resources import (data_path, default_checkpoint,  # noqa: E402
                                     use_large_image_transport)
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
 from cloudaae_ros.ros.parameters import ParameterError  # noqa: E402
-from cloudaae_ros.ros.pose_estimator_node import (BAD_KINDS, labels_to_segments,  # noqa: E402
-                                                  PoseEstimatorNode, PoseEstimatorParams)
-from cloudaae_ros.ros.scene_player_node import label_image  # noqa: E402
+from cloudaae_ros.ros.pose_estimator_node import (BAD_KINDS, PoseEstimatorNode,  # noqa: E402
+                                                  PoseEstimatorParams)
 
 import node_driver as ov  # noqa: E402
 
@@ -69,13 +68,7 @@ def _header(sec=10, frame_id='cam'):
 def _frame(step=2, sec=10, frame_id='cam', scene_id=1, im_id=0):
     """Messages of a demo frame (every ``step``-th pixel, K scaled) and the BopFrame."""
     frame = DATASET.load_frame(scene_id, im_id)
-    depth, labels = frame.depth_raw[::step, ::step], label_image(frame)[::step, ::step]
-    K = frame.K * np.array([[1.0 / step], [1.0 / step], [1.0]])
-    h, w = depth.shape
-    header = _header(sec, frame_id)
-    return [conv.depth_to_image(depth, header, '16UC1'),
-            conv.matrix_to_camera_info(K, w, h, header),
-            conv.labels_to_image(labels, header, '16UC1')], frame
+    return list(conv.frame_to_messages(frame, _header(sec, frame_id), step=step)), frame
 
 
 def _small(labels, depth=1.0, encoding='16UC1', sec=10, frame_id='cam'):
@@ -205,14 +198,8 @@ def test_bad_input_is_counted_and_logged(node, case, capfd):
         assert kind in BAD_KINDS
 
 
-def test_segments_capped_before_masks_are_built():
-    labels = np.arange(1, 601, dtype=np.int32).reshape(20, 30)
-    segments, skipped = labels_to_segments(labels, 21, max_segments=8)
-    assert [c for c, _ in segments] == list(range(8))
-    assert skipped == {'too_many_segments': 13, 'unknown_label': 579}
-    segments, skipped = labels_to_segments(np.pad(np.ones((3, 3), int), 1).repeat(3, 1), 21,
-                                           split_instances=True, max_segments=1)
-    assert len(segments) == 1 and skipped == {}
+def test_segment_limits_are_parameters():
+    # labels_to_segments' own limits are tested ROS-free in test_segmentation.py
     with pytest.raises(ParameterError, match='max_segments'):
         PoseEstimatorParams(max_segments=0)
     with pytest.raises(ParameterError, match='max_pixels'):

@@ -42,10 +42,9 @@ from cloudaae_ros.data.object_models import default_class_table, load_object_mod
 from cloudaae_ros.resources import data_path, default_checkpoint  # noqa: E402
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
 from cloudaae_ros.ros.parameters import ParameterError  # noqa: E402
-from cloudaae_ros.ros.pose_estimator_node import (labels_to_segments,  # noqa: E402
-                                                  parse_label_map, PoseEstimatorNode,
-                                                  PoseEstimatorParams, StartupError)
-from cloudaae_ros.ros.scene_player_node import label_image  # noqa: E402
+from cloudaae_ros.ros.pose_estimator_node import (parse_label_map,  # noqa: E402
+                                                  PoseEstimatorNode, PoseEstimatorParams,
+                                                  StartupError)
 
 REPO = Path(__file__).resolve().parents[1]
 BUNDLED = (default_checkpoint() / 'config.json').is_file()
@@ -102,31 +101,6 @@ def test_params_validation():
         PoseEstimatorParams(device='tpu')
     with pytest.raises(ParameterError, match="'icp_iterations' = 0 is out of range"):
         PoseEstimatorParams(icp_iterations=0)
-
-
-def test_labels_to_segments():
-    labels = np.zeros((6, 8), np.int32)
-    labels[0:2, 0:2] = 3
-    labels[4:6, 6:8] = 3
-    labels[3, 3] = 30  # beyond 21 classes
-    labels[0, 7] = 5
-    segs, skipped = labels_to_segments(labels, 21)
-    assert [c for c, _ in segs] == [2, 4] and segs[0][1].sum() == 8
-    assert skipped == {'unknown_label': 1}
-    segs, skipped = labels_to_segments(labels, 21, split_instances=True, min_pixels=2)
-    assert [(c, m.sum()) for c, m in segs] == [(2, 4), (2, 4)]
-    assert skipped == {'unknown_label': 1, 'small_component': 1}
-    segs, skipped = labels_to_segments(labels, 21, label_ids={30: 0})
-    assert [(c, m.sum()) for c, m in segs] == [(0, 1)] and skipped['unknown_label'] == 2
-
-
-def test_scene_player_label_image_first_gt_wins():
-    frame = BopDataset(data_path('demo_scenes')).load_frame(0, 0)
-    labels = label_image(frame)
-    assert labels.dtype == np.uint16 and labels.shape == frame.depth_raw.shape
-    first = frame.gts[0]
-    assert np.all(labels[first.mask_visib] == first.obj_id)
-    assert set(np.unique(labels)) == {0} | {g.obj_id for g in frame.gts}
 
 
 class _EstimatorDouble:
@@ -446,18 +420,13 @@ def test_malformed_messages_survived(ros_env, estimator, listener):
                     10)
     time.sleep(0.5)
     frame = BopDataset(data_path('demo_scenes')).load_frame(1, 0)
-    # every other pixel (K halved): 320x240 images stay small on any DDS transport
-    depth_raw, labels = frame.depth_raw[::2, ::2], label_image(frame)[::2, ::2]
-    K = frame.K * np.array([[0.5], [0.5], [1.0]])
     now = lst.node.get_clock().now().to_msg()
 
     def msgs(offset, frame_id='cam_malformed'):
+        # every other pixel (K halved): 320x240 images stay small on any DDS transport
         header = Header(stamp=Time(sec=now.sec + offset, nanosec=now.nanosec),
                         frame_id=frame_id)
-        h, w = depth_raw.shape
-        return [conv.depth_to_image(depth_raw, header, '16UC1'),
-                conv.matrix_to_camera_info(K, w, h, header),
-                conv.labels_to_image(labels, header, '16UC1')]
+        return list(conv.frame_to_messages(frame, header, step=2))
     bad_encoding = msgs(1)
     bad_encoding[0].encoding = 'rgb8'
     small_mask = msgs(2)

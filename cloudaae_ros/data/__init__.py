@@ -22,8 +22,8 @@ from cloudaae_ros.data.synthesis import (SynthesisConfig, SyntheticBatch,  # noq
 from cloudaae_ros.data.batch_stream import (batch_rng, make_batch, BatchStream)  # noqa: F401
 
 from cloudaae_ros.data.bop_dataset import (obj_id_to_class_id, class_id_to_obj_id,  # noqa: F401
-                                           frame_segments, BopGt, BopFrame, read_json, read_png,
-                                           read_ply_vertices, BopDataset)
+                                           frame_segments, BopGt, BopFrame, label_image, read_json,
+                                           read_png, read_ply_vertices, BopDataset)
 
 from cloudaae_ros.data.scene_rendering import (RenderConfig, load_meshes,  # noqa: F401
                                                camera_rays, add_depth_noise, jitter_mask,

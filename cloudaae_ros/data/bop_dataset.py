@@ -114,6 +114,28 @@ class BopFrame:
     rgb: Optional[np.ndarray] = None
 
 
+def label_image(frame):
+    """Build the label image of a BOP frame.
+
+    Args:
+        frame: :class:`BopFrame`.
+
+    Returns:
+        (H, W) uint16 labels: the obj_id of the first ground-truth instance (in
+        ``scene_gt.json`` order) whose visible mask covers the pixel, 0 = background.
+
+    Raises:
+        TypeError: ``frame`` is not a BopFrame.
+
+    """
+    if not isinstance(frame, BopFrame):
+        raise TypeError(f'frame must be a BopFrame, got {type(frame).__name__}')
+    labels = np.zeros(frame.depth_raw.shape, dtype=np.uint16)  # (H, W)
+    for gt in frame.gts:
+        labels[gt.mask_visib & (labels == 0)] = gt.obj_id
+    return labels
+
+
 def read_json(path):
     """Read a JSON file with clear errors.
 

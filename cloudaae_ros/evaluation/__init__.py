@@ -1,8 +1,9 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Evaluation stage: pose metrics and evaluation on BOP datasets.
+"""Evaluation stage: pose metrics, evaluation on BOP datasets, pictures of the poses.
 
-ADD, ADD-S, ADD(-S), accuracy curves and AUC (bop_toolkit argument order), BOP19 CSV.
+ADD, ADD-S, ADD(-S), accuracy curves and AUC (bop_toolkit argument order), BOP19 CSV, and
+the overlay (posed models drawn on the depth colour map) of the node and ``visualize``.
 """
 
 from cloudaae_ros.evaluation.metrics import (add, adds, add_or_adds, add_batch,  # noqa: F401
@@ -14,3 +15,6 @@ from cloudaae_ros.evaluation.dataset_evaluation import (EvalRecord, ObjectTables
                                                         BopCsvRow, read_bop_csv, plot_curves,
                                                         write_summary, BOP_HEADER, MAX_THRESHOLD,
                                                         FRACTION)
+
+from cloudaae_ros.evaluation.overlay import (OverlayPose, class_rgb, class_bgr,  # noqa: F401
+                                             depth_colormap, draw_overlay, PALETTE, OUTLINE_BGR)

@@ -7,7 +7,7 @@ confidence score.
 """
 
 from cloudaae_ros.inference.segmentation import (  # noqa: F401
-    labels_to_segments)
+    labels_to_segments, any_depth_in_range)
 
 from cloudaae_ros.inference.estimator import (  # noqa: F401
     EstimatorConfig, PoseEstimate, FrameResult, Estimator)

@@ -1,8 +1,9 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Label images to per-object segments (masks) for the estimator."""
+"""Label images to per-object segments (masks) for the estimator; frame-level depth check."""
 
 from collections import Counter
+import math
 
 import cv2
 import numpy as np
@@ -64,3 +65,38 @@ def labels_to_segments(labels, num_classes, label_ids=None, split_instances=Fals
             else:
                 segments.append((class_id, part))
     return segments, skipped
+
+
+def any_depth_in_range(depth, depth_scale, depth_min, depth_max):
+    """Return True if some depth pixel lies in [depth_min, depth_max] metres.
+
+    Compares in the image's own units: no metre copy of an integer image is made.
+
+    Args:
+        depth: (H, W) integer depth (times ``depth_scale`` metres) or float metres; NaN
+            and infinity are never in range.
+        depth_scale: float > 0, metres per unit of an integer ``depth``; None for float.
+        depth_min: float, metres.
+        depth_max: float, metres.
+
+    Returns:
+        bool.
+
+    """
+    depth = np.asarray(depth)
+    if depth.ndim != 2:
+        raise ValueError(f'depth must be a (H, W) image, got shape {depth.shape}')
+    if np.issubdtype(depth.dtype, np.integer):
+        if depth_scale is None or not depth_scale > 0:
+            raise ValueError(f'depth_scale must be > 0 for {depth.dtype} depth, got '
+                             f'{depth_scale!r}')
+        info = np.iinfo(depth.dtype)
+        lo = max(math.ceil(depth_min / depth_scale - 1e-9), info.min)  # units
+        hi = min(math.floor(depth_max / depth_scale + 1e-9), info.max)
+        return lo <= hi and bool(np.any((depth >= lo) & (depth <= hi)))
+    if not np.issubdtype(depth.dtype, np.floating):
+        raise TypeError(f'depth must be an integer or float image, got {depth.dtype}')
+    if depth_scale is not None:
+        raise ValueError('depth_scale must be None for float (metre) depth')
+    with np.errstate(invalid='ignore'):
+        return bool(np.any((depth >= depth_min) & (depth <= depth_max)))  # NaN: False

@@ -15,7 +15,6 @@ metres; quaternions are ``(x, y, z, w)``.
 """
 
 import math
-import re
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -24,8 +23,10 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker
 
-from cloudaae_ros.geometry.backprojection import check_intrinsics
+from cloudaae_ros.data.bop_dataset import label_image
 from cloudaae_ros.data.object_models import subsample_evenly
+from cloudaae_ros.evaluation.overlay import class_rgb
+from cloudaae_ros.geometry.backprojection import check_intrinsics
 from cloudaae_ros.geometry.rotations import matrix_to_quaternion, quaternion_to_matrix
 
 #: depth encoding -> (numpy dtype, metres per unit or None for metres)
@@ -34,10 +35,6 @@ DEPTH_ENCODINGS = {'16UC1': (np.dtype(np.uint16), 0.001), '32FC1': (np.dtype(np.
 LABEL_ENCODINGS = {'mono8': np.dtype(np.uint8), '8UC1': np.dtype(np.uint8),
                    'mono16': np.dtype(np.uint16), '16UC1': np.dtype(np.uint16),
                    '32SC1': np.dtype(np.int32)}
-#: distinct RGB colours, picked by class id
-PALETTE = ((0.90, 0.10, 0.10), (0.10, 0.70, 0.10), (0.10, 0.30, 0.95), (0.95, 0.75, 0.05),
-           (0.80, 0.10, 0.80), (0.05, 0.80, 0.80), (0.95, 0.50, 0.05), (0.50, 0.30, 0.10),
-           (0.55, 0.55, 0.95), (0.40, 0.90, 0.40), (0.95, 0.45, 0.65), (0.60, 0.60, 0.60))
 
 #: the ``problem`` of a :class:`MessageError`
 PROBLEMS = ('encoding', 'empty', 'too_large', 'step', 'truncated', 'intrinsics')
@@ -247,6 +244,52 @@ def labels_to_image(labels, header, encoding='16UC1'):
     return _fill_image(Image(), labels.astype(dtype), encoding, header)
 
 
+def bgr_to_image(image, header):
+    """Encode a colour image as ``bgr8``.
+
+    Args:
+        image: (H, W, 3) uint8, BGR (OpenCV order).
+        header: std_msgs/Header to copy into the message.
+
+    Returns:
+        sensor_msgs/Image, tightly packed (step = 3 W).
+
+    """
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise ValueError(f'image must be (H, W, 3) uint8 BGR, got {image.shape} {image.dtype}')
+    msg = Image()
+    msg.header = header
+    msg.height, msg.width = image.shape[:2]
+    msg.encoding = 'bgr8'
+    msg.is_bigendian = 0
+    msg.step = 3 * image.shape[1]
+    msg.data = np.ascontiguousarray(image).tobytes()
+    return msg
+
+
+def image_to_bgr(msg, max_pixels=None):
+    """Decode a ``bgr8`` or ``rgb8`` image.
+
+    Args:
+        msg: sensor_msgs/Image.
+        max_pixels: int, largest accepted width * height, or None for no limit.
+
+    Returns:
+        (H, W, 3) uint8 BGR (a copy).
+
+    Raises:
+        MessageError: too large, another encoding, empty, step too small or truncated.
+
+    """
+    # the checks of a 24-bit single-channel image: one 'pixel' of 3 bytes per column
+    check_image(msg, {'bgr8': np.dtype('V3'), 'rgb8': np.dtype('V3')}, 'colour', max_pixels)
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    rows = np.frombuffer(msg.data, dtype=np.uint8)[:step * height].reshape(height, step)
+    image = rows[:, :3 * width].reshape(height, width, 3).copy()
+    return image[:, :, ::-1].copy() if msg.encoding == 'rgb8' else image
+
+
 def camera_info_to_matrix(msg):
     """Read the intrinsics of a camera info message.
 
@@ -303,6 +346,43 @@ def matrix_to_camera_info(K, width, height, header):
     return msg
 
 
+def frame_to_messages(frame, header, depth_encoding='16UC1', step=1):
+    """Encode a BOP frame as the pose estimator's three input messages.
+
+    Args:
+        frame: cloudaae_ros.data.bop_dataset.BopFrame.
+        header: std_msgs/Header shared by the three messages (stamp and frame_id).
+        depth_encoding: '16UC1' (millimetres; the stored PNG values when the frame's
+            depth_scale is 1 mm) or '32FC1' (metres).
+        step: int >= 1, keep every ``step``-th pixel of each row and column (K scaled to
+            match); 1 = full size.
+
+    Returns:
+        (depth, camera_info, mask): sensor_msgs/Image, sensor_msgs/CameraInfo and the
+        '16UC1' label image (pixel = BOP obj_id of the first visible instance, 0 =
+        background).
+
+    Raises:
+        ValueError: unknown encoding or ``step`` < 1.
+
+    """
+    if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 1:
+        raise ValueError(f'step must be an integer >= 1, got {step!r}')
+    if depth_encoding not in DEPTH_ENCODINGS:
+        raise ValueError(f'unsupported depth encoding {depth_encoding!r}; expected one of '
+                         f'{", ".join(DEPTH_ENCODINGS)}')
+    if depth_encoding == '16UC1' and np.isclose(frame.depth_scale, 0.001):
+        depth = frame.depth_raw[::step, ::step]  # (h, w) uint16 millimetres
+    else:
+        depth = frame.depth[::step, ::step]  # (h, w) float32 metres
+    labels = label_image(frame)[::step, ::step]  # (h, w) uint16
+    K = frame.K * np.array([[1.0 / step], [1.0 / step], [1.0]])  # (3, 3) pixels
+    height, width = depth.shape
+    return (depth_to_image(depth, header, depth_encoding),
+            matrix_to_camera_info(K, width, height, header),
+            labels_to_image(labels, header, '16UC1'))
+
+
 def pose_to_msg(R, t):
     """Convert a rotation and translation to a geometry_msgs/Pose.
 
@@ -349,8 +429,8 @@ def msg_to_pose(msg):
 
 
 def class_color(class_id, alpha=1.0):
-    """Return a std_msgs/ColorRGBA for a class id (a fixed palette, cycled)."""
-    r, g, b = PALETTE[int(class_id) % len(PALETTE)]
+    """Return a std_msgs/ColorRGBA for a class id (the overlay's palette, cycled)."""
+    r, g, b = class_rgb(class_id)
     return ColorRGBA(r=r, g=g, b=b, a=float(alpha))
 
 
@@ -478,41 +558,3 @@ def diagnostic_array(stamp, statuses):
     msg.header.stamp = stamp
     msg.status = list(statuses)
     return msg
-
-
-def rcl_error_text(exc):
-    """Return the readable part of an rcl error message (without the C source locations).
-
-    Args:
-        exc: an exception raised by rclpy (e.g. RCLError from ``rclpy.init``).
-
-    Returns:
-        str, e.g. "Couldn't parse parameter override rule: '-p a:=[1:x]'. Error: ...".
-
-    """
-    text = str(exc)
-    for prefix in ('failed to initialize rcl: ',):
-        if text.startswith(prefix):
-            text = text[len(prefix):]
-    return re.sub(r',? at \S+:\d+', '', text).strip()
-
-
-def init_ros(node_name, args=None):
-    """``rclpy.init`` that reports malformed ``--ros-args`` in one line instead of a trace.
-
-    Args:
-        node_name: logger name for the message.
-        args: command-line arguments for rclpy (None: sys.argv).
-
-    Returns:
-        True when rclpy is initialised, False after logging ``cannot start: ...``.
-
-    """
-    import rclpy
-    try:
-        rclpy.init(args=args)
-    except RuntimeError as exc:  # rclpy's RCLError: malformed --ros-args
-        rclpy.logging.get_logger(node_name).error(
-            f'cannot start: bad ROS arguments: {rcl_error_text(exc)}')
-        return False
-    return True

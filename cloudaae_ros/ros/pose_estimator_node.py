@@ -2,7 +2,9 @@
 # Licensed under the Apache License, Version 2.0
 """Pose estimator node: depth + camera info + label image in, 6D object poses out.
 
-Subscriptions (sensor-data QoS, relative names; remap them to your camera):
+Subscriptions (relative names; remap them to your camera), keep-last 5, with the
+reliability of their publishers (``input_qos`` ``auto``, see :mod:`cloudaae_ros.ros.input_qos`;
+or fixed ``sensor_data`` / ``reliable``):
 
 - ``depth`` (sensor_msgs/Image): '16UC1' millimetres or '32FC1' metres (REP 118).
 - ``camera_info`` (sensor_msgs/CameraInfo): K of the depth image.
@@ -29,38 +31,45 @@ Publications (every header copies the depth image's stamp and frame_id):
   it before the first estimate).
 - ``markers`` (visualization_msgs/MarkerArray): the model points at each pose plus a text
   label 'class score' (when ``publish_markers``).
+- ``overlay`` (sensor_msgs/Image, ``bgr8``, sensor-data QoS): the depth image as a colour
+  map with each estimate's model points projected in its class colour and 'class score'
+  beside them; the plain colour map for a frame without estimate. Drawn only while it has a
+  subscriber (and ``publish_overlay``); the publisher exists from start-up.
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, once per ``diagnostics_period``):
   frames received/processed/dropped, per-stage latency, messages dropped unmatched by the
   synchroniser, rejected segments by reason (``too_many_segments`` counts those beyond
-  ``max_segments``), bad messages by kind and the last bad-input warning.
+  ``max_segments``), bad messages by kind, the last bad-input warning and the reliability
+  each input subscription has now (``input_qos_<topic>``).
 
 Parameters: see :class:`PoseEstimatorParams` and ``config/pose_estimator.yaml``.
 """
 
 from collections import Counter
+import os
 import threading
 import time
 
-import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 from visualization_msgs.msg import MarkerArray
 
-from cloudaae_ros.model.checkpoint import CheckpointError
+from cloudaae_ros.evaluation.overlay import draw_overlay, OverlayPose
 from cloudaae_ros.inference.estimator import Estimator
+from cloudaae_ros.model.checkpoint import CheckpointError
 from cloudaae_ros.ros import conversions as conv
 from cloudaae_ros.ros import parameters
+from cloudaae_ros.ros.input_qos import (input_profile, LARGE_IMAGE_BYTES, profile_hint,
+                                        use_node_transport, wanted_reliability)
 from cloudaae_ros.ros.parameters import ParameterError
+from cloudaae_ros.ros.runtime import run_node
 from cloudaae_ros.ros.pose_estimator_params import (parse_label_map,  # noqa: F401 - re-exported
                                                     PoseEstimatorParams, resolve_label_map)
-from cloudaae_ros.inference.segmentation import labels_to_segments
+from cloudaae_ros.inference.segmentation import any_depth_in_range, labels_to_segments
 from cloudaae_ros.ros.sync import StampSynchronizer
 
 #: ``bad_<kind>`` counters of /diagnostics: '<topic>_<problem>' for a message that cannot be
@@ -70,6 +79,10 @@ BAD_KINDS = tuple(f'{topic}_{problem}' for topic in ('depth', 'mask')
                   for problem in conv.PROBLEMS if problem != 'intrinsics') + (
     'camera_info_intrinsics', 'frame_id_mismatch', 'size_mismatch', 'depth_no_valid',
     'estimator_error', 'callback_error')
+#: input topic -> message type
+INPUTS = (('depth', Image), ('camera_info', CameraInfo), ('mask', Image))
+#: seconds between looks at the input topics' publishers (``input_qos`` auto)
+QOS_CHECK_PERIOD = 0.5
 
 
 class StartupError(RuntimeError):
@@ -139,9 +152,11 @@ class PoseEstimatorNode(Node):
         # discovery
         self.pub_class = {name: self.create_publisher(PoseStamped, f'pose/{name}', 10)
                           for name in self.estimator.class_table.names}
-        for key, msg_type in (('depth', Image), ('camera_info', CameraInfo), ('mask', Image)):
-            self.create_subscription(msg_type, key, self._callback(key),
-                                     qos_profile_sensor_data)
+        self.pub_overlay = self.create_publisher(Image, 'overlay', qos_profile_sensor_data)
+        self._inputs = {}  # key -> (subscription, 'reliable' | 'best_effort')
+        self._hinted = False
+        self.follow_publishers()
+        self.create_timer(QOS_CHECK_PERIOD, self.follow_publishers)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(self.params.diagnostics_period, self.publish_diagnostics)
         self._cv = threading.Condition()
@@ -179,6 +194,37 @@ class PoseEstimatorNode(Node):
         self._label_ids = self._resolve_labels(params)
 
     # -- input --------------------------------------------------------------------------
+    def follow_publishers(self):
+        """Give each input subscription the reliability ``input_qos`` asks for now.
+
+        In ``auto`` mode the topic's publishers decide (reliable when all are reliable);
+        a subscription whose reliability must change is destroyed and created again. Runs
+        at start-up and every :data:`QOS_CHECK_PERIOD` seconds (a graph poll).
+        """
+        mode = self.params.input_qos
+        for key, msg_type in INPUTS:
+            sub, current = self._inputs.get(key, (None, None))
+            endpoints = self.get_publishers_info_by_topic(sub.topic_name) \
+                if sub is not None and mode == 'auto' else ()
+            wanted = wanted_reliability(mode, endpoints, current)
+            if wanted == current:
+                continue
+            if sub is not None:
+                self.destroy_subscription(sub)
+            self._inputs[key] = (self.create_subscription(
+                msg_type, key, self._callback(key), input_profile(wanted)), wanted)
+            self.get_logger().info(f'input {key!r}: {wanted} (input_qos {mode}'
+                                   + (', following its publishers)' if mode == 'auto' else ')'))
+
+    def _hint_large_image(self, msg):
+        """Log the bundled-profile hint once, at the first image too large for default SHM."""
+        if self._hinted or len(msg.data) <= LARGE_IMAGE_BYTES:
+            return
+        self._hinted = True
+        hint = profile_hint()
+        if hint:
+            self.get_logger().warning(hint)
+
     def _callback(self, key):
         def callback(msg):
             try:
@@ -206,6 +252,7 @@ class PoseEstimatorNode(Node):
                 conv.check_image(msg, conv.DEPTH_ENCODINGS if key == 'depth'
                                  else conv.LABEL_ENCODINGS, 'depth' if key == 'depth'
                                  else 'label', self.params.max_pixels)
+                self._hint_large_image(msg)
         except conv.MessageError as exc:
             self._bad(f'{key}_{exc.problem}', str(exc))
             return False
@@ -327,12 +374,11 @@ class PoseEstimatorNode(Node):
         return depth, scale, K, labels
 
     def _no_valid_depth(self, depth, scale, params):
-        """Return True (after counting 'depth_no_valid') if no depth pixel is in range."""
-        metres = depth.astype(np.float32) * np.float32(scale) if scale is not None else depth
-        with np.errstate(invalid='ignore'):
-            valid = np.isfinite(metres) & (metres >= params.depth_min) & \
-                (metres <= params.depth_max)
-        if valid.any():
+        """Return True (after counting 'depth_no_valid') if no depth pixel is in range.
+
+        The range is compared in the image's own units (no metre copy of the image).
+        """
+        if any_depth_in_range(depth, scale, params.depth_min, params.depth_max):
             return False
         self._bad('depth_no_valid', f'no depth pixel in [{params.depth_min}, '
                   f'{params.depth_max}] m (all zero, NaN, infinite or out of range)')
@@ -373,7 +419,8 @@ class PoseEstimatorNode(Node):
         t1 = time.perf_counter()
         result = estimator.estimate_frame(depth, K, segments, depth_scale=scale)
         t2 = time.perf_counter()
-        self.publish(depth_msg.header, result, params.publish_markers)
+        self.publish(depth_msg.header, result, params.publish_markers,
+                     (depth, scale, K) if params.publish_overlay else None)
         t3 = time.perf_counter()
         with self.stats.lock:
             self.stats.counts['frames_processed'] += 1
@@ -396,13 +443,15 @@ class PoseEstimatorNode(Node):
             self.pub_class[name] = pub
         return pub
 
-    def publish(self, header, result, markers=True):
-        """Publish the poses (and markers) of one frame with the input header.
+    def publish(self, header, result, markers=True, overlay=None):
+        """Publish the poses (markers, overlay) of one frame with the input header.
 
         Args:
             header: std_msgs/Header of the depth image (stamp and frame_id are copied).
             result: FrameResult of the estimator.
             markers: also publish the MarkerArray.
+            overlay: (depth, depth_scale, K) of the frame to draw the overlay on while the
+                overlay topic has a subscriber (see :meth:`overlay_image`), or None.
 
         """
         poses = [conv.pose_to_msg(e.R, e.t) for e in result.estimates]
@@ -417,6 +466,26 @@ class PoseEstimatorNode(Node):
                 array.markers.append(conv.text_marker(f'{e.name} {e.score:.2f}', e.t, header,
                                                       i, e.class_id))
             self.pub_markers.publish(array)
+        if overlay is not None and self.pub_overlay.get_subscription_count() > 0:
+            image = self.overlay_image(result, *overlay)
+            self.pub_overlay.publish(conv.bgr_to_image(image, header))
+
+    def overlay_image(self, result, depth, depth_scale, K):
+        """Draw one frame's estimates on its depth colour map.
+
+        Args:
+            result: FrameResult of the estimator.
+            depth: (H, W) uint16 (times ``depth_scale`` metres) or float32 metres.
+            depth_scale: metres per unit, or None for float metres.
+            K: (3, 3) float intrinsics, pixels.
+
+        Returns:
+            (H, W, 3) uint8 BGR image (the plain colour map when nothing was estimated).
+
+        """
+        poses = [OverlayPose(e.class_id, self.estimator.model_points(e.class_id), e.R, e.t,
+                             f'{e.name} {e.score:.2f}') for e in result.estimates]
+        return draw_overlay(depth, K, poses, depth_scale)
 
     def diagnostics(self):
         """Return the DiagnosticStatus of the pipeline (counters and latencies)."""
@@ -434,6 +503,7 @@ class PoseEstimatorNode(Node):
                 values[f'latency_{key}_ms'] = 1000.0 * s.latency_last[key]
                 values[f'latency_{key}_mean_ms'] = 1000.0 * s.latency_mean[key]
             values['sync_pending'] = sum(self.sync.pending().values())
+            values.update({f'input_qos_{k}': r for k, (_, r) in self._inputs.items()})
             if s.last_bad:
                 values['last_bad_input'] = s.last_bad
             total_bad = sum(s.bad.values())
@@ -468,24 +538,14 @@ class PoseEstimatorNode(Node):
 
 
 def main(args=None):
-    """Run the pose estimator node until shut down; exit code 1 if it cannot start."""
-    if not conv.init_ros('pose_estimator', args):
-        return 1
-    node = None
-    code = 0
-    try:
-        node = PoseEstimatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except StartupError as exc:
-        rclpy.logging.get_logger('pose_estimator').error(f'cannot start: {exc}')
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run the pose estimator node until shut down; exit code 1 if it cannot start.
+
+    With no Fast DDS profile set, the process first takes the node's own transport
+    (:func:`cloudaae_ros.ros.input_qos.use_node_transport`).
+    """
+    use_node_transport(os.environ)
+    return run_node('pose_estimator', PoseEstimatorNode, startup_errors=(StartupError,),
+                    args=args)
 
 
 if __name__ == '__main__':

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from cloudaae_ros.geometry.backprojection import SegmentConfig
 from cloudaae_ros.inference.estimator import EstimatorConfig
 from cloudaae_ros.ros import parameters
+from cloudaae_ros.ros.input_qos import INPUT_QOS_CHOICES
 from cloudaae_ros.ros.parameters import param, ParameterError
 
 
@@ -67,6 +68,14 @@ class PoseEstimatorParams:
                             'images are refused before they are decoded.',
                             range=(1, 268435456))
     publish_markers: bool = param(True, 'Publish RViz markers on markers.')
+    publish_overlay: bool = param(True, 'Publish the overlay image (depth colour map with the '
+                                  'posed models) on overlay; drawn only while it has a '
+                                  'subscriber.')
+    input_qos: str = param('auto', 'Reliability of the depth, camera_info and mask '
+                           'subscriptions: auto = that of their publishers (reliable when '
+                           'all are, followed when a publisher with another QoS appears), '
+                           'sensor_data = best effort, reliable. Keep-last 5 in every case.',
+                           choices=INPUT_QOS_CHOICES)
     diagnostics_period: float = param(1.0, 'Seconds between /diagnostics reports, s.',
                                       range=(0.1, 60.0), read_only=True)
 

@@ -22,11 +22,9 @@ Parameters: see :class:`ScenePlayerParams` and ``config/scene_player.yaml``.
 from dataclasses import dataclass
 import json
 
-import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, Image
@@ -35,11 +33,10 @@ from std_msgs.msg import Header, String
 from cloudaae_ros.data.bop_dataset import BopDataset
 from cloudaae_ros.data.object_models import default_class_table
 from cloudaae_ros.resources import data_path
-from cloudaae_ros.ros import conversions as conv
 from cloudaae_ros.ros import parameters
-from cloudaae_ros.ros.conversions import (depth_to_image, labels_to_image, matrix_to_camera_info,
-                                          pose_to_msg)
+from cloudaae_ros.ros.conversions import frame_to_messages, pose_to_msg
 from cloudaae_ros.ros.parameters import param
+from cloudaae_ros.ros.runtime import run_node
 
 
 @dataclass(frozen=True)
@@ -75,23 +72,6 @@ class ScenePlayerParams:
         parameters.check_fields(self)
         if not self.frame_id:
             raise parameters.ParameterError("parameter 'frame_id' must not be empty")
-
-
-def label_image(frame):
-    """Build the label image of a BOP frame.
-
-    Args:
-        frame: cloudaae_ros.data.bop_dataset.BopFrame.
-
-    Returns:
-        (H, W) uint16 labels: the obj_id of the first ground-truth instance whose visible
-        mask covers the pixel, 0 = background.
-
-    """
-    labels = np.zeros(frame.depth_raw.shape, dtype=np.uint16)
-    for gt in frame.gts:
-        labels[gt.mask_visib & (labels == 0)] = gt.obj_id
-    return labels
 
 
 class ScenePlayerNode(Node):
@@ -206,11 +186,7 @@ class ScenePlayerNode(Node):
 
         """
         header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.params.frame_id)
-        height, width = frame.depth_raw.shape
-        if self.params.depth_encoding == '16UC1' and np.isclose(frame.depth_scale, 0.001):
-            depth = depth_to_image(frame.depth_raw, header, '16UC1')
-        else:
-            depth = depth_to_image(frame.depth, header, self.params.depth_encoding)
+        depth, info, mask = frame_to_messages(frame, header, self.params.depth_encoding)
         gt = PoseArray(header=header, poses=[pose_to_msg(g.R, g.t) for g in frame.gts])
         obj_ids = [int(g.obj_id) for g in frame.gts]
         labels = String(data=json.dumps({
@@ -219,8 +195,8 @@ class ScenePlayerNode(Node):
             'classes': [self.class_names.get(i, '') for i in obj_ids]}))
         self.pub_gt.publish(gt)
         self.pub_labels.publish(labels)
-        self.pub_info.publish(matrix_to_camera_info(frame.K, width, height, header))
-        self.pub_mask.publish(labels_to_image(label_image(frame), header, '16UC1'))
+        self.pub_info.publish(info)
+        self.pub_mask.publish(mask)
         self.pub_depth.publish(depth)
         self.published += 1
         return header
@@ -228,23 +204,9 @@ class ScenePlayerNode(Node):
 
 def main(args=None):
     """Run the scene player node until shut down (or done, with exit_when_done)."""
-    if not conv.init_ros('scene_player', args):
-        return 1
-    node = None
-    code = 0
-    try:
-        node = ScenePlayerNode()
-        rclpy.spin_until_future_complete(node, node.done)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (OSError, ValueError) as exc:
-        rclpy.logging.get_logger('scene_player').error(f'cannot start: {exc}')
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node('scene_player', ScenePlayerNode,
+                    spin=lambda node: rclpy.spin_until_future_complete(node, node.done),
+                    startup_errors=(OSError, ValueError), args=args)
 
 
 if __name__ == '__main__':

@@ -13,12 +13,12 @@ import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from cloudaae_ros.resources import config_path
-from cloudaae_ros.ros.conversions import diagnostic_array, diagnostic_status, init_ros
+from cloudaae_ros.ros.conversions import diagnostic_array, diagnostic_status
 from cloudaae_ros.ros.parameters import check_fields, declare, param, ParameterError
+from cloudaae_ros.ros.runtime import run_node
 
 
 @dataclass(frozen=True)
@@ -100,31 +100,24 @@ class TrainerNode(Node):
         self.thread.join(timeout)
 
 
+def _finish(node):
+    """Stop training (final checkpoint), report once more; exit status 1 if it failed."""
+    node.stop()
+    if node.context.ok():
+        node.publish_diagnostics()
+    return 1 if node.error else 0
+
+
+def _spin(node):
+    while rclpy.ok() and node.thread.is_alive():
+        rclpy.spin_once(node, timeout_sec=0.5)
+
+
 def main(args=None):
     """Run the node (Jazzy form); Ctrl-C writes a final checkpoint."""
-    if not init_ros('trainer', args):
-        return 1
-    node = None
-    code = 0
-    try:
-        node = TrainerNode()
-        while rclpy.ok() and node.thread.is_alive():
-            rclpy.spin_once(node, timeout_sec=0.5)
-    except (ValueError, FileNotFoundError) as exc:
-        rclpy.logging.get_logger('trainer').error(f'cannot start: {exc}')
-        code = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.stop()
-            if node.context.ok():
-                node.publish_diagnostics()
-            if node.error:
-                code = 1
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node('trainer', TrainerNode, spin=_spin,
+                    startup_errors=(ValueError, FileNotFoundError), args=args,
+                    finish=_finish)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,200 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Pictures of pose estimates: the depth image as a colour map with the posed models on it.
+
+:func:`draw_overlay` is shared by the pose estimator node's ``overlay`` topic and the
+``visualize`` / ``evaluate --overlays`` commands: each estimate's model points, moved by
+its pose and projected with K, are drawn in the class colour (:func:`class_bgr`, the same
+palette as the node's RViz markers) with 'name score' written beside them; a ground-truth
+pose, where given, is drawn as the white outline of its projected model. Images are BGR
+uint8 (OpenCV order, ``bgr8`` on ROS).
+"""
+
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from cloudaae_ros.data.object_models import subsample_evenly
+from cloudaae_ros.geometry.backprojection import check_intrinsics, depth_to_metres
+
+#: distinct RGB colours in 0..1, picked by class id (cycled)
+PALETTE = ((0.90, 0.10, 0.10), (0.10, 0.70, 0.10), (0.10, 0.30, 0.95), (0.95, 0.75, 0.05),
+           (0.80, 0.10, 0.80), (0.05, 0.80, 0.80), (0.95, 0.50, 0.05), (0.50, 0.30, 0.10),
+           (0.55, 0.55, 0.95), (0.40, 0.90, 0.40), (0.95, 0.45, 0.65), (0.60, 0.60, 0.60))
+#: BGR of the ground-truth outlines
+OUTLINE_BGR = (255, 255, 255)
+
+
+class OverlayPose(NamedTuple):
+    """One posed object to draw.
+
+    Attributes:
+        class_id: int >= 0, picks the colour.
+        points: (N, 3) float model points, metres, object frame.
+        R: (3, 3) float rotation object -> camera.
+        t: (3,) float translation, metres, camera frame.
+        label: str written beside the object ('' = none), e.g. 'mug 0.87'.
+
+    """
+
+    class_id: int
+    points: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    label: str = ''
+
+
+def _check_class_id(class_id):
+    if isinstance(class_id, bool) or not isinstance(class_id, (int, np.integer)) or \
+            class_id < 0:
+        raise ValueError(f'class_id must be an integer >= 0, got {class_id!r}')
+    return int(class_id)
+
+
+def class_rgb(class_id):
+    """Return the colour of a class id.
+
+    Args:
+        class_id: int >= 0.
+
+    Returns:
+        (r, g, b) floats in 0..1.
+
+    """
+    return PALETTE[_check_class_id(class_id) % len(PALETTE)]
+
+
+def class_bgr(class_id):
+    """Return the colour of a class id as OpenCV BGR.
+
+    Args:
+        class_id: int >= 0.
+
+    Returns:
+        (b, g, r) ints in 0..255.
+
+    """
+    r, g, b = class_rgb(class_id)
+    return tuple(int(round(255 * c)) for c in (b, g, r))
+
+
+def depth_colormap(depth, depth_scale=None, depth_range=None):
+    """Draw a depth image as a colour map (near bright, far dark; invalid black).
+
+    Args:
+        depth: (H, W) uint16 (times ``depth_scale`` metres) or float metres; 0, NaN and
+            infinity are invalid.
+        depth_scale: metres per unit of an integer ``depth``, or None for float metres.
+        depth_range: (near, far) metres mapped to the ends of the colour map, or None:
+            the nearest and farthest valid pixel.
+
+    Returns:
+        (H, W, 3) uint8 BGR image.
+
+    """
+    metres = depth_to_metres(depth, depth_scale)  # (H, W) float32, 0 = invalid
+    valid = metres > 0  # (H, W)
+    if depth_range is None:
+        near, far = (float(metres[valid].min()), float(metres[valid].max())) if valid.any() \
+            else (0.0, 1.0)
+    else:
+        near, far = (float(v) for v in depth_range)
+        if not near < far:
+            raise ValueError(f'depth_range must be (near, far) with near < far, got '
+                             f'{depth_range}')
+    span = max(far - near, 1e-6)
+    scaled = np.where(valid, (far - metres) / span, 0.0)  # (H, W) 1 = near
+    gray = np.clip(scaled * 200.0 + 40.0, 0, 255).astype(np.uint8)
+    image = cv2.applyColorMap(gray, cv2.COLORMAP_BONE)  # (H, W, 3) BGR
+    image[~valid] = 0
+    return image
+
+
+def _model_points(points, count):
+    """Return at most ``count`` of the (N, 3) ``points`` (metres), evenly spaced."""
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f'points must have shape (N, 3), got {pts.shape}')
+    return subsample_evenly(pts, count)
+
+
+def _project_posed(points, R, t, K, shape):
+    """Return the (M, 2) int pixels (u, v) inside ``shape`` of the posed points in front."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    R = np.asarray(R, dtype=np.float64).reshape(3, 3)
+    t = np.asarray(t, dtype=np.float64).reshape(3)
+    cam = pts @ R.T + t  # (N, 3) metres, camera frame
+    cam = cam[np.isfinite(cam).all(axis=1) & (cam[:, 2] > 1e-6)]
+    uvw = cam @ K.T  # (M, 3)
+    uv = np.round(uvw[:, :2] / uvw[:, 2:3])
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < shape[0])
+    return uv[inside].astype(np.int64)
+
+
+def _draw_outline(image, uv, radius):
+    """Draw the white outline of the region the projected points ``uv`` (M, 2) cover."""
+    mask = np.zeros(image.shape[:2], np.uint8)
+    mask[uv[:, 1], uv[:, 0]] = 255
+    size = 2 * radius + 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    mask = cv2.morphologyEx(cv2.dilate(mask, kernel), cv2.MORPH_CLOSE, kernel)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cv2.drawContours(image, contours, -1, OUTLINE_BGR, 1, lineType=cv2.LINE_8)
+
+
+def _draw_label(image, text, uv, color):
+    """Write ``text`` right of the points ``uv`` (M, 2), dark-edged, kept inside the image."""
+    u = int(min(uv[:, 0].max() + 4, image.shape[1] - 8 * len(text)))
+    v = int(np.clip(uv[:, 1].mean(), 12, image.shape[0] - 4))
+    for thickness, ink in ((3, (0, 0, 0)), (1, color)):
+        cv2.putText(image, text, (max(u, 0), v), cv2.FONT_HERSHEY_SIMPLEX, 0.45, ink,
+                    thickness, cv2.LINE_AA)
+
+
+def draw_overlay(depth, K, estimates=(), depth_scale=None, ground_truth=(), depth_range=None,
+                 max_points=1000, outline_radius=3):
+    """Draw estimates (and ground-truth outlines) on the depth image's colour map.
+
+    Args:
+        depth: (H, W) uint16 (times ``depth_scale`` metres) or float metres depth.
+        K: (3, 3) float intrinsics of the depth image, pixels.
+        estimates: iterable of :class:`OverlayPose`: each drawn as its projected model
+            points (2 x 2 pixels from the projected pixel on, exactly the class
+            colour) and its label.
+        depth_scale: metres per unit of an integer ``depth``, or None for float metres.
+        ground_truth: iterable of :class:`OverlayPose`, drawn first as white outlines (the
+            label is not written).
+        depth_range: (near, far) metres of the colour map, or None (see
+            :func:`depth_colormap`).
+        max_points: int >= 1, model points drawn per object at most (evenly subsampled).
+        outline_radius: int >= 1, pixels a ground-truth point covers when its outline is
+            traced.
+
+    Returns:
+        (H, W, 3) uint8 BGR image; with no estimate and no ground truth, the plain colour
+        map.
+
+    """
+    K = check_intrinsics(K)
+    if isinstance(max_points, bool) or not isinstance(max_points, (int, np.integer)) or \
+            max_points < 1:
+        raise ValueError(f'max_points must be an integer >= 1, got {max_points!r}')
+    image = depth_colormap(depth, depth_scale, depth_range)
+    for pose in ground_truth:
+        uv = _project_posed(_model_points(pose.points, max_points), pose.R, pose.t, K,
+                            image.shape)
+        if len(uv):
+            _draw_outline(image, uv, int(outline_radius))
+    for pose in estimates:
+        color = class_bgr(pose.class_id)
+        uv = _project_posed(_model_points(pose.points, max_points), pose.R, pose.t, K,
+                            image.shape)
+        if not len(uv):
+            continue
+        for du, dv in ((0, 0), (1, 0), (0, 1), (1, 1)):  # 2 x 2 pixels a point
+            image[np.minimum(uv[:, 1] + dv, image.shape[0] - 1),
+                  np.minimum(uv[:, 0] + du, image.shape[1] - 1)] = color
+        if pose.label:
+            _draw_label(image, pose.label, uv, color)
+    return image

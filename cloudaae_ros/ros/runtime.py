@@ -1,0 +1,89 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Start and stop a node process: ``rclpy.init`` with one-line errors and the main loop.
+
+Every node's ``main()`` is :func:`run_node`: ``cannot start: ...`` in one line and exit
+status 1 for malformed ``--ros-args`` or a refused start-up, Ctrl-C and external shutdown
+end it quietly, and the node is destroyed and the context shut down in every case (the
+Jazzy form of ros2/demos' ``with rclpy.init(args=args):``).
+"""
+
+import re
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+
+def rcl_error_text(exc):
+    """Return the readable part of an rcl error message (without the C source locations).
+
+    Args:
+        exc: an exception raised by rclpy (e.g. RCLError from ``rclpy.init``).
+
+    Returns:
+        str, e.g. "Couldn't parse parameter override rule: '-p a:=[1:x]'. Error: ...".
+
+    """
+    text = str(exc)
+    for prefix in ('failed to initialize rcl: ',):
+        if text.startswith(prefix):
+            text = text[len(prefix):]
+    return re.sub(r',? at \S+:\d+', '', text).strip()
+
+
+def init_ros(node_name, args=None):
+    """``rclpy.init`` that reports malformed ``--ros-args`` in one line instead of a trace.
+
+    Args:
+        node_name: logger name for the message.
+        args: command-line arguments for rclpy (None: sys.argv).
+
+    Returns:
+        True when rclpy is initialised, False after logging ``cannot start: ...``.
+
+    """
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as exc:  # rclpy's RCLError: malformed --ros-args
+        rclpy.logging.get_logger(node_name).error(
+            f'cannot start: bad ROS arguments: {rcl_error_text(exc)}')
+        return False
+    return True
+
+
+def run_node(name, make_node, spin=rclpy.spin, startup_errors=(), args=None, finish=None):
+    """Initialise rclpy, build a node, spin it until shut down, then clean up.
+
+    Args:
+        name: logger name for start-up errors (the node's name).
+        make_node: callable () -> rclpy Node.
+        spin: callable node -> None that runs the node (default ``rclpy.spin``).
+        startup_errors: tuple of exception types that mean the node cannot start; they are
+            logged as one ``cannot start: <message>`` line and give exit status 1.
+        args: command-line arguments for rclpy (None: sys.argv).
+        finish: callable node -> int exit status, run before the node is destroyed (e.g. to
+            wait for a worker), or None (status 0).
+
+    Returns:
+        int exit status: 0, 1 when it could not start, or what ``finish`` returned.
+
+    """
+    if not init_ros(name, args):
+        return 1
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except startup_errors as exc:
+        rclpy.logging.get_logger(name).error(f'cannot start: {exc}')
+        code = 1
+    finally:
+        if node is not None:
+            if finish is not None:
+                code = finish(node) or code
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
