@@ -4,7 +4,7 @@
 
 Writes ``--output`` (BOP19 CSV), a PNG of accuracy versus threshold (default: the CSV
 path with ``.png``) and a JSON summary (default: the CSV path with ``.json``), and prints
-the per-object table.
+the per-object table; ``--overlays N`` also draws the first N images (see ``visualize``).
 """
 
 import argparse
@@ -30,6 +30,9 @@ def build_parser():
     p.add_argument('--plot', default=None, help='accuracy curve PNG (default: next to the '
                    'CSV)')
     p.add_argument('--summary', default=None, help='JSON summary (default: next to the CSV)')
+    p.add_argument('--overlays', type=int, default=0, metavar='N', help='also write the '
+                   'overlay PNGs (estimates on the depth colour map, ground-truth outlines) of '
+                   'the first N images to <output without .csv>_overlays/ (default: 0)')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     return p
 
@@ -72,9 +75,12 @@ def main(argv=None):
     from cloudaae_ros.data.bop_dataset import BopDataset
     from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
     from cloudaae_ros import evaluation as ev
+    from cloudaae_ros.evaluation.overlay import write_overlays
     args = build_parser().parse_args(argv)
     if args.max_frames is not None and args.max_frames < 1:
         raise ValueError(f'--max-frames must be >= 1, got {args.max_frames}')
+    if args.overlays < 0:
+        raise ValueError(f'--overlays must be >= 0, got {args.overlays}')
     out, plot, summary = _outputs(args)
     dataset = BopDataset(args.dataset, args.split)
     with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
@@ -92,4 +98,20 @@ def main(argv=None):
     print(f'{result.frames} images, {len(result.records)} instances, {rows} estimates '
           f'({len(result.records) - rows} rejected), {result.seconds:.1f} s')
     print(f'wrote {out}, {plot}, {summary}')
+    if args.overlays:
+        folder = out.with_name(out.stem + '_overlays')
+        paths = write_overlays(dataset, _frames(result.records), folder, args.overlays,
+                               estimator.class_table.names)
+        print(f'wrote {len(paths)} overlays to {folder}')
     return 0
+
+
+def _frames(records):
+    """Return dict (scene_id, im_id) -> [FrameEstimate] of the records, in their order."""
+    from cloudaae_ros.evaluation.overlay import FrameEstimate
+    frames = {}
+    for r in records:
+        estimates = frames.setdefault((r.scene_id, r.im_id), [])
+        if r.estimated:
+            estimates.append(FrameEstimate(r.obj_id, r.score, r.R_est, r.t_est))
+    return frames

@@ -17,4 +17,7 @@ from cloudaae_ros.evaluation.dataset_evaluation import (EvalRecord, ObjectTables
                                                         FRACTION)
 
 from cloudaae_ros.evaluation.overlay import (OverlayPose, class_rgb, class_bgr,  # noqa: F401
-                                             depth_colormap, draw_overlay, PALETTE, OUTLINE_BGR)
+                                             depth_colormap, draw_overlay, PALETTE, OUTLINE_BGR,
+                                             FrameEstimate, estimates_by_frame,
+                                             check_frames_in_dataset, frame_overlay,
+                                             write_overlays)

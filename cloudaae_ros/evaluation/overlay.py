@@ -10,6 +10,7 @@ pose, where given, is drawn as the white outline of its projected model. Images 
 uint8 (OpenCV order, ``bgr8`` on ROS).
 """
 
+from pathlib import Path
 from typing import NamedTuple
 
 import cv2
@@ -144,12 +145,14 @@ def _draw_outline(image, uv, radius):
 
 
 def _draw_label(image, text, uv, color):
-    """Write ``text`` right of the points ``uv`` (M, 2), dark-edged, kept inside the image."""
+    """Write ``text`` on black right of the points ``uv`` (M, 2), kept inside the image."""
     u = int(min(uv[:, 0].max() + 4, image.shape[1] - 8 * len(text)))
     v = int(np.clip(uv[:, 1].mean(), 12, image.shape[0] - 4))
-    for thickness, ink in ((3, (0, 0, 0)), (1, color)):
-        cv2.putText(image, text, (max(u, 0), v), cv2.FONT_HERSHEY_SIMPLEX, 0.45, ink,
-                    thickness, cv2.LINE_AA)
+    (width, height), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
+    u = max(u, 0)
+    cv2.rectangle(image, (u - 2, v - height - 3), (u + width + 2, v + base), (0, 0, 0),
+                  cv2.FILLED)
+    cv2.putText(image, text, (u, v), cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, 1, cv2.LINE_AA)
 
 
 def draw_overlay(depth, K, estimates=(), depth_scale=None, ground_truth=(), depth_range=None,
@@ -198,3 +201,120 @@ def draw_overlay(depth, K, estimates=(), depth_scale=None, ground_truth=(), dept
         if pose.label:
             _draw_label(image, pose.label, uv, color)
     return image
+
+
+class FrameEstimate(NamedTuple):
+    """One estimate of a BOP frame, as a results CSV holds it.
+
+    Attributes:
+        obj_id: int, BOP object id (class id obj_id - 1 picks the colour).
+        score: float.
+        R: (3, 3) float rotation model -> camera.
+        t: (3,) float translation, metres.
+
+    """
+
+    obj_id: int
+    score: float
+    R: np.ndarray
+    t: np.ndarray
+
+
+def estimates_by_frame(rows):
+    """Group results CSV rows by frame.
+
+    Args:
+        rows: iterable of cloudaae_ros.evaluation.dataset_evaluation.BopCsvRow.
+
+    Returns:
+        dict (scene_id, im_id) -> list of :class:`FrameEstimate` (t in metres), sorted by
+        frame.
+
+    """
+    out = {}
+    for row in rows:
+        out.setdefault((int(row.scene_id), int(row.im_id)), []).append(FrameEstimate(
+            int(row.obj_id), float(row.score), np.asarray(row.R, np.float64).reshape(3, 3),
+            np.asarray(row.t_mm, np.float64).reshape(3) * 0.001))
+    return dict(sorted(out.items()))
+
+
+def check_frames_in_dataset(frames, dataset):
+    """Refuse estimates that do not belong to ``dataset``.
+
+    Args:
+        frames: dict (scene_id, im_id) -> list of :class:`FrameEstimate`.
+        dataset: cloudaae_ros.data.bop_dataset.BopDataset.
+
+    Raises:
+        ValueError: one line naming the first frame or obj_id the dataset does not have.
+
+    """
+    scenes = set(dataset.scene_ids())
+    known = set(dataset.obj_ids())
+    where = f'{dataset.root}/{dataset.split}'
+    for (scene_id, im_id), estimates in frames.items():
+        if scene_id not in scenes or im_id not in dataset.image_ids(scene_id):
+            raise ValueError(f'does not match the dataset: scene {scene_id} image '
+                             f'{im_id} is not in {where}')
+        for e in estimates:
+            if e.obj_id not in known:
+                raise ValueError(f'does not match the dataset: obj_id {e.obj_id} '
+                                 f'(scene {scene_id} image {im_id}) is not in {dataset.root}'
+                                 '/models/models_info.json')
+
+
+def frame_overlay(frame, estimates, model_points, names=None):
+    """Draw one BOP frame with its estimates and its ground truth's outlines.
+
+    Args:
+        frame: cloudaae_ros.data.bop_dataset.BopFrame.
+        estimates: iterable of :class:`FrameEstimate`.
+        model_points: callable obj_id -> (N, 3) float model points, metres.
+        names: sequence of class names by class id (obj_id - 1), or None (obj_XXXXXX).
+
+    Returns:
+        (H, W, 3) uint8 BGR image (see :func:`draw_overlay`).
+
+    """
+    def name(obj_id):
+        return names[obj_id - 1] if names and 0 < obj_id <= len(names) else f'obj_{obj_id:06d}'
+    poses = [OverlayPose(e.obj_id - 1, model_points(e.obj_id), e.R, e.t,
+                         f'{name(e.obj_id)} {e.score:.2f}') for e in estimates]
+    truth = [OverlayPose(g.obj_id - 1, model_points(g.obj_id), g.R, g.t) for g in frame.gts]
+    return draw_overlay(frame.depth_raw, frame.K, poses, frame.depth_scale, truth)
+
+
+def write_overlays(dataset, frames, output, limit=None, names=None):
+    """Write the overlay PNG of each frame, ``<scene_id>_<im_id>.png`` (6 digits each).
+
+    Args:
+        dataset: cloudaae_ros.data.bop_dataset.BopDataset holding the frames.
+        frames: dict (scene_id, im_id) -> list of :class:`FrameEstimate` (a frame with an
+            empty list gets its plain colour map and ground-truth outlines).
+        output: directory (created).
+        limit: int >= 1, write only the first ``limit`` frames; None = all.
+        names: class names by class id, or None.
+
+    Returns:
+        list of pathlib.Path written, in frame order.
+
+    Raises:
+        ValueError: bad ``limit`` or a frame / obj_id not in the dataset.
+
+    """
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or
+                              limit < 1):
+        raise ValueError(f'limit must be None or an integer >= 1, got {limit!r}')
+    check_frames_in_dataset(frames, dataset)
+    output = Path(output)
+    output.mkdir(parents=True, exist_ok=True)
+    written = []
+    for (scene_id, im_id), estimates in list(frames.items())[:limit]:
+        frame = dataset.load_frame(scene_id, im_id)
+        image = frame_overlay(frame, estimates, dataset.model_points, names)
+        path = output / f'{scene_id:06d}_{im_id:06d}.png'
+        if not cv2.imwrite(str(path), image):
+            raise ValueError(f'cannot write {path}')
+        written.append(path)
+    return written
