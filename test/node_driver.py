@@ -46,6 +46,11 @@ def demo_frames(frame_id='overload_cam', step=1, depth_encoding='16UC1'):
     return out
 
 
+def stamp_ns(header):
+    """Return a header's stamp as int nanoseconds."""
+    return header.stamp.sec * 10**9 + header.stamp.nanosec
+
+
 class Driver:
     """A node that sends frames to the estimator and records every answer (own thread).
 
@@ -83,7 +88,7 @@ class Driver:
         return self.node.get_clock().now().nanoseconds
 
     def _on_poses(self, msg):
-        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        stamp = stamp_ns(msg.header)
         with self.lock:
             self.answers[stamp] = (self.now_ns(), len(msg.poses), msg.header.frame_id)
 

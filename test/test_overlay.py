@@ -46,9 +46,8 @@ def test_projected_model_points_carry_the_class_colour(class_id, rng):
     plain = depth_colormap(depth, scale)
     far = image[100:, :40]  # away from the object and its label: untouched
     np.testing.assert_array_equal(far, plain[100:, :40])
-    text = np.any(image[:, uv[:, 0].max().astype(int) + 4:] != plain[:, uv[:, 0].max()
-                                                                      .astype(int) + 4:])
-    assert text  # the label is written right of the points
+    right = int(uv[:, 0].max()) + 4
+    assert np.any(image[:, right:] != plain[:, right:])  # the label, right of the points
 
 
 def test_ground_truth_outline_and_points_behind_the_camera(rng):
