@@ -180,6 +180,80 @@ def test_markers():
         conv.model_marker(pts[:, :2], np.eye(3), [0, 0, 1], HEADER, 0)
 
 
+def test_frame_to_messages_one_home_for_bop_frames():
+    from cloudaae_ros.data.bop_dataset import BopDataset, label_image
+    from cloudaae_ros.resources import data_path
+    frame = BopDataset(data_path('demo_scenes')).load_frame(1, 0)
+    depth, info, mask = conv.frame_to_messages(frame, HEADER)
+    raw, scale = conv.image_to_depth(depth)
+    np.testing.assert_array_equal(raw, frame.depth_raw)
+    assert scale == 0.001 and depth.header.frame_id == info.header.frame_id == 'cam'
+    np.testing.assert_array_equal(conv.image_to_labels(mask), label_image(frame))
+    np.testing.assert_allclose(conv.camera_info_to_matrix(info), frame.K)
+    depth, info, mask = conv.frame_to_messages(frame, HEADER, '32FC1', step=2)
+    metres, scale = conv.image_to_depth(depth)
+    assert scale is None and metres.shape == (240, 320) == (info.height, info.width)
+    np.testing.assert_allclose(metres, frame.depth[::2, ::2])
+    K = conv.camera_info_to_matrix(info)
+    np.testing.assert_allclose(K[:2], frame.K[:2] / 2)  # fx, fy, cx, cy halved
+    np.testing.assert_array_equal(conv.image_to_labels(mask), label_image(frame)[::2, ::2])
+    with pytest.raises(ValueError, match='step must be an integer >= 1'):
+        conv.frame_to_messages(frame, HEADER, step=0)
+    with pytest.raises(ValueError, match="unsupported depth encoding 'mono8'"):
+        conv.frame_to_messages(frame, HEADER, 'mono8')
+
+
+def test_bgr_image_round_trip_and_errors():
+    image = np.random.default_rng(3).integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    msg = conv.bgr_to_image(image, HEADER)
+    assert (msg.encoding, msg.step, msg.width, msg.height) == ('bgr8', 21, 7, 5)
+    np.testing.assert_array_equal(conv.image_to_bgr(msg), image)
+    msg.encoding = 'rgb8'
+    np.testing.assert_array_equal(conv.image_to_bgr(msg), image[:, :, ::-1])
+    msg.encoding = 'mono8'
+    with pytest.raises(conv.MessageError, match="unsupported colour encoding 'mono8'"):
+        conv.image_to_bgr(msg)
+    msg.encoding, msg.data = 'bgr8', bytes(msg.data)[:20]
+    with pytest.raises(conv.MessageError, match='truncated'):
+        conv.image_to_bgr(msg)
+    with pytest.raises(ValueError, match=r'\(H, W, 3\) uint8 BGR'):
+        conv.bgr_to_image(image[:, :, 0], HEADER)
+
+
+def test_runtime_error_text_and_input_qos():
+    from rclpy.qos import ReliabilityPolicy
+    from cloudaae_ros.ros import input_qos
+    from cloudaae_ros.ros.runtime import rcl_error_text
+    assert rcl_error_text(RuntimeError("failed to initialize rcl: Couldn't parse x, at "
+                                       '/src/rcl/arguments.c:123')) == "Couldn't parse x"
+
+    class _Endpoint:
+        def __init__(self, reliability):
+            self.qos_profile = input_qos.input_profile(reliability)
+    rel, be = _Endpoint('reliable'), _Endpoint('best_effort')
+    assert input_qos.publishers_reliability([]) is None
+    assert input_qos.publishers_reliability([rel, rel]) == 'reliable'
+    assert input_qos.publishers_reliability([rel, be]) == 'best_effort'
+    assert input_qos.wanted_reliability('auto', [], None) == 'best_effort'
+    assert input_qos.wanted_reliability('auto', [], 'reliable') == 'reliable'  # kept
+    assert input_qos.wanted_reliability('auto', [rel], 'best_effort') == 'reliable'
+    assert input_qos.wanted_reliability('sensor_data', [rel], None) == 'best_effort'
+    assert input_qos.wanted_reliability('reliable', [be], None) == 'reliable'
+    with pytest.raises(ValueError, match='input_qos must be one of auto'):
+        input_qos.wanted_reliability('fast', [], None)
+    profile = input_qos.input_profile('reliable')
+    assert profile.depth == 5 and profile.reliability == ReliabilityPolicy.RELIABLE
+    env = {}
+    assert input_qos.use_node_transport(env)
+    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'].endswith('fastdds_pose_estimator.xml')
+    assert 'fastdds_large_images.xml' in input_qos.profile_hint(env)
+    user = {'FASTRTPS_DEFAULT_PROFILES_FILE': '/mine.xml'}
+    assert not input_qos.use_node_transport(user) and user['FASTRTPS_DEFAULT_PROFILES_FILE'] \
+        == '/mine.xml' and input_qos.profile_hint(user) is None
+    other = {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}
+    assert not input_qos.use_node_transport(other) and input_qos.profile_hint(other) is None
+
+
 def test_diagnostics():
     status = conv.diagnostic_status('x: pipeline', {'frames': 3, 'latency_ms': 1.23456789},
                                     level=DiagnosticStatus.WARN, message='bad input')

@@ -31,11 +31,13 @@ from geometry_msgs.msg import PoseArray, PoseStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 from std_msgs.msg import Header, String  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from cloudaae_ros.data.bop_dataset import BopDataset  # noqa: E402
+from cloudaae_ros.evaluation.overlay import class_bgr, depth_colormap  # noqa: E402
 from cloudaae_ros.inference.estimator import FrameResult, PoseEstimate  # noqa: E402
 from cloudaae_ros.evaluation.metrics import add_or_adds  # noqa: E402
 from cloudaae_ros.data.object_models import default_class_table, load_object_models  # noqa: E402
@@ -101,6 +103,13 @@ def test_params_validation():
         PoseEstimatorParams(device='tpu')
     with pytest.raises(ParameterError, match="'icp_iterations' = 0 is out of range"):
         PoseEstimatorParams(icp_iterations=0)
+    assert PoseEstimatorParams().input_qos == 'auto' and PoseEstimatorParams().publish_overlay
+    for mode in ('sensor_data', 'reliable'):
+        assert PoseEstimatorParams(input_qos=mode).input_qos == mode
+    with pytest.raises(ParameterError, match="'input_qos'.*auto, sensor_data, reliable"):
+        PoseEstimatorParams(input_qos='best_effort')
+    with pytest.raises(ParameterError, match="'publish_overlay'"):
+        PoseEstimatorParams(publish_overlay='yes')
 
 
 class _EstimatorDouble:
@@ -177,6 +186,36 @@ def test_node_message_handling_in_process():
         assert res.successful
         node.process(depth, info, mask)
         assert node.process(depth, info, mask).estimates[0].name == 'mug'
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_node_overlay_and_input_qos_in_process():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=random.randint(201, 230))
+    node = PoseEstimatorNode(_EstimatorDouble, context=ctx)
+    try:
+        assert '/overlay' in {p.topic_name for p in node.publishers}  # from start-up
+        depth, info, mask = _frame_msgs(size=(30, 40))
+        frame = (*conv.image_to_depth(depth), conv.camera_info_to_matrix(info))
+        result = node.process(depth, info, mask)
+        image = node.overlay_image(result, *frame)
+        # the double puts every model point at (0, 0, 1 m): the principal point (20, 15)
+        assert tuple(image[15, 20]) == class_bgr(result.estimates[0].class_id)
+        plain = depth_colormap(frame[0], frame[1])
+        assert np.any(image != plain)
+        empty = node.overlay_image(FrameResult([], [], {}), *frame)
+        np.testing.assert_array_equal(empty, plain)
+        # input QoS: auto starts best effort (no publisher yet); a fixed mode is applied
+        assert {r for _, r in node._inputs.values()} == {'best_effort'}
+        assert node._on_set_parameters([Parameter('input_qos', value='reliable')]).successful
+        node.follow_publishers()
+        assert all(sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                   and sub.qos_profile.depth == 5 for sub in node.subscriptions)
+        values = {kv.key: kv.value for kv in node.diagnostics().values}
+        assert values['input_qos_depth'] == values['input_qos_mask'] == 'reliable'
+        assert not node._on_set_parameters([Parameter('input_qos', value='fast')]).successful
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)

@@ -189,17 +189,18 @@ def draw_overlay(depth, K, estimates=(), depth_scale=None, ground_truth=(), dept
                             image.shape)
         if len(uv):
             _draw_outline(image, uv, int(outline_radius))
+    drawn = []  # (projected pixels (M, 2), BGR) of the estimates in front of the camera
     for pose in estimates:
-        color = class_bgr(pose.class_id)
         uv = _project_posed(_model_points(pose.points, max_points), pose.R, pose.t, K,
                             image.shape)
-        if not len(uv):
-            continue
+        if len(uv):
+            drawn.append((uv, class_bgr(pose.class_id)))
+            if pose.label:
+                _draw_label(image, pose.label, uv, drawn[-1][1])
+    for uv, color in drawn:  # points over every label: a projected point is never hidden
         for du, dv in ((0, 0), (1, 0), (0, 1), (1, 1)):  # 2 x 2 pixels a point
             image[np.minimum(uv[:, 1] + dv, image.shape[0] - 1),
                   np.minimum(uv[:, 0] + du, image.shape[1] - 1)] = color
-        if pose.label:
-            _draw_label(image, pose.label, uv, color)
     return image
 
 
