@@ -13,9 +13,10 @@ import pytest
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_demo_answers_every_object():
+def test_demo_answers_every_object(tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(201, 230)), PYTHONUNBUFFERED='1')
-    run = subprocess.run([sys.executable, '-m', 'cloudaae_ros', 'demo', '--rate', '1'],
+    run = subprocess.run([sys.executable, '-m', 'cloudaae_ros', 'demo', '--rate', '1',
+                          '--overlays', str(tmp_path / 'overlays')],
                          capture_output=True, text=True, timeout=180, env=env)
     out = run.stdout
     assert run.returncode == 0, out + run.stderr
@@ -25,3 +26,7 @@ def test_demo_answers_every_object():
     assert frames == 6 and answered == total == 24
     assert len(re.findall(r'ADD(-S)? +[\d.]+ mm', out)) == 24
     assert 'Traceback' not in run.stderr
+    # the node's overlay topic, one PNG per frame, named by scene and image
+    assert f'overlays: 6 PNGs in {tmp_path / "overlays"}' in out, out
+    assert sorted(p.name for p in (tmp_path / 'overlays').iterdir()) == [
+        f'{s:06d}_{i:06d}.png' for s in (0, 1) for i in (0, 1, 2)]

@@ -197,12 +197,12 @@ def test_node_overlay_and_input_qos_in_process():
     node = PoseEstimatorNode(_EstimatorDouble, context=ctx)
     try:
         assert '/overlay' in {p.topic_name for p in node.publishers}  # from start-up
-        depth, info, mask = _frame_msgs(size=(30, 40))
+        depth, info, mask = _frame_msgs(size=(60, 320))
         frame = (*conv.image_to_depth(depth), conv.camera_info_to_matrix(info))
         result = node.process(depth, info, mask)
         image = node.overlay_image(result, *frame)
-        # the double puts every model point at (0, 0, 1 m): the principal point (20, 15)
-        assert tuple(image[15, 20]) == class_bgr(result.estimates[0].class_id)
+        # the double puts every model point at (0, 0, 1 m): the principal point (160, 30)
+        assert tuple(image[30, 160]) == class_bgr(result.estimates[0].class_id)
         plain = depth_colormap(frame[0], frame[1])
         assert np.any(image != plain)
         empty = node.overlay_image(FrameResult([], [], {}), *frame)

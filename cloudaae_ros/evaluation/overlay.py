@@ -145,11 +145,13 @@ def _draw_outline(image, uv, radius):
 
 
 def _draw_label(image, text, uv, color):
-    """Write ``text`` on black right of the points ``uv`` (M, 2), kept inside the image."""
-    u = int(min(uv[:, 0].max() + 4, image.shape[1] - 8 * len(text)))
-    v = int(np.clip(uv[:, 1].mean(), 12, image.shape[0] - 4))
+    """Write ``text`` on black beside the points ``uv`` (M, 2): right of them, else left."""
     (width, height), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
-    u = max(u, 0)
+    u = int(uv[:, 0].max()) + 6
+    if u + width + 2 >= image.shape[1]:  # no room on the right
+        u = int(uv[:, 0].min()) - 6 - width
+    u = int(np.clip(u, 2, max(image.shape[1] - width - 3, 2)))
+    v = int(np.clip(uv[:, 1].mean(), height + 3, image.shape[0] - base - 1))
     cv2.rectangle(image, (u - 2, v - height - 3), (u + width + 2, v + base), (0, 0, 0),
                   cv2.FILLED)
     cv2.putText(image, text, (u, v), cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, 1, cv2.LINE_AA)
@@ -164,7 +166,8 @@ def draw_overlay(depth, K, estimates=(), depth_scale=None, ground_truth=(), dept
         K: (3, 3) float intrinsics of the depth image, pixels.
         estimates: iterable of :class:`OverlayPose`: each drawn as its projected model
             points (2 x 2 pixels from the projected pixel on, exactly the class
-            colour) and its label.
+            colour) and its label beside them (right, or left where the right has no room;
+            labels are drawn last, over points).
         depth_scale: metres per unit of an integer ``depth``, or None for float metres.
         ground_truth: iterable of :class:`OverlayPose`, drawn first as white outlines (the
             label is not written).
@@ -189,18 +192,19 @@ def draw_overlay(depth, K, estimates=(), depth_scale=None, ground_truth=(), dept
                             image.shape)
         if len(uv):
             _draw_outline(image, uv, int(outline_radius))
-    drawn = []  # (projected pixels (M, 2), BGR) of the estimates in front of the camera
+    drawn = []  # (projected pixels (M, 2), BGR, label) of the estimates in front
     for pose in estimates:
         uv = _project_posed(_model_points(pose.points, max_points), pose.R, pose.t, K,
                             image.shape)
         if len(uv):
-            drawn.append((uv, class_bgr(pose.class_id)))
-            if pose.label:
-                _draw_label(image, pose.label, uv, drawn[-1][1])
-    for uv, color in drawn:  # points over every label: a projected point is never hidden
+            drawn.append((uv, class_bgr(pose.class_id), pose.label))
+    for uv, color, _ in drawn:
         for du, dv in ((0, 0), (1, 0), (0, 1), (1, 1)):  # 2 x 2 pixels a point
             image[np.minimum(uv[:, 1] + dv, image.shape[0] - 1),
                   np.minimum(uv[:, 0] + du, image.shape[1] - 1)] = color
+    for uv, color, label in drawn:  # labels last, readable over other objects' points
+        if label:
+            _draw_label(image, label, uv, color)
     return image
 
 

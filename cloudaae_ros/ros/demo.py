@@ -4,37 +4,53 @@
 
 ``python -m cloudaae_ros demo`` (``make demo``) starts the pose estimator with the bundled
 model, waits until it subscribes, starts the scene player on the bundled demo scenes,
-listens to ``pose/<class_name>`` and ``ground_truth/*``, prints every object's estimated
-pose with its ADD(-S) error, then a summary line, and exits.
+listens to ``pose/<class_name>``, ``ground_truth/*`` and ``overlay``, prints every object's
+estimated pose with its ADD(-S) error, then a summary line, writes each frame's overlay
+(the node's ``overlay`` topic) as a PNG and names their folder last, and exits.
 """
 
 import argparse
-import os
 from collections import defaultdict
 import json
+import os
+from pathlib import Path
 import subprocess
 import sys
+import tempfile
 import time
+
+import cv2
 
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
 from cloudaae_ros.evaluation.metrics import add, adds
 from cloudaae_ros.data.object_models import default_class_table, load_object_models
 from cloudaae_ros.resources import use_large_image_transport
-from cloudaae_ros.ros.conversions import msg_to_pose
+from cloudaae_ros.ros.conversions import image_to_bgr, MessageError, msg_to_pose
 from cloudaae_ros.ros.sync import stamp_to_ns
 
 
 class DemoListener(Node):
     """Collect estimates and ground truth by stamp."""
 
-    def __init__(self, class_names):
-        """Subscribe to every class's pose topic and the ground truth."""
+    def __init__(self, class_names, overlay_dir=None):
+        """Subscribe to every class's pose topic, the ground truth and the overlay.
+
+        Args:
+            class_names: the class table's names.
+            overlay_dir: folder for the overlay PNGs (``<stamp ns>.png``), or None: no
+                overlay subscription (the node then draws none).
+
+        """
         super().__init__('cloudaae_demo')
+        self.overlay_dir = overlay_dir
+        self.overlays = {}  # stamp ns -> PNG path
         self.estimates = defaultdict(list)  # stamp ns -> [(class name, R, t)]
         self.truth = {}  # stamp ns -> (labels dict, [(R, t)])
         self._gt_poses = {}
@@ -44,6 +60,31 @@ class DemoListener(Node):
                                      lambda m, n=name: self._on_pose(n, m), 50)
         self.create_subscription(PoseArray, 'ground_truth/poses', self._on_gt, 50)
         self.create_subscription(String, 'ground_truth/labels', self._on_labels, 50)
+        if overlay_dir is not None:
+            self.create_subscription(Image, 'overlay', self._on_overlay,
+                                     qos_profile_sensor_data)
+
+    def _on_overlay(self, msg):
+        try:
+            image = image_to_bgr(msg)
+        except MessageError as exc:
+            self.get_logger().warning(f'overlay not saved: {exc}')
+            return
+        stamp = stamp_to_ns(msg.header.stamp)
+        path = Path(self.overlay_dir) / f'{stamp}.png'
+        if cv2.imwrite(str(path), image):
+            self.overlays[stamp] = path
+
+    def name_overlays(self):
+        """Rename each overlay PNG to ``<scene_id>_<im_id>.png``; return how many exist."""
+        for stamp, path in sorted(self.overlays.items()):
+            if stamp in self.truth:
+                labels = self.truth[stamp][0]
+                named = path.with_name(f"{int(labels['scene_id']):06d}_"
+                                       f"{int(labels['im_id']):06d}.png")
+                path.replace(named)
+                self.overlays[stamp] = named
+        return len(self.overlays)
 
     def _on_pose(self, name, msg):
         R, t = msg_to_pose(msg.pose)
@@ -122,6 +163,8 @@ def build_parser():
     p.add_argument('--rate', type=float, default=1.0, help='frames per second')
     p.add_argument('--depth-encoding', default='16UC1', choices=['16UC1', '32FC1'])
     p.add_argument('--timeout', type=float, default=120.0, help='seconds in all')
+    p.add_argument('--overlays', default='', help='folder for the overlay PNGs (default: a '
+                   'new folder under the temporary directory; named at the end)')
     return p
 
 
@@ -131,8 +174,11 @@ def main(argv=None):
     table = default_class_table()
     models = load_object_models(table)
     use_large_image_transport(os.environ)
+    overlay_dir = Path(args.overlays) if args.overlays else Path(tempfile.mkdtemp(
+        prefix='cloudaae_demo_overlays_'))
+    overlay_dir.mkdir(parents=True, exist_ok=True)
     rclpy.init()
-    listener = DemoListener(table.names)
+    listener = DemoListener(table.names, overlay_dir)
     procs = []
     try:
         procs.append(_spawn('cloudaae_ros.ros.pose_estimator_node', {
@@ -147,7 +193,8 @@ def main(argv=None):
             'wait_for_subscribers': 'true', 'start_delay': 1.0})
         procs.append(player)
         _wait(listener, lambda: player.poll() is not None, args.timeout)
-        _wait(listener, lambda: all(s in listener.estimates for s in listener.truth), 10.0)
+        _wait(listener, lambda: all(s in listener.estimates and s in listener.overlays
+                                    for s in listener.truth), 10.0)
     finally:
         for proc in procs:
             if proc.poll() is None:
@@ -160,7 +207,9 @@ def main(argv=None):
     answered, total, errors = score(listener, models, table)
     listener.destroy_node()
     rclpy.try_shutdown()
-    return _summary(answered, total, errors, len(listener.truth))
+    code = _summary(answered, total, errors, len(listener.truth))
+    print(f'overlays: {listener.name_overlays()} PNGs in {overlay_dir}')
+    return code
 
 
 def _summary(answered, total, errors, frames):
