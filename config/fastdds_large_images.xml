@@ -5,7 +5,9 @@
      (614 KB at 16UC1, 1.2 MB at 32FC1), so best-effort images fall back to UDP and are
      lost in bursts. A 16 MB segment carries them. Use:
        export FASTRTPS_DEFAULT_PROFILES_FILE=$(ros2 pkg prefix cloudaae_ros)/share/cloudaae_ros/config/fastdds_large_images.xml
-     (make demo and the benchmarks set it when it is not set already). -->
+     in the camera process and the node (make demo and the benchmarks set it when it is not
+     set already). Not required: without any profile the pose_estimator receives on UDP
+     (config/fastdds_pose_estimator.xml) and logs a hint naming this file. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
     <transport_descriptor>

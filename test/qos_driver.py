@@ -6,11 +6,12 @@
 the pose_estimator, publishes ``--malformed`` sets of malformed messages (bad encoding,
 truncated data, zero K, mismatched sizes), then ``--frames`` full-size (640x480) demo
 frames at ``--rate`` Hz alternating 16UC1 and 32FC1 depth, each sent once, and prints one
-JSON line: frames sent and answered, the stamps never answered and the estimator's last
-diagnostics (``--resend`` sends a frame up to 3 times, each after the previous one
-went unanswered for 5 s, and reports the sends needed; ``--overlay`` also subscribes to the
-overlay topic and reports the overlays received). A process of its own, so that Fast DDS reads this process's environment (with
-or without ``FASTRTPS_DEFAULT_PROFILES_FILE``) at its first participant.
+JSON line: frames sent and answered, the stamps never answered, latencies and the
+estimator's last diagnostics. ``--resend`` sends a frame up to 3 times, each after the
+previous one went unanswered for 5 s, and reports the sends needed; ``--overlay`` also
+subscribes to the overlay topic and reports the overlays received. A process of its own,
+so that Fast DDS reads this process's environment (with or without
+``FASTRTPS_DEFAULT_PROFILES_FILE``) at its first participant.
 """
 
 import argparse

@@ -168,8 +168,10 @@ def test_cli_end_to_end(bop_root, checkpoint, tmp_path, capsys):
     assert len({r.time for r in rows if r.im_id == 0}) == 1  # one time per image
     plot = tmp_path / 'curve.png'
     assert cli.main(argv[:-1] + [str(tmp_path / 'b.csv'), '--no-icp', '--max-frames', '1',
-                                 '--plot', str(plot), '--quiet']) == 0
+                                 '--plot', str(plot), '--quiet', '--overlays', '3']) == 0
     assert plot.is_file() and json.loads((tmp_path / 'b.json').read_text())['frames'] == 1
+    overlays = list((tmp_path / 'b_overlays').iterdir())  # one per evaluated image
+    assert [p.name for p in overlays] == ['000000_000000.png']
 
 
 @pytest.mark.parametrize('extra, message', [
