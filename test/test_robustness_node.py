@@ -39,7 +39,7 @@ from geometry_msgs.msg import PoseStamped  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
-from cloudaae_ros.data.bop_dataset import BopDataset  # noqa: E402
+from cloudaae_ros.data.bop_dataset import BopDataset, obj_id_to_class_id  # noqa: E402
 from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig  # noqa: E402
 from cloudaae_ros.data.object_models import default_class_table  # noqa: E402
 from cloudaae_ros.resources import (data_path, default_checkpoint,  # noqa: E402
@@ -408,8 +408,9 @@ def test_fuzz_then_valid_frames_over_dds(dds):
         assert driver.wait(lambda: sum(len(v) for (k, _), v in dds['per_class'].items()
                                        if k == stamp) == len(frame.gts), 5)
         for gt in frame.gts:
+            name = TABLE.names[obj_id_to_class_id(gt.obj_id)]
             with driver.lock:
-                found = dds['per_class'].get((stamp, TABLE.names[gt.obj_id - 1]), [])
+                found = dds['per_class'].get((stamp, name), [])
             assert all(m.header.frame_id == 'after_fuzz' for m in found)
             errors.append(min(float(np.linalg.norm(conv.msg_to_pose(m)[1] - gt.t))
                               for m in found))

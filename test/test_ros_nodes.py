@@ -36,7 +36,7 @@ from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 from std_msgs.msg import Header, String  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from cloudaae_ros.data.bop_dataset import BopDataset  # noqa: E402
+from cloudaae_ros.data.bop_dataset import BopDataset, obj_id_to_class_id  # noqa: E402
 from cloudaae_ros.evaluation.overlay import class_bgr, depth_colormap  # noqa: E402
 from cloudaae_ros.inference.estimator import FrameResult, PoseEstimate  # noqa: E402
 from cloudaae_ros.evaluation.metrics import add_or_adds  # noqa: E402
@@ -394,7 +394,7 @@ def test_scene_player_to_estimator(ros_env, estimator, listener, encoding):
                     '-p', f'depth_encoding:={encoding}', '-p', f'frame_id:={frame_id}',
                     '-p', 'rate_hz:=3.0')
     dataset = BopDataset(data_path('demo_scenes'))
-    all_classes = {TABLE.names[g.obj_id - 1] for s in dataset.scene_ids()
+    all_classes = {TABLE.names[obj_id_to_class_id(g.obj_id)] for s in dataset.scene_ids()
                    for i in dataset.image_ids(s) for g in dataset.load_frame(s, i).gts}
     lst = listener
 

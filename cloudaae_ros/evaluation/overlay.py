@@ -16,6 +16,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from cloudaae_ros.data.bop_dataset import obj_id_to_class_id
 from cloudaae_ros.data.object_models import subsample_evenly
 from cloudaae_ros.geometry.backprojection import check_intrinsics, depth_to_metres
 
@@ -212,7 +213,7 @@ class FrameEstimate(NamedTuple):
     """One estimate of a BOP frame, as a results CSV holds it.
 
     Attributes:
-        obj_id: int, BOP object id (class id obj_id - 1 picks the colour).
+        obj_id: int, BOP object id (its class id picks the colour).
         score: float.
         R: (3, 3) float rotation model -> camera.
         t: (3,) float translation, metres.
@@ -276,17 +277,19 @@ def frame_overlay(frame, estimates, model_points, names=None):
         frame: cloudaae_ros.data.bop_dataset.BopFrame.
         estimates: iterable of :class:`FrameEstimate`.
         model_points: callable obj_id -> (N, 3) float model points, metres.
-        names: sequence of class names by class id (obj_id - 1), or None (obj_XXXXXX).
+        names: sequence of class names by class id, or None (obj_XXXXXX).
 
     Returns:
         (H, W, 3) uint8 BGR image (see :func:`draw_overlay`).
 
     """
     def name(obj_id):
-        return names[obj_id - 1] if names and 0 < obj_id <= len(names) else f'obj_{obj_id:06d}'
-    poses = [OverlayPose(e.obj_id - 1, model_points(e.obj_id), e.R, e.t,
+        class_id = obj_id_to_class_id(obj_id)
+        return names[class_id] if names and class_id < len(names) else f'obj_{obj_id:06d}'
+    poses = [OverlayPose(obj_id_to_class_id(e.obj_id), model_points(e.obj_id), e.R, e.t,
                          f'{name(e.obj_id)} {e.score:.2f}') for e in estimates]
-    truth = [OverlayPose(g.obj_id - 1, model_points(g.obj_id), g.R, g.t) for g in frame.gts]
+    truth = [OverlayPose(obj_id_to_class_id(g.obj_id), model_points(g.obj_id), g.R, g.t)
+             for g in frame.gts]
     return draw_overlay(frame.depth_raw, frame.K, poses, frame.depth_scale, truth)
 
 

@@ -30,7 +30,7 @@ from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header, String
 
-from cloudaae_ros.data.bop_dataset import BopDataset
+from cloudaae_ros.data.bop_dataset import BopDataset, class_id_to_obj_id
 from cloudaae_ros.data.object_models import default_class_table
 from cloudaae_ros.resources import data_path
 from cloudaae_ros.ros import parameters
@@ -97,7 +97,7 @@ class ScenePlayerNode(Node):
         if not self.frame_ids:
             raise ValueError(f'no frame in {root}/{self.params.split}')
         table = default_class_table()
-        self.class_names = {i + 1: name for i, name in enumerate(table.names)}
+        self.class_names = {class_id_to_obj_id(i): name for i, name in enumerate(table.names)}
         self.pub_depth = self.create_publisher(Image, 'depth', 5)
         self.pub_info = self.create_publisher(CameraInfo, 'camera_info', 5)
         self.pub_mask = self.create_publisher(Image, 'mask', 5)
