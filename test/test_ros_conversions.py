@@ -18,6 +18,7 @@ from std_msgs.msg import Header  # noqa: E402
 from visualization_msgs.msg import Marker  # noqa: E402
 
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
+from cloudaae_ros.ros import diagnostics  # noqa: E402
 from cloudaae_ros.ros import parameters  # noqa: E402
 from cloudaae_ros.ros.parameters import param, ParameterError  # noqa: E402
 from cloudaae_ros.geometry.rotations import random_rotations  # noqa: E402
@@ -255,13 +256,13 @@ def test_runtime_error_text_and_input_qos():
 
 
 def test_diagnostics():
-    status = conv.diagnostic_status('x: pipeline', {'frames': 3, 'latency_ms': 1.23456789},
-                                    level=DiagnosticStatus.WARN, message='bad input')
+    status = diagnostics.diagnostic_status('x: pipeline', {'frames': 3, 'latency_ms': 1.23456789},
+                                           level=DiagnosticStatus.WARN, message='bad input')
     assert status.level == DiagnosticStatus.WARN and status.message == 'bad input'
     assert [(kv.key, kv.value) for kv in status.values] == [
         ('frames', '3'), ('latency_ms', '1.23457')]
-    assert conv.diagnostic_status('y', {}, level=2).level == DiagnosticStatus.ERROR
-    arr = conv.diagnostic_array(HEADER.stamp, [status])
+    assert diagnostics.diagnostic_status('y', {}, level=2).level == DiagnosticStatus.ERROR
+    arr = diagnostics.diagnostic_array(HEADER.stamp, [status])
     assert arr.header.stamp.sec == 12 and arr.status[0].name == 'x: pipeline'
 
 

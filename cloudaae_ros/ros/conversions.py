@@ -14,10 +14,7 @@ Poses map object points into the message's frame: ``x_frame = R @ x_object + t``
 metres; quaternions are ``(x, y, z, w)``.
 """
 
-import math
-
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseStamped
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import ColorRGBA
@@ -510,51 +507,3 @@ def delete_all_marker(header):
     marker.header = header
     marker.action = Marker.DELETEALL
     return marker
-
-
-def _value_text(value):
-    if isinstance(value, float):
-        return f'{value:.6g}' if math.isfinite(value) else str(value)
-    return str(value)
-
-
-def diagnostic_status(name, values, level=DiagnosticStatus.OK, message='',
-                      hardware_id='cloudaae_ros'):
-    """Build a diagnostic_msgs/DiagnosticStatus.
-
-    Args:
-        name: str, status name (e.g. 'pose_estimator: pipeline').
-        values: mapping key -> value (numbers are formatted with 6 significant digits).
-        level: DiagnosticStatus.OK, WARN, ERROR or STALE.
-        message: str summary.
-        hardware_id: str.
-
-    Returns:
-        diagnostic_msgs/DiagnosticStatus.
-
-    """
-    status = DiagnosticStatus()
-    status.level = bytes([int.from_bytes(level, 'little')]) if isinstance(level, bytes) \
-        else bytes([int(level)])
-    status.name = str(name)
-    status.message = str(message)
-    status.hardware_id = str(hardware_id)
-    status.values = [KeyValue(key=str(k), value=_value_text(v)) for k, v in values.items()]
-    return status
-
-
-def diagnostic_array(stamp, statuses):
-    """Build a diagnostic_msgs/DiagnosticArray.
-
-    Args:
-        stamp: builtin_interfaces/Time of the report.
-        statuses: list of DiagnosticStatus.
-
-    Returns:
-        diagnostic_msgs/DiagnosticArray.
-
-    """
-    msg = DiagnosticArray()
-    msg.header.stamp = stamp
-    msg.status = list(statuses)
-    return msg

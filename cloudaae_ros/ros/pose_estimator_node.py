@@ -49,7 +49,6 @@ import os
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rcl_interfaces.msg import SetParametersResult
@@ -63,6 +62,7 @@ from cloudaae_ros.inference.estimator import Estimator
 from cloudaae_ros.model.checkpoint import CheckpointError
 from cloudaae_ros.ros import conversions as conv
 from cloudaae_ros.ros import parameters
+from cloudaae_ros.ros.diagnostics import diagnostic_array, PipelineStats
 from cloudaae_ros.ros.input_qos import (input_profile, LARGE_IMAGE_BYTES, profile_hint,
                                         use_node_transport, wanted_reliability)
 from cloudaae_ros.ros.parameters import ParameterError
@@ -87,28 +87,6 @@ QOS_CHECK_PERIOD = 0.5
 
 class StartupError(RuntimeError):
     """The node cannot start (bad parameter, checkpoint or label map); the message says why."""
-
-
-class _Stats:
-    """Counters and latencies for /diagnostics (thread-safe)."""
-
-    def __init__(self):
-        self.lock = threading.Lock()
-        self.received = Counter()     # messages by topic
-        self.counts = Counter()       # frames_matched, frames_processed, frames_dropped, ...
-        self.bad = Counter()          # bad messages by kind
-        self.rejected = Counter()     # segments rejected by reason
-        self.latency_last = {}        # stage -> seconds
-        self.latency_mean = {}        # stage -> seconds (exponential moving average)
-        self.reported_bad = 0
-        self.last_bad = ''            # 'kind: text' of the latest bad input
-
-    def add_latency(self, timings):
-        with self.lock:
-            for key, value in timings.items():
-                self.latency_last[key] = value
-                old = self.latency_mean.get(key)
-                self.latency_mean[key] = value if old is None else 0.9 * old + 0.1 * value
 
 
 class PoseEstimatorNode(Node):
@@ -143,7 +121,7 @@ class PoseEstimatorNode(Node):
             raise StartupError(str(exc)) from None
         self._applied = self.params
         self._kind_loggers = {}
-        self.stats = _Stats()
+        self.stats = PipelineStats()
         self.sync = StampSynchronizer(self.params.sync_slop)
         self.pub_poses = self.create_publisher(PoseArray, 'poses', 10)
         self.pub_markers = self.create_publisher(MarkerArray, 'markers', 10)
@@ -488,41 +466,15 @@ class PoseEstimatorNode(Node):
         return draw_overlay(depth, K, poses, depth_scale)
 
     def diagnostics(self):
-        """Return the DiagnosticStatus of the pipeline (counters and latencies)."""
-        s = self.stats
-        with s.lock:
-            values = {'frames_received': s.counts['frames_received'],
-                      'frames_processed': s.counts['frames_processed'],
-                      'frames_dropped': s.counts['frames_dropped'],
-                      'segments': s.counts['segments'], 'estimates': s.counts['estimates']}
-            values.update({f'messages_{k}': v for k, v in sorted(s.received.items())})
-            values.update({f'sync_dropped_{k}': v for k, v in self.sync.dropped.items()})
-            values.update({f'rejected_{k}': v for k, v in sorted(s.rejected.items())})
-            values.update({f'bad_{k}': v for k, v in sorted(s.bad.items())})
-            for key in s.latency_last:
-                values[f'latency_{key}_ms'] = 1000.0 * s.latency_last[key]
-                values[f'latency_{key}_mean_ms'] = 1000.0 * s.latency_mean[key]
-            values['sync_pending'] = sum(self.sync.pending().values())
-            values.update({f'input_qos_{k}': r for k, (_, r) in self._inputs.items()})
-            if s.last_bad:
-                values['last_bad_input'] = s.last_bad
-            total_bad = sum(s.bad.values())
-            new_bad, s.reported_bad = total_bad - s.reported_bad, total_bad
-        if new_bad:
-            level, message = DiagnosticStatus.WARN, f'{new_bad} bad input frame(s) since the ' \
-                'last report'
-        elif not values['frames_processed']:
-            level, message = DiagnosticStatus.OK, 'waiting for depth, camera_info and mask'
-        else:
-            level, message = DiagnosticStatus.OK, 'running'
-        values['device'] = str(self.estimator.device)
-        return conv.diagnostic_status(f'{self.get_name()}: pipeline', values, level, message,
-                                      hardware_id=str(self.estimator.device))
+        """Return the DiagnosticStatus of the pipeline (counters, latencies, input QoS)."""
+        extra = {f'input_qos_{k}': r for k, (_, r) in self._inputs.items()}
+        return self.stats.status(f'{self.get_name()}: pipeline', self.sync, extra,
+                                 str(self.estimator.device))
 
     def publish_diagnostics(self):
         """Publish :meth:`diagnostics` on /diagnostics."""
-        self.pub_diag.publish(conv.diagnostic_array(self.get_clock().now().to_msg(),
-                                                    [self.diagnostics()]))
+        self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(),
+                                               [self.diagnostics()]))
 
     def destroy_node(self):
         """Stop the worker thread, then destroy the node."""

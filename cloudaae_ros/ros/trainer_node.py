@@ -16,7 +16,7 @@ import rclpy
 from rclpy.node import Node
 
 from cloudaae_ros.resources import config_path
-from cloudaae_ros.ros.conversions import diagnostic_array, diagnostic_status
+from cloudaae_ros.ros.diagnostics import diagnostic_array, diagnostic_status
 from cloudaae_ros.ros.parameters import check_fields, declare, param, ParameterError
 from cloudaae_ros.ros.runtime import run_node
 

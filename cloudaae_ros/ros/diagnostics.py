@@ -1,0 +1,144 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""/diagnostics for the nodes: status and array messages, and the pose estimator's counters.
+
+:class:`PipelineStats` keeps the pose estimator's counters and latencies (thread-safe: the
+subscription callbacks and the worker thread both write) and turns them into one
+DiagnosticStatus, WARN when bad input arrived since the last report.
+"""
+
+from collections import Counter
+import math
+import threading
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+
+class PipelineStats:
+    """Counters and latencies of the pose estimator for /diagnostics (thread-safe).
+
+    Attributes:
+        lock: threading.Lock guarding every field.
+        received: Counter of messages by topic.
+        counts: Counter of frames_received, frames_processed, frames_dropped, segments,
+            estimates.
+        bad: Counter of bad inputs by kind.
+        rejected: Counter of rejected segments by reason.
+        latency_last: dict stage -> seconds of the latest frame.
+        latency_mean: dict stage -> seconds, exponential moving average (0.9 old).
+        last_bad: str 'kind: text' of the latest bad input.
+
+    """
+
+    def __init__(self):
+        """Start every counter at zero."""
+        self.lock = threading.Lock()
+        self.received = Counter()
+        self.counts = Counter()
+        self.bad = Counter()
+        self.rejected = Counter()
+        self.latency_last = {}
+        self.latency_mean = {}
+        self.reported_bad = 0  # bad inputs counted in the last status
+        self.last_bad = ''
+
+    def add_latency(self, timings):
+        """Record one frame's stage timings (dict stage -> seconds)."""
+        with self.lock:
+            for key, value in timings.items():
+                self.latency_last[key] = value
+                old = self.latency_mean.get(key)
+                self.latency_mean[key] = value if old is None else 0.9 * old + 0.1 * value
+
+    def _values(self, sync):
+        """Return the counters as a dict key -> value (call under the lock)."""
+        values = {key: self.counts[key] for key in (
+            'frames_received', 'frames_processed', 'frames_dropped', 'segments', 'estimates')}
+        values.update({f'messages_{k}': v for k, v in sorted(self.received.items())})
+        values.update({f'sync_dropped_{k}': v for k, v in sync.dropped.items()})
+        values.update({f'rejected_{k}': v for k, v in sorted(self.rejected.items())})
+        values.update({f'bad_{k}': v for k, v in sorted(self.bad.items())})
+        for key in self.latency_last:
+            values[f'latency_{key}_ms'] = 1000.0 * self.latency_last[key]
+            values[f'latency_{key}_mean_ms'] = 1000.0 * self.latency_mean[key]
+        values['sync_pending'] = sum(sync.pending().values())
+        return values
+
+    def status(self, name, sync, extra, device):
+        """Return the pipeline's DiagnosticStatus and mark its bad inputs as reported.
+
+        Args:
+            name: str, status name (e.g. 'pose_estimator: pipeline').
+            sync: the node's StampSynchronizer (dropped and pending messages).
+            extra: dict key -> value added to the counters (e.g. input_qos_<topic>).
+            device: str, the inference device (value 'device' and the hardware id).
+
+        Returns:
+            diagnostic_msgs/DiagnosticStatus: WARN with the number of bad inputs since the
+            last status, else OK ('waiting for ...' before the first frame, 'running').
+
+        """
+        with self.lock:
+            values = self._values(sync)
+            values.update(extra)
+            if self.last_bad:
+                values['last_bad_input'] = self.last_bad
+            total_bad = sum(self.bad.values())
+            new_bad, self.reported_bad = total_bad - self.reported_bad, total_bad
+        if new_bad:
+            level, message = DiagnosticStatus.WARN, f'{new_bad} bad input frame(s) since the ' \
+                'last report'
+        elif not values['frames_processed']:
+            level, message = DiagnosticStatus.OK, 'waiting for depth, camera_info and mask'
+        else:
+            level, message = DiagnosticStatus.OK, 'running'
+        values['device'] = device
+        return diagnostic_status(name, values, level, message, hardware_id=device)
+
+
+def _value_text(value):
+    if isinstance(value, float):
+        return f'{value:.6g}' if math.isfinite(value) else str(value)
+    return str(value)
+
+
+def diagnostic_status(name, values, level=DiagnosticStatus.OK, message='',
+                      hardware_id='cloudaae_ros'):
+    """Build a diagnostic_msgs/DiagnosticStatus.
+
+    Args:
+        name: str, status name (e.g. 'pose_estimator: pipeline').
+        values: mapping key -> value (numbers are formatted with 6 significant digits).
+        level: DiagnosticStatus.OK, WARN, ERROR or STALE.
+        message: str summary.
+        hardware_id: str.
+
+    Returns:
+        diagnostic_msgs/DiagnosticStatus.
+
+    """
+    status = DiagnosticStatus()
+    status.level = bytes([int.from_bytes(level, 'little')]) if isinstance(level, bytes) \
+        else bytes([int(level)])
+    status.name = str(name)
+    status.message = str(message)
+    status.hardware_id = str(hardware_id)
+    status.values = [KeyValue(key=str(k), value=_value_text(v)) for k, v in values.items()]
+    return status
+
+
+def diagnostic_array(stamp, statuses):
+    """Build a diagnostic_msgs/DiagnosticArray.
+
+    Args:
+        stamp: builtin_interfaces/Time of the report.
+        statuses: list of DiagnosticStatus.
+
+    Returns:
+        diagnostic_msgs/DiagnosticArray.
+
+    """
+    msg = DiagnosticArray()
+    msg.header.stamp = stamp
+    msg.status = list(statuses)
+    return msg
