@@ -35,7 +35,7 @@ demo: $(STAMP)
 	$(PY) -m cloudaae_ros demo
 
 benchmarks: $(STAMP)
-	for b in synthesis training inference node_latency; do $(PY) -m benchmarks.$$b || exit 1; done
+	for b in synthesis training inference node_latency overlay; do $(PY) -m benchmarks.$$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache

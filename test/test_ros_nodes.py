@@ -199,7 +199,11 @@ def test_node_overlay_and_input_qos_in_process():
         assert '/overlay' in {p.topic_name for p in node.publishers}  # from start-up
         depth, info, mask = _frame_msgs(size=(60, 320))
         frame = (*conv.image_to_depth(depth), conv.camera_info_to_matrix(info))
+        drawn = []
+        draw = node.overlay_image
+        node.overlay_image = lambda *a: drawn.append(1) or draw(*a)
         result = node.process(depth, info, mask)
+        assert not drawn  # no subscriber: the overlay costs nothing
         image = node.overlay_image(result, *frame)
         # the double puts every model point at (0, 0, 1 m): the principal point (160, 30)
         assert tuple(image[30, 160]) == class_bgr(result.estimates[0].class_id)
