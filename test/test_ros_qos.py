@@ -9,8 +9,9 @@ ROS_DOMAIN_ID. First a reliable publisher (the QoS most camera drivers use): the
 one of four full-size 640x480 frames at 1 Hz (16UC1 and 32FC1 depth) is answered. Then a
 best-effort publisher appears: the node follows it back to best effort, and its frames
 are answered too; it also subscribes to ``overlay``, which the node then draws (``bgr8``,
-the depth's header). Without the node's own transport (``config/fastdds_pose_estimator.xml``)
-the same reliable run answered 1 of 4 frames and the best-effort one 2 of 6 (see README).
+the depth's header). With the old best-effort subscription and Fast DDS's default transport
+(no ``config/fastdds_pose_estimator.xml``) the reliable run answered 1 of 4 frames, and a
+best-effort publisher 2 of 6 (README, "Input QoS and transport").
 """
 
 import json
