@@ -220,6 +220,12 @@ def test_node_overlay_and_input_qos_in_process():
         values = {kv.key: kv.value for kv in node.diagnostics().values}
         assert values['input_qos_depth'] == values['input_qos_mask'] == 'reliable'
         assert not node._on_set_parameters([Parameter('input_qos', value='fast')]).successful
+        # a failing graph query keeps the subscriptions as they are (a timer must not raise)
+        assert node._on_set_parameters([Parameter('input_qos', value='auto')]).successful
+        node.get_publishers_info_by_topic = lambda *a: (_ for _ in ()).throw(
+            RuntimeError('rcl context invalid'))
+        node.follow_publishers()
+        assert {r for _, r in node._inputs.values()} == {'reliable'}
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)

@@ -182,8 +182,13 @@ class PoseEstimatorNode(Node):
         mode = self.params.input_qos
         for key, msg_type in INPUTS:
             sub, current = self._inputs.get(key, (None, None))
-            endpoints = self.get_publishers_info_by_topic(sub.topic_name) \
-                if sub is not None and mode == 'auto' else ()
+            try:
+                endpoints = self.get_publishers_info_by_topic(sub.topic_name) \
+                    if sub is not None and mode == 'auto' else ()
+            except RuntimeError as exc:  # rcl error (e.g. shutting down): keep the QoS
+                self._throttled('input_qos').warning(f'cannot read the publishers of {key!r}: '
+                                                     f'{exc}', throttle_duration_sec=5.0)
+                continue
             wanted = wanted_reliability(mode, endpoints, current)
             if wanted == current:
                 continue
