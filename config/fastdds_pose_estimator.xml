@@ -3,9 +3,9 @@
      Fast DDS transport the pose_estimator node uses for itself when no profile is set
      (FASTRTPS_DEFAULT_PROFILES_FILE unset): nothing to export, nothing to install.
      A publisher on the same host writes to a shared-memory reader through its own segment,
-     512 KB by default, smaller than one 640x480 depth image: fragments are overwritten
-     before they are read, a best-effort image is lost and a reliable one waits a heartbeat
-     (about 3 s) for its repair. So the node receives on UDP only (its unicast locators are
+     512 KB by default, smaller than one 640x480 depth image: fragments are lost, so a
+     best-effort image is lost whole and a reliable one waits a heartbeat (about 3 s) for
+     its repair. So the node receives on UDP only (its unicast locators are
      UDPv4, with 4 MB socket buffers; the kernel caps them at net.core.rmem_max), and sends
      through a 16 MB shared-memory segment to readers on this host (overlay, markers). -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">

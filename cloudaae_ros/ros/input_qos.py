@@ -14,7 +14,7 @@ mailbox keeps only the newest frame anyway.
 Transport: with no Fast DDS profile set, the node process gives itself
 ``config/fastdds_pose_estimator.xml`` (:func:`use_node_transport`): it receives on UDP with
 4 MB socket buffers instead of through the publisher's 512 KB default shared-memory
-segment, which overwrites a 640x480 image's fragments before they are read.
+segment, which loses a 640x480 image's fragments.
 """
 
 import os
