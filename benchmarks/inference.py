@@ -3,10 +3,12 @@
 """Benchmark: inference with the bundled model on segments of the real YCB-V models.
 
 Renders one 640x480 frame with six YCB-V objects (ray-cast meshes, realistic noise),
-then times the network at batch 1, ICP per object, and the whole frame (back-projection,
-one batched forward pass, ICP). Baselines in the same process: Open3D's ICP loop and the
-gather-based EdgeConv. Last line: ``forward_ms_per_object=... icp_ms_per_object=...
-frame6_ms=...``.
+then times the network at batch 1, ICP per object, the whole frame (back-projection,
+one batched forward pass, refinement) and the ``hypotheses`` refinement per object
+(hypotheses, batched coarse ICP, verification, final ICP and score: everything after the
+network). Baselines in the same process: Open3D's ICP loop, the gather-based EdgeConv and
+the plain ``icp`` refinement (paper's ICP and score). Last line: ``forward_ms_per_object=...
+icp_ms_per_object=... frame6_ms=... verify_ms_per_object=... verify_vs_icp_path=...``.
 """
 
 from dataclasses import replace
@@ -44,12 +46,32 @@ def naive_forward(net, x):
     return net.rotation_head(z), net.translation_head(z), net.decoder(z)
 
 
+def refinement_costs(est, frame, segs, prepared, repeats):
+    """Seconds per object after the network: ``hypotheses`` and ``icp`` refinement."""
+    segments = [(c, s.points, s.cleaned) for c, s in prepared]
+    tensors = est._frame_tensors(frame.depth_raw, frame.K, [m for _c, m in segs],
+                                 frame.depth_scale)
+    out = []
+    for refinement in ('hypotheses', 'icp'):
+        est.reconfigure(replace(est.config, refinement=refinement))
+        times = []
+        for _ in range(repeats + 1):
+            timings = est.estimate_segments(segments, tensors)[1]
+            times.append(timings['hypotheses'] + timings['icp'])
+        out.append(float(np.median(times[1:])) / len(segments))
+    est.reconfigure(replace(est.config, refinement='hypotheses'))
+    return out
+
+
 def main(argv=None):
     """Run the benchmark and print the result line."""
     p = parser(__doc__)
     p.add_argument('--checkpoint', default='', help='default: the bundled model')
+    p.add_argument('--threads', type=int, default=2, help='torch and estimator threads')
     args = p.parse_args(argv)
-    est = Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device))
+    torch.set_num_threads(args.threads)
+    est = Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
+                                    threads=args.threads))
     with tempfile.TemporaryDirectory() as tmp:
         frame = six_object_frame(tmp)
     segs = frame_segments(frame)
@@ -68,8 +90,9 @@ def main(argv=None):
 
     def icp(fn):
         for i, (c, s) in enumerate(prepared):
-            fn(est.model_points(c), s.cleaned, R[i], t[i], est.icp_config)
+            fn(est.model_points(c), s.cleaned, R[i], t[i], est.config.icp)
     icp_fast = timed(lambda: icp(refine_pose), args.repeats) / len(prepared)
+    verify, icp_path = refinement_costs(est, frame, segs, prepared, args.repeats)
     icp_o3d = timed(lambda: icp(refine_pose_open3d), 1) / len(prepared)
     frame_s = timed(lambda: est.estimate_frame(frame.depth_raw, frame.K, segs,
                                                depth_scale=frame.depth_scale), args.repeats)
@@ -78,9 +101,11 @@ def main(argv=None):
           f'{naive * 1e3:.2f} ms)')
     print(f'ICP per object: {icp_fast * 1e3:.2f} ms (Open3D loop: {icp_o3d * 1e3:.2f} ms)')
     print(f'frame of {len(segs)}: {frame_s * 1e3:.1f} ms')
+    print(f'refinement per object: hypotheses {verify * 1e3:.1f} ms, icp {icp_path * 1e3:.1f} ms')
     print(result_line(forward_ms_per_object=forward * 1e3, icp_ms_per_object=icp_fast * 1e3,
                       frame6_ms=frame_s * 1e3, forward_speedup_vs_naive=naive / forward,
-                      icp_speedup_vs_open3d=icp_o3d / icp_fast))
+                      icp_speedup_vs_open3d=icp_o3d / icp_fast,
+                      verify_ms_per_object=verify * 1e3, verify_vs_icp_path=verify / icp_path))
     return 0
 
 

@@ -7,9 +7,12 @@
   ros__parameters:
     checkpoint: ''            # '' = bundled model (models/ycbv_default); read-only
     device: auto              # auto | cpu | cuda | cuda:N; read-only
-    icp: true
+    refinement: hypotheses    # none | icp | hypotheses (coarse search + verification + ICP)
     icp_iterations: 10        # 1 .. 100
     icp_max_distance: 0.01    # metres, times 0.9 per iteration; 0.0001 .. 0.5
+    num_hypotheses: 64        # fixed near-uniform rotations per segment; 0 .. 1024
+    inlier_distance: 0.005    # metres, verification: segment point explained; 0.0005 .. 0.1
+    depth_tolerance: 0.01     # metres, verification: visible model point agrees; 0.001 .. 0.2
     min_segment_points: 50    # 1 .. 1000000
     depth_min: 0.1            # metres
     depth_max: 5.0            # metres, > depth_min

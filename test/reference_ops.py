@@ -11,7 +11,8 @@ import torch
 
 from cloudaae_ros.evaluation.metrics import _as_points, _as_pose, _transform
 from cloudaae_ros.geometry.backprojection import (_check_mask, _check_points, _check_range,
-                                                  check_intrinsics, depth_to_metres)
+                                                  check_intrinsics, DEPTH_RANGE,
+                                                  depth_to_metres)
 from cloudaae_ros.geometry.hpr import _check_points as _check_cloud
 from cloudaae_ros.geometry.hpr import (_hull_vertex_mask, flip_radius, REFERENCE_GAMMA,
                                        spherical_flip)
@@ -19,7 +20,7 @@ from cloudaae_ros.model.losses import _check_clouds
 from cloudaae_ros.model.network import _gather, knn_indices
 
 
-def backproject_naive(depth, K, mask, depth_scale=None, depth_range=(0.1, 5.0)):
+def backproject_naive(depth, K, mask, depth_scale=None, depth_range=DEPTH_RANGE):
     """Slow per-pixel reference of ``backprojection.backproject`` (same arguments, result)."""
     z = depth_to_metres(depth, depth_scale)
     K_inv = np.linalg.inv(check_intrinsics(K))
@@ -119,3 +120,37 @@ def any_depth_in_range_naive(depth, depth_scale, depth_min, depth_max):
         if np.isfinite(value) and depth_min <= value <= depth_max:
             found = True
     return found
+
+
+def coarse_icp_naive(observed, models, R, t, radii):
+    """One hypothesis at a time: the loop that ``batched_icp.coarse_icp`` batches.
+
+    Args:
+        observed: list of S (P_s, 3) float64 arrays, metres, camera frame.
+        models: list of S (M_s, 3) float64 arrays, metres, object frame.
+        R: (S, H, 3, 3) float64 initial rotations.
+        t: (S, H, 3) float64 initial translations, metres.
+        radii: correspondence radius per iteration, metres.
+
+    Returns:
+        R (S, H, 3, 3), t (S, H, 3) and a list of S (H, P_s) final distances, metres.
+
+    """
+    from scipy.spatial import cKDTree
+    from cloudaae_ros.geometry.icp import kabsch
+    R, t = np.array(R, dtype=np.float64), np.array(t, dtype=np.float64)
+    dists = []
+    for s, (obs, model) in enumerate(zip(observed, models)):
+        tree = cKDTree(model)
+        dist_s = []
+        for h in range(R.shape[1]):
+            Rh, th = R[s, h], t[s, h]
+            for radius in radii:
+                dist, idx = tree.query((obs - th) @ Rh)  # nearest model point, object frame
+                pair = dist < radius
+                if pair.sum() >= 3:
+                    Rh, th = kabsch(model[idx[pair]], obs[pair])
+            R[s, h], t[s, h] = Rh, th
+            dist_s.append(tree.query((obs - th) @ Rh)[0])
+        dists.append(np.stack(dist_s))
+    return R, t, dists

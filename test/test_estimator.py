@@ -10,7 +10,9 @@ import pytest
 
 from cloudaae_ros.data.bop_dataset import BopDataset, frame_segments, obj_id_to_class_id
 from cloudaae_ros.model.checkpoint import CheckpointError
+from cloudaae_ros.geometry.icp import IcpConfig
 from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
+from cloudaae_ros.inference.hypotheses import HypothesisConfig
 from cloudaae_ros.resources import data_path, default_checkpoint
 from cloudaae_ros.geometry.rotations import axis_angle_to_matrix, geodesic_angle
 
@@ -67,7 +69,7 @@ def test_estimate_frame_answers_every_segment(estimator, frame):
     assert [e.segment_index for e in res.estimates] == list(range(len(frame.gts)))
     assert [i for i, _ in res.rejected] == [len(frame.gts)]
     assert res.rejected[0][1].reason == 'empty_mask'
-    assert set(res.timings) == {'backprojection', 'network', 'icp', 'total'}
+    assert set(res.timings) == {'backprojection', 'network', 'hypotheses', 'icp', 'total'}
     for est, gt in zip(res.estimates, frame.gts):
         assert est.class_id == obj_id_to_class_id(gt.obj_id)
         assert 0.0 <= est.score <= 1.0
@@ -84,7 +86,7 @@ def test_estimate_frame_float_depth_matches_uint16(estimator, frame):
 
 
 def test_no_icp_returns_network_pose(frame):
-    est = Estimator(EstimatorConfig(device='cpu', icp=False))
+    est = Estimator(EstimatorConfig(device='cpu', refinement='none'))
     g = frame.gts[0]
     res = est.estimate_frame(frame.depth_raw, frame.K, [(g.obj_id - 1, g.mask_visib)],
                              depth_scale=frame.depth_scale)
@@ -121,10 +123,12 @@ def test_errors(estimator, tmp_path, ycbv_points):
         estimator.predict(ycbv_points[0][None, :256], [99])
     with pytest.raises(ValueError, match='device must be'):
         EstimatorConfig(device='tpu')
-    with pytest.raises(ValueError, match='score_radius'):
-        EstimatorConfig(score_radius=0.0)
+    with pytest.raises(ValueError, match='inlier_distance'):
+        EstimatorConfig(hypotheses=HypothesisConfig(inlier_distance=0.0))
     with pytest.raises(ValueError, match='max_distance'):
-        replace(EstimatorConfig(), icp_max_distance=-1.0)
+        replace(EstimatorConfig(), icp=IcpConfig(max_distance=-1.0))
+    with pytest.raises(TypeError, match='icp must be a IcpConfig'):
+        EstimatorConfig(icp=True)
 
 
 def test_threads_do_not_change_results(frame):
@@ -154,9 +158,9 @@ def test_icp_model_subsampling(frame):
 def test_reconfigure_keeps_weights_and_close_stops_threads(frame):
     est = Estimator(EstimatorConfig(device='cpu', threads=2))
     net = est.net
-    same = est.reconfigure(replace(est.config, icp_iterations=3, icp_max_distance=0.02))
+    same = est.reconfigure(replace(est.config, icp=IcpConfig(3, 0.02)))
     assert same is est and est.net is net
-    assert est.icp_config.iterations == 3 and est.icp_config.max_distance == 0.02
+    assert est.config.icp.iterations == 3 and est.config.icp.max_distance == 0.02
     other = est.reconfigure(replace(est.config, threads=1))
     assert other is not est and other._pool is None
     with other:
@@ -164,7 +168,7 @@ def test_reconfigure_keeps_weights_and_close_stops_threads(frame):
         assert other.estimate_frame(frame.depth_raw, frame.K, [(g.obj_id - 1, g.mask_visib)],
                                     depth_scale=frame.depth_scale).estimates
     with pytest.raises(TypeError, match='EstimatorConfig'):
-        est.reconfigure({'icp': False})
+        est.reconfigure({'refinement': 'none'})
 
 
 def test_cuda_index_out_of_range_is_refused():

@@ -161,14 +161,15 @@ def test_cli_end_to_end(bop_root, checkpoint, tmp_path, capsys):
         assert path.is_file() and path.stat().st_size > 0
     assert out.with_suffix('.png').read_bytes()[:4] == b'\x89PNG'
     summary = json.loads(out.with_suffix('.json').read_text())
-    assert summary['frames'] == 2 and summary['icp'] is True
+    assert summary['frames'] == 2 and summary['refine'] == 'hypotheses'
     assert {'objects', 'mean', 'all'} <= set(summary)
     rows = ev.read_bop_csv(out)
     assert 0 < len(rows) <= summary['all']['instances']
     assert len({r.time for r in rows if r.im_id == 0}) == 1  # one time per image
     plot = tmp_path / 'curve.png'
-    assert cli.main(argv[:-1] + [str(tmp_path / 'b.csv'), '--no-icp', '--max-frames', '1',
-                                 '--plot', str(plot), '--quiet', '--overlays', '3']) == 0
+    assert cli.main(argv[:-1] + [str(tmp_path / 'b.csv'), '--refine', 'none',
+                                 '--max-frames', '1', '--plot', str(plot), '--quiet',
+                                 '--overlays', '3']) == 0
     assert plot.is_file() and json.loads((tmp_path / 'b.json').read_text())['frames'] == 1
     overlays = list((tmp_path / 'b_overlays').iterdir())  # one per evaluated image
     assert [p.name for p in overlays] == ['000000_000000.png']

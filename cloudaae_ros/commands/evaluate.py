@@ -11,6 +11,8 @@ import argparse
 from pathlib import Path
 import sys
 
+from cloudaae_ros.inference.estimator import EstimatorConfig, REFINEMENTS
+
 
 def build_parser():
     """Return the argument parser."""
@@ -21,8 +23,9 @@ def build_parser():
     p.add_argument('--split', default='test', help='split folder (default: test)')
     p.add_argument('--checkpoint', default='', help='checkpoint or run directory '
                    '(default: the bundled model)')
-    p.add_argument('--icp', action=argparse.BooleanOptionalAction, default=True,
-                   help='ICP refinement (default: on)')
+    p.add_argument('--refine', default=EstimatorConfig.refinement,
+                   help=f'refinement: {" | ".join(REFINEMENTS)} (default: '
+                   f'{EstimatorConfig.refinement}, as the node)')
     p.add_argument('--device', default='auto', help='auto, cpu, cuda or cuda:N')
     p.add_argument('--max-frames', type=int, default=None, help='evaluate only the first N '
                    'images')
@@ -64,7 +67,7 @@ def _meta(args, estimator, result):
     mean_time = sum(times.values()) / len(times) if times else 0.0
     return {'dataset': str(Path(args.dataset).resolve()), 'split': args.split,
             'checkpoint': str(Path(estimator.checkpoint_dir).resolve()),
-            'icp': bool(args.icp),
+            'refine': args.refine,
             'device': str(estimator.device), 'frames': result.frames,
             'seconds': result.seconds, 'seconds_per_image': mean_time,
             'step': estimator.meta.get('step')}
@@ -73,7 +76,7 @@ def _meta(args, estimator, result):
 def main(argv=None):
     """Run the evaluation; return 0 (errors raise ValueError / FileNotFoundError)."""
     from cloudaae_ros.data.bop_dataset import BopDataset
-    from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
+    from cloudaae_ros.inference.estimator import Estimator
     from cloudaae_ros import evaluation as ev
     from cloudaae_ros.evaluation.overlay import write_overlays
     args = build_parser().parse_args(argv)
@@ -81,10 +84,13 @@ def main(argv=None):
         raise ValueError(f'--max-frames must be >= 1, got {args.max_frames}')
     if args.overlays < 0:
         raise ValueError(f'--overlays must be >= 0, got {args.overlays}')
+    if args.refine not in REFINEMENTS:
+        raise ValueError(f'--refine must be one of {", ".join(REFINEMENTS)}, got '
+                         f'{args.refine!r}')
     out, plot, summary = _outputs(args)
     dataset = BopDataset(args.dataset, args.split)
     with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
-                                   icp=args.icp)) as estimator:
+                                   refinement=args.refine)) as estimator:
         result = ev.evaluate_dataset(dataset, estimator, args.max_frames,
                                      _progress(args.quiet))
     table = result.table()
@@ -92,7 +98,7 @@ def main(argv=None):
         path.parent.mkdir(parents=True, exist_ok=True)
     rows = ev.write_bop_csv(out, result.records)
     ev.plot_curves(plot, result.records, title=f'{Path(args.dataset).name}/{args.split}, '
-                   f'ICP {"on" if args.icp else "off"}')
+                   f'refinement {args.refine}')
     ev.write_summary(summary, table, _meta(args, estimator, result))
     print(ev.format_table(table))
     print(f'{result.frames} images, {len(result.records)} instances, {rows} estimates '

@@ -1,6 +1,6 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Geometry stage: rotations, depth back-projection, hidden point removal, ICP.
+"""Geometry stage: rotations and rotation sets, back-projection, hidden point removal, ICP.
 
 Pure numpy/torch/scipy building blocks used by every later stage; no learning, no I/O.
 """
@@ -12,10 +12,17 @@ from cloudaae_ros.geometry.rotations import (  # noqa: F401
 from cloudaae_ros.geometry.backprojection import (  # noqa: F401
     SegmentRejected, SegmentConfig, PreparedSegment, depth_to_metres, check_intrinsics,
     backproject, project, statistical_outlier_mask, clean_segment, resample, prepare_segment,
-    REASONS)
+    REASONS, DEPTH_RANGE)
 
 from cloudaae_ros.geometry.hpr import (  # noqa: F401
     flip_radius, spherical_flip, hpr_open3d, hpr_with_occluders, REFERENCE_GAMMA)
 
 from cloudaae_ros.geometry.icp import (  # noqa: F401
     IcpConfig, IcpResult, refine_pose_open3d, kabsch, refine_pose)
+
+from cloudaae_ros.geometry.rotation_sets import (  # noqa: F401
+    super_fibonacci_rotations, covering_radius, principal_axes, half_turns,
+    align_principal_axes)
+
+from cloudaae_ros.geometry.batched_icp import (  # noqa: F401
+    NearestPointGrid, GridStack, kabsch_batched, nearest_model_points, coarse_icp)

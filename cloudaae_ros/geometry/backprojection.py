@@ -21,6 +21,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
+DEPTH_RANGE = (0.1, 5.0)  # metres: the default valid depth (near, far)
 REASONS = frozenset({'size_mismatch', 'empty_mask', 'no_valid_depth', 'too_few_points'})
 
 
@@ -78,7 +79,7 @@ class SegmentConfig:
     """
 
     min_points: int = 50
-    depth_range: tuple = (0.1, 5.0)
+    depth_range: tuple = DEPTH_RANGE
     max_radius: float = 0.3
     centre: str = 'median'
     outlier_k: int = 16
@@ -184,7 +185,7 @@ def _check_mask(mask, shape):
     return mask.astype(bool)
 
 
-def backproject(depth, K, mask, depth_scale=None, depth_range=(0.1, 5.0)):
+def backproject(depth, K, mask, depth_scale=None, depth_range=DEPTH_RANGE):
     """Back-project the valid masked depth pixels to 3-D points.
 
     Args:

@@ -2,12 +2,19 @@
 # Licensed under the Apache License, Version 2.0
 """Inference stage: poses from depth segments.
 
-Label image -> segments, back-projection, the batched network pass, refinement and the
-confidence score.
+Label image -> segments, back-projection, the batched network pass, refinement (the
+paper's ICP, or rotation hypotheses with batched coarse ICP and verification against the
+depth frame) and the confidence score.
 """
 
 from cloudaae_ros.inference.segmentation import (  # noqa: F401
     labels_to_segments, any_depth_in_range)
 
+from cloudaae_ros.inference.verification import (  # noqa: F401
+    FrameTensors, visible_surface, consistency, verify)
+
+from cloudaae_ros.inference.hypotheses import (  # noqa: F401
+    HypothesisConfig, HypothesisSearch, surface_translations, centre_estimate)
+
 from cloudaae_ros.inference.estimator import (  # noqa: F401
-    EstimatorConfig, PoseEstimate, FrameResult, Estimator)
+    EstimatorConfig, PoseEstimate, FrameResult, Estimator, REFINEMENTS)

@@ -1,10 +1,23 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Pose estimation from depth segments: batched network pass plus ICP (SPEC section 5).
+"""Pose estimation from depth segments: batched network pass, refinement (SPEC section 5).
 
-The confidence ``score`` of an estimate is the fraction of the observed segment's points
-that lie within ``score_radius`` (default 1 cm) of the object model at the estimated pose:
-1 when the model explains the whole segment, near 0 when it is far off.
+Refinement (``EstimatorConfig.refinement``):
+
+* ``none``: the network's pose;
+* ``icp``: the paper's ICP (``geometry.icp.refine_pose``) from the network's pose;
+* ``hypotheses`` (default): the coarse search of ``inference.hypotheses`` (rotation
+  hypotheses, batched coarse ICP, verification against the depth frame), then the
+  paper's ICP from the best hypothesis.
+
+The confidence ``score`` of an estimate, in [0, 1], is the verification score of the
+final pose (``inference.verification``): the fraction of the segment's points within
+``hypotheses.inlier_distance`` (5 mm) of the posed model, times the fraction of the posed
+model's visible surface points on valid depth that agree with the frame (within
+``hypotheses.depth_tolerance`` of the measured depth and inside the mask). Without a
+depth frame (``estimate_segments`` without ``frame``) it is the first factor alone. A
+right pose on clean depth scores about 0.5 to 0.9; wrong poses score lower (see the
+README's model card for the measured distribution).
 """
 
 from concurrent.futures import ThreadPoolExecutor
@@ -18,12 +31,17 @@ import torch
 
 from cloudaae_ros.model import checkpoint as ckpt
 from cloudaae_ros.model.device import resolve_device
-from cloudaae_ros.geometry.backprojection import prepare_segment, SegmentConfig, SegmentRejected
+from cloudaae_ros.geometry.backprojection import (
+    depth_to_metres, prepare_segment, SegmentConfig, SegmentRejected)
 from cloudaae_ros.geometry.icp import IcpConfig, refine_pose
+from cloudaae_ros.inference.hypotheses import HypothesisConfig, HypothesisSearch
+from cloudaae_ros.inference.verification import FrameTensors
 from cloudaae_ros.model.network import CloudAAE, NetworkConfig
 from cloudaae_ros.data.object_models import ClassTable, load_object_models, subsample_evenly
 from cloudaae_ros.resources import default_checkpoint
 from cloudaae_ros.data.synthesis import encode_segments
+
+REFINEMENTS = ('none', 'icp', 'hypotheses')
 
 
 @dataclass(frozen=True)
@@ -33,11 +51,9 @@ class EstimatorConfig:
     Attributes:
         checkpoint: checkpoint directory or run directory ('' = the bundled model).
         device: auto, cpu, cuda or cuda:N (CPU when CUDA is absent).
-        icp: refine with ICP.
-        icp_iterations: ICP iterations.
-        icp_max_distance: first ICP correspondence distance, metres.
-        icp_decay: radius factor per ICP iteration.
-        score_radius: inlier distance of the confidence score, metres.
+        refinement: 'none', 'icp' or 'hypotheses' (see the module docstring).
+        icp: IcpConfig of the paper's ICP (iterations 0 = no ICP).
+        hypotheses: HypothesisConfig of the coarse search and of the score.
         icp_model_points: model points ICP aligns (evenly subsampled; 0 = all of them).
         threads: worker threads for per-segment work (0 = one per CPU core, 1 = none).
         segment: SegmentConfig for back-projection and cleaning.
@@ -46,11 +62,9 @@ class EstimatorConfig:
 
     checkpoint: str = ''
     device: str = 'auto'
-    icp: bool = True
-    icp_iterations: int = 10
-    icp_max_distance: float = 0.01
-    icp_decay: float = 0.9
-    score_radius: float = 0.01
+    refinement: str = 'hypotheses'
+    icp: IcpConfig = field(default_factory=IcpConfig)
+    hypotheses: HypothesisConfig = field(default_factory=HypothesisConfig)
     icp_model_points: int = 0
     threads: int = 0
     segment: SegmentConfig = field(default_factory=SegmentConfig)
@@ -58,15 +72,18 @@ class EstimatorConfig:
     def __post_init__(self):
         """Validate ranges."""
         resolve_device(self.device, check_only=True)
-        IcpConfig(self.icp_iterations, self.icp_max_distance, self.icp_decay)
+        if self.refinement not in REFINEMENTS:
+            raise ValueError(f'refinement must be one of {", ".join(REFINEMENTS)}, got '
+                             f'{self.refinement!r}')
+        for name, kind in (('icp', IcpConfig), ('hypotheses', HypothesisConfig),
+                           ('segment', SegmentConfig)):
+            if not isinstance(getattr(self, name), kind):
+                raise TypeError(f'{name} must be a {kind.__name__}, got '
+                                f'{type(getattr(self, name)).__name__}')
         if self.icp_model_points < 0:
             raise ValueError(f'icp_model_points must be >= 0, got {self.icp_model_points}')
         if self.threads < 0:
             raise ValueError(f'threads must be >= 0, got {self.threads}')
-        if not self.score_radius > 0:
-            raise ValueError(f'score_radius must be > 0, got {self.score_radius}')
-        if not isinstance(self.segment, SegmentConfig):
-            raise TypeError('segment must be a SegmentConfig')
 
 
 @dataclass(frozen=True)
@@ -142,8 +159,7 @@ class Estimator:
                 from exc
         self._trees = [cKDTree(p) for p in self._models]
         self._icp_models = [subsample_evenly(p, config.icp_model_points) for p in self._models]
-        self.icp_config = IcpConfig(config.icp_iterations, config.icp_max_distance,
-                                    config.icp_decay)
+        self.search = HypothesisSearch(self._models, config.hypotheses, self.device)
         threads = config.threads or os.cpu_count() or 1
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix='estimator') \
             if threads > 1 else None
@@ -165,8 +181,8 @@ class Estimator:
                 self.config.threads):
             self.close()
             return Estimator(config)
-        self.icp_config = IcpConfig(config.icp_iterations, config.icp_max_distance,
-                                    config.icp_decay)
+        if config.hypotheses != self.config.hypotheses:
+            self.search = HypothesisSearch(self._models, config.hypotheses, self.device)
         self.config = config
         return self
 
@@ -224,30 +240,45 @@ class Estimator:
         return R, t
 
     def score(self, class_id, observed, R, t):
-        """Fraction of ``observed`` (M, 3, metres) within ``score_radius`` of the posed model."""
+        """Fraction of ``observed`` (M, 3, metres) within ``inlier_distance`` of the model."""
         local = (np.asarray(observed, dtype=np.float64) - t) @ R  # into the object frame
         dist, _ = self._trees[int(class_id)].query(local, distance_upper_bound=1.0)
-        return float(np.mean(dist <= self.config.score_radius))
+        return float(np.mean(dist <= self.config.hypotheses.inlier_distance))
 
-    def estimate_segments(self, segments):
+    def estimate_segments(self, segments, frame=None):
         """Estimate poses of already back-projected segments.
 
         Args:
             segments: list of (class_id, sampled (n, 3), observed (M, 3)) arrays in metres:
                 the network input and the full cleaned segment used by ICP and score.
+            frame: verification.FrameTensors with one mask per segment (the score then
+                includes the consistency with the depth frame), or None.
 
         Returns:
-            (list of PoseEstimate, timings dict with ``network`` and ``icp`` seconds).
+            (list of PoseEstimate, timings dict with ``network``, ``hypotheses`` and
+            ``icp`` seconds).
 
         """
         if not segments:
-            return [], {'network': 0.0, 'icp': 0.0}
+            return [], {'network': 0.0, 'hypotheses': 0.0, 'icp': 0.0}
         t0 = time.perf_counter()
         R, t = self.predict(np.stack([s[1] for s in segments]), [s[0] for s in segments])
         t1 = time.perf_counter()
-        out = list(self._map(lambda i: self.refine(int(segments[i][0]), segments[i][2], R[i],
-                                                   t[i], i), range(len(segments))))
-        return out, {'network': t1 - t0, 'icp': time.perf_counter() - t1}
+        observed = [(int(s[0]), s[2]) for s in segments]
+        R0, t0_ = R, t
+        if self.config.refinement == 'hypotheses':
+            with torch.no_grad():
+                R0, t0_, _coarse = self.search.search(observed, R, t, frame)
+        t2 = time.perf_counter()
+        out = list(self._map(lambda i: self.refine(observed[i][0], observed[i][1], R0[i],
+                                                   t0_[i], i), range(len(segments))))
+        scores = self.search.score_poses(observed, np.stack([e.R for e in out]),
+                                         np.stack([e.t for e in out]), frame,
+                                         [e.score for e in out])
+        out = [replace(e, score=float(sc), R_network=R[i], t_network=t[i])
+               for i, (e, sc) in enumerate(zip(out, scores))]
+        return out, {'network': t1 - t0, 'hypotheses': t2 - t1,
+                     'icp': time.perf_counter() - t2}
 
     def _map(self, fn, items):
         """Ordered map over a thread pool (k-d trees and BLAS release the GIL)."""
@@ -257,7 +288,7 @@ class Estimator:
         return list(self._pool.map(fn, items))
 
     def refine(self, class_id, observed, R0, t0, index=0):
-        """Refine a pose with ICP (if enabled) and score it.
+        """Refine a pose with the paper's ICP (unless refinement is 'none') and score it.
 
         Args:
             class_id: class index.
@@ -267,13 +298,13 @@ class Estimator:
             index: segment index stored in the estimate.
 
         Returns:
-            PoseEstimate.
+            PoseEstimate; its score is the explained fraction (see :meth:`score`).
 
         """
         self._check_class(class_id)
         R, t, fitness, rmse = R0, t0, 0.0, 0.0
-        if self.config.icp and self.config.icp_iterations > 0:
-            res = refine_pose(self._icp_models[class_id], observed, R0, t0, self.icp_config)
+        if self.config.refinement != 'none' and self.config.icp.iterations > 0:
+            res = refine_pose(self._icp_models[class_id], observed, R0, t0, self.config.icp)
             R, t, fitness, rmse = res.R, res.t, res.fitness, res.inlier_rmse
         return PoseEstimate(class_id, self.class_table.names[class_id], R, t,
                             self.score(class_id, observed, R, t), fitness, rmse, R0, t0,
@@ -307,18 +338,29 @@ class Estimator:
                                        depth_scale=depth_scale)
             except SegmentRejected as exc:
                 return exc
-        accepted, rejected, index = [], [], []
+        accepted, rejected, index, masks = [], [], [], []
         for i, seg in enumerate(self._map(prepare, range(len(segments)))):
             if isinstance(seg, SegmentRejected):
                 rejected.append((i, seg))
                 continue
             accepted.append((int(segments[i][0]), seg.points, seg.cleaned))
             index.append(i)
+            masks.append(np.asarray(segments[i][1]).astype(bool, copy=False))
+        tensors = self._frame_tensors(depth, K, masks, depth_scale) if masks else None
         t1 = time.perf_counter()
-        estimates, timings = self.estimate_segments(accepted)
+        estimates, timings = self.estimate_segments(accepted, tensors)
         estimates = [_with_index(e, index[k]) for k, e in enumerate(estimates)]
         timings = {'backprojection': t1 - t0, **timings, 'total': time.perf_counter() - t0}
         return FrameResult(estimates, rejected, timings)
+
+    def _frame_tensors(self, depth, K, masks, depth_scale):
+        """Return the FrameTensors of a frame (depth metres, 0 outside depth_range; masks; K)."""
+        metres = depth_to_metres(depth, depth_scale)  # (H, W)
+        near, far = self.config.segment.depth_range
+        metres[(metres < near) | (metres > far)] = 0.0
+        return FrameTensors(torch.from_numpy(metres).to(self.device),
+                            torch.from_numpy(np.stack(masks)).to(self.device),
+                            torch.as_tensor(np.asarray(K, np.float32), device=self.device))
 
 
 def _with_index(estimate, index):

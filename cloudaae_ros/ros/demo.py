@@ -30,6 +30,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
 from cloudaae_ros.evaluation.metrics import add, adds
+from cloudaae_ros.inference.estimator import EstimatorConfig, REFINEMENTS
 from cloudaae_ros.data.object_models import default_class_table, load_object_models
 from cloudaae_ros.resources import use_large_image_transport
 from cloudaae_ros.ros.conversions import image_to_bgr, MessageError, msg_to_pose
@@ -165,6 +166,8 @@ def build_parser():
     p.add_argument('--timeout', type=float, default=120.0, help='seconds in all')
     p.add_argument('--overlays', default='', help='folder for the overlay PNGs (default: a '
                    'new folder under the temporary directory; named at the end)')
+    p.add_argument('--refine', default=EstimatorConfig.refinement, choices=REFINEMENTS,
+                   help="the estimator's refinement (default: the node's default)")
     return p
 
 
@@ -182,7 +185,8 @@ def main(argv=None):
     procs = []
     try:
         procs.append(_spawn('cloudaae_ros.ros.pose_estimator_node', {
-            'checkpoint': args.checkpoint or "''", 'device': 'auto'}))
+            'checkpoint': args.checkpoint or "''", 'device': 'auto',
+            'refinement': args.refine}))
         if not _wait(listener, lambda: listener.count_subscribers('depth') > 0
                      or procs[0].poll() is not None, 60.0) or procs[0].poll() is not None:
             print('error: pose_estimator did not start', file=sys.stderr)
@@ -207,17 +211,18 @@ def main(argv=None):
     answered, total, errors = score(listener, models, table)
     listener.destroy_node()
     rclpy.try_shutdown()
-    code = _summary(answered, total, errors, len(listener.truth))
+    code = _summary(answered, total, errors, len(listener.truth), args.refine)
     print(f'overlays: {listener.name_overlays()} PNGs in {overlay_dir}')
     return code
 
 
-def _summary(answered, total, errors, frames):
+def _summary(answered, total, errors, frames, refinement=EstimatorConfig.refinement):
     correct = sum(e < 0.1 * d for e, d in errors)
     mean_mm = np.mean([e for e, _ in errors]) * 1000 if errors else float('nan')
     print(f'summary: {frames} frames, {answered}/{total} objects answered, '
           f'ADD(-S) < 10% diameter: {correct}/{total} '
-          f'({100.0 * correct / max(total, 1):.1f}%), mean error {mean_mm:.1f} mm')
+          f'({100.0 * correct / max(total, 1):.1f}%), mean error {mean_mm:.1f} mm, '
+          f'refinement {refinement}')
     return 0 if frames > 0 and answered == total else 1
 
 

@@ -4,8 +4,10 @@
 
 from dataclasses import dataclass
 
-from cloudaae_ros.geometry.backprojection import SegmentConfig
-from cloudaae_ros.inference.estimator import EstimatorConfig
+from cloudaae_ros.geometry.backprojection import DEPTH_RANGE, SegmentConfig
+from cloudaae_ros.geometry.icp import IcpConfig
+from cloudaae_ros.inference.estimator import EstimatorConfig, REFINEMENTS
+from cloudaae_ros.inference.hypotheses import HypothesisConfig
 from cloudaae_ros.ros import parameters
 from cloudaae_ros.ros.input_qos import INPUT_QOS_CHOICES
 from cloudaae_ros.ros.parameters import param, ParameterError
@@ -48,14 +50,29 @@ class PoseEstimatorParams:
                             'bundled model (models/ycbv_default).', read_only=True)
     device: str = param('auto', 'Inference device: auto, cpu, cuda or cuda:N (cpu, with a '
                         'warning, when CUDA is absent).', read_only=True)
-    icp: bool = param(True, 'Refine every pose with point-to-point ICP on the segment.')
-    icp_iterations: int = param(10, 'ICP iterations.', range=(1, 100))
-    icp_max_distance: float = param(0.01, 'First ICP correspondence distance, m (times 0.9 '
-                                    'per iteration).', range=(0.0001, 0.5))
-    min_segment_points: int = param(50, 'Segments with fewer valid cleaned points are '
-                                    'rejected (too_few_points).', range=(1, 1000000))
-    depth_min: float = param(0.1, 'Nearest valid depth, m.', range=(0.0, 100.0))
-    depth_max: float = param(5.0, 'Farthest valid depth, m.', range=(0.001, 100.0))
+    refinement: str = param(EstimatorConfig.refinement, "Pose refinement: 'none' (the "
+                            "network's pose), 'icp' (the paper's ICP) or 'hypotheses' "
+                            '(rotation hypotheses, coarse ICP and verification against the '
+                            "depth frame, then the paper's ICP).", choices=REFINEMENTS)
+    icp_iterations: int = param(IcpConfig.iterations, "Iterations of the paper's ICP.",
+                                range=(1, 100))
+    icp_max_distance: float = param(IcpConfig.max_distance, 'First ICP correspondence '
+                                    'distance, m (times icp decay 0.9 per iteration).',
+                                    range=(0.0001, 0.5))
+    num_hypotheses: int = param(HypothesisConfig.num_hypotheses, 'Rotations of the fixed '
+                                'near-uniform set tried per segment (refinement hypotheses).',
+                                range=(0, 1024))
+    inlier_distance: float = param(HypothesisConfig.inlier_distance, 'A segment point is '
+                                   'explained within this distance of the posed model, m '
+                                   '(verification score).', range=(0.0005, 0.1))
+    depth_tolerance: float = param(HypothesisConfig.depth_tolerance, 'A visible model point '
+                                   'agrees with the measured depth within this distance, m '
+                                   '(verification score).', range=(0.001, 0.2))
+    min_segment_points: int = param(SegmentConfig.min_points, 'Segments with fewer valid '
+                                    'cleaned points are rejected (too_few_points).',
+                                    range=(1, 1000000))
+    depth_min: float = param(DEPTH_RANGE[0], 'Nearest valid depth, m.', range=(0.0, 100.0))
+    depth_max: float = param(DEPTH_RANGE[1], 'Farthest valid depth, m.', range=(0.001, 100.0))
     sync_slop: float = param(0.01, 'Largest stamp spread of a matched depth / camera_info / '
                              'mask triple, s (0 = exact stamps).', range=(0.0, 1.0))
     label_map: tuple = param((), "Label image values to class names, entries 'L:class_name'; "
@@ -94,8 +111,11 @@ class PoseEstimatorParams:
     def estimator_config(self):
         """Return the EstimatorConfig of these parameters."""
         return EstimatorConfig(
-            checkpoint=self.checkpoint, device=self.device, icp=self.icp,
-            icp_iterations=self.icp_iterations, icp_max_distance=self.icp_max_distance,
+            checkpoint=self.checkpoint, device=self.device, refinement=self.refinement,
+            icp=IcpConfig(self.icp_iterations, self.icp_max_distance),
+            hypotheses=HypothesisConfig(num_hypotheses=self.num_hypotheses,
+                                        inlier_distance=self.inlier_distance,
+                                        depth_tolerance=self.depth_tolerance),
             segment=SegmentConfig(min_points=self.min_segment_points,
                                   depth_range=(self.depth_min, self.depth_max)))
 

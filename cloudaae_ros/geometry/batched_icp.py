@@ -1,0 +1,198 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Batched coarse ICP: every hypothesis of every segment of a frame in one tensor.
+
+The coarse stage runs before the paper's ICP (``icp.refine_pose``) and differs from it on
+purpose: correspondences go from each observed point to its nearest model point, found in
+the object frame (the segment is moved, the model stays), so one model structure serves
+all hypotheses. Nearest neighbours come from:
+
+* :class:`NearestPointGrid` on the CPU: a voxel grid around the model, built once per
+  model with a k-d tree, holding the index of the model point nearest to each voxel
+  centre; a query is one gather, and the distance is computed exactly to the returned
+  point (the returned point is within half a voxel diagonal of the true nearest distance);
+* dense distances (``torch.cdist``) on CUDA, or on the CPU when asked (exact).
+
+Shapes: S segments, H hypotheses, P observed points per segment (padded, with a validity
+mask), M model points per segment (padded by repetition).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+import torch
+
+
+class NearestPointGrid:
+    """Voxel lookup of the nearest model point, object frame.
+
+    Attributes:
+        origin: (3,) float32, metres, corner of voxel (0, 0, 0).
+        voxel: float, voxel edge, metres.
+        dims: (3,) int64, voxels per axis.
+        table: (dims[0] * dims[1] * dims[2],) int64 index of the model point nearest to
+            each voxel centre (row-major x, y, z).
+
+    """
+
+    def __init__(self, points, voxel=0.004, margin=0.04):
+        """Build the grid.
+
+        Args:
+            points: (M, 3) float, metres, object frame.
+            voxel: voxel edge, metres, > 0.
+            margin: metres the grid extends beyond the model's bounding box, >= 0;
+                queries outside are clamped to the border (their distance is exact, so
+                they simply fail any radius smaller than the margin).
+
+        """
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+            raise ValueError(f'points must have shape (M, 3) with M > 0, got {pts.shape}')
+        if not voxel > 0 or not margin >= 0:
+            raise ValueError(f'voxel must be > 0 and margin >= 0, got {voxel}, {margin}')
+        lo, hi = pts.min(0) - margin, pts.max(0) + margin  # (3,)
+        self.voxel = float(voxel)
+        self.dims = np.maximum(np.ceil((hi - lo) / voxel).astype(np.int64), 1)
+        self.origin = lo.astype(np.float32)
+        axes = [lo[k] + (np.arange(self.dims[k]) + 0.5) * voxel for k in range(3)]
+        centres = np.stack(np.meshgrid(*axes, indexing='ij'), -1).reshape(-1, 3)
+        _d, idx = cKDTree(pts).query(centres)
+        self.table = idx.astype(np.int64)
+
+
+@dataclass(frozen=True)
+class GridStack:
+    """Grids of several models concatenated for one gather.
+
+    Attributes:
+        table: (T,) int64 tensor, model point index (within its own model) per voxel.
+        origin: (S, 3) float32 tensor, metres, per segment.
+        dims: (S, 3) int64 tensor, per segment.
+        offset: (S,) int64 tensor, start of each segment's grid in ``table``.
+        voxel: float, metres (shared by all grids).
+
+    """
+
+    table: torch.Tensor
+    origin: torch.Tensor
+    dims: torch.Tensor
+    offset: torch.Tensor
+    voxel: float
+
+    @staticmethod
+    def of(grids):
+        """Stack a list of :class:`NearestPointGrid` (one per segment, repeats allowed)."""
+        if not grids or len({g.voxel for g in grids}) != 1:
+            raise ValueError('grids must be a non-empty list with one voxel size')
+        unique = {id(g): g for g in grids}
+        starts, tables, at = {}, [], 0
+        for key, g in unique.items():
+            starts[key] = at
+            tables.append(g.table)
+            at += len(g.table)
+        return GridStack(torch.from_numpy(np.concatenate(tables)),
+                         torch.from_numpy(np.stack([g.origin for g in grids])),
+                         torch.from_numpy(np.stack([g.dims for g in grids])),
+                         torch.tensor([starts[id(g)] for g in grids], dtype=torch.int64),
+                         grids[0].voxel)
+
+    def lookup(self, local):
+        """Model point indices for (S, H, P, 3) object-frame points -> (S, H, P) int64."""
+        dims = self.dims.to(local.dtype)  # (S, 3)
+        cell = ((local - self.origin[:, None, None].to(local.dtype)) / self.voxel)
+        cell = torch.minimum(cell.clamp_min_(0), (dims - 1)[:, None, None]).floor_()
+        strides = torch.stack([dims[:, 1] * dims[:, 2], dims[:, 2], torch.ones_like(dims[:, 0])],
+                              1)  # (S, 3), row-major
+        flat = (cell * strides[:, None, None]).sum(-1).long()  # (S, H, P), exact below 2^24
+        return self.table[flat + self.offset[:, None, None]]
+
+
+def kabsch_batched(source, target, weights):
+    """Weighted least-squares rigid transforms, batched.
+
+    Args:
+        source: (B, P, 3) float tensor, metres.
+        target: (B, P, 3) float tensor, metres, paired row by row with ``source``.
+        weights: (B, P) float tensor >= 0 (0 = unpaired).
+
+    Returns:
+        R (B, 3, 3), t (B, 3) metres with ``target ~ source @ R.T + t``; batches with a
+        total weight below 3 get the identity.
+
+    """
+    w_sum = weights.sum(1, keepdim=True)  # (B, 1)
+    w = weights / w_sum.clamp_min(1e-12)
+    mu_s = torch.bmm(w[:, None], source)[:, 0]  # (B, 3)
+    mu_t = torch.bmm(w[:, None], target)[:, 0]
+    h = torch.bmm(((source - mu_s[:, None]) * w[..., None]).transpose(1, 2),
+                  target - mu_t[:, None])  # (B, 3, 3)
+    u, _s, vt = torch.linalg.svd(h)
+    d = torch.sign(torch.linalg.det(vt.transpose(1, 2) @ u.transpose(1, 2)))  # (B,)
+    fix = torch.ones_like(h[:, 0])  # (B, 3)
+    fix[:, 2] = torch.where(d == 0, torch.ones_like(d), d)
+    R = vt.transpose(1, 2) @ (fix[..., None] * u.transpose(1, 2))
+    ok = (w_sum[:, 0] >= 3)[:, None, None]  # (B, 1, 1)
+    R = torch.where(ok, R, torch.eye(3, dtype=R.dtype, device=R.device).expand_as(R))
+    t = torch.where(ok[:, 0], mu_t - (R @ mu_s[..., None])[..., 0], torch.zeros_like(mu_t))
+    return R, t
+
+
+def nearest_model_points(local, models, grids=None):
+    """Nearest model point of each object-frame point.
+
+    Args:
+        local: (S, H, P, 3) float tensor, metres, object frame.
+        models: (S, M, 3) float tensor, metres, object frame, one model per segment.
+        grids: :class:`GridStack` for the grid lookup, or None for dense distances.
+
+    Returns:
+        (matched (S, H, P, 3) model points, dist (S, H, P) metres, exact to ``matched``).
+
+    """
+    S, H, P, _ = local.shape
+    if grids is not None:
+        idx = grids.lookup(local)  # (S, H, P)
+    else:
+        idx = torch.cdist(local.reshape(S, H * P, 3), models).argmin(-1).reshape(S, H, P)
+    flat = idx + (torch.arange(S, device=idx.device) * models.shape[1])[:, None, None]
+    matched = models.reshape(-1, 3)[flat]  # (S, H, P, 3)
+    return matched, (local - matched).norm(dim=-1)
+
+
+def coarse_icp(observed, valid, models, R, t, radii, grids=None):
+    """Observed-to-model ICP of all hypotheses at once.
+
+    Args:
+        observed: (S, P, 3) float tensor, metres, camera frame, segments padded to P.
+        valid: (S, P) bool tensor, True for real (not padding) points.
+        models: (S, M, 3) float tensor, metres, object frame (padded by repetition).
+        R: (S, H, 3, 3) float tensor, initial rotations, object to camera.
+        t: (S, H, 3) float tensor, initial translations, metres.
+        radii: sequence of correspondence radii, metres, one per iteration: floats, or
+            (S,) arrays (one radius per segment).
+        grids: :class:`GridStack` (CPU grid lookup) or None (dense distances).
+
+    Returns:
+        (R (S, H, 3, 3), t (S, H, 3), dist (S, H, P) metres): the refined poses and the
+        distance of every observed point to its nearest model point at the final pose
+        (``inf`` for padding). A hypothesis with fewer than three pairs keeps its pose.
+
+    """
+    S, H = R.shape[:2]
+    obs = observed[:, None].expand(S, H, -1, -1)  # (S, H, P, 3)
+    for radius in radii:
+        local = (obs - t[:, :, None]) @ R  # R^T (x - t), (S, H, P, 3)
+        matched, dist = nearest_model_points(local, models, grids)
+        radius = torch.as_tensor(radius, dtype=dist.dtype, device=dist.device)
+        radius = radius.reshape(-1, 1, 1) if radius.ndim else radius
+        w = ((dist < radius) & valid[:, None]).to(observed.dtype)  # (S, H, P)
+        R_new, t_new = kabsch_batched(matched.reshape(S * H, -1, 3),
+                                      obs.reshape(S * H, -1, 3), w.reshape(S * H, -1))
+        keep = (w.sum(-1) < 3).reshape(S * H)
+        R = torch.where(keep[:, None, None], R.reshape(S * H, 3, 3), R_new).reshape(S, H, 3, 3)
+        t = torch.where(keep[:, None], t.reshape(S * H, 3), t_new).reshape(S, H, 3)
+    local = (obs - t[:, :, None]) @ R
+    _m, dist = nearest_model_points(local, models, grids)
+    return R, t, torch.where(valid[:, None], dist, torch.full_like(dist, float('inf')))

@@ -1,0 +1,350 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Rotation hypotheses, batched coarse ICP and verification: the ``hypotheses`` refinement.
+
+For every segment of a frame the search poses the model at
+
+* the network's rotation (and translation);
+* its three half turns about the model's principal axes (for objects scored with ADD-S
+  these are symmetry equivalents; for boxes they are the poses depth can barely tell
+  apart);
+* the four rotations aligning the model's principal axes with the segment's;
+* a fixed near-uniform set of ``num_hypotheses`` rotations (super-Fibonacci);
+
+every one placing the model's centroid where the network puts it (or, when that is more
+than a diameter from the segment, behind the segment's centroid along the viewing ray).
+All hypotheses of all segments go through a few iterations of observed-to-model ICP from
+a wide radius at once (``geometry.batched_icp``), are scored against the depth frame
+(``inference.verification``) and the best of each segment is returned for the paper's ICP.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from cloudaae_ros.data.object_models import model_diameter, subsample_evenly
+from cloudaae_ros.geometry.batched_icp import coarse_icp, GridStack, NearestPointGrid
+from cloudaae_ros.geometry.rotation_sets import (
+    align_principal_axes, half_turns, principal_axes, super_fibonacci_rotations)
+from cloudaae_ros.inference.verification import verify
+
+EXTRA_HYPOTHESES = 8  # the network's rotation, its 3 half turns, 4 principal-axes ones
+
+
+@dataclass(frozen=True)
+class HypothesisConfig:
+    """Coarse search and verification knobs.
+
+    Attributes:
+        num_hypotheses: rotations of the fixed near-uniform set (besides the network's
+            rotation, its half turns and the principal-axes rotations).
+        coarse_iterations: coarse ICP iterations.
+        coarse_max_distance: first coarse correspondence radius, metres, at least.
+        coarse_radius_fraction: first coarse radius as a fraction of the object's
+            diameter, when that is larger (large objects converge from farther).
+        coarse_decay: radius factor per coarse iteration.
+        coarse_points: segment points used by the coarse stage (evenly subsampled).
+        inlier_distance: a segment point is explained within this distance of the posed
+            model, metres.
+        depth_tolerance: a visible model point agrees with the measured depth within
+            this distance, metres.
+        verify_points: model points z-buffered per hypothesis.
+        voxel: edge of the nearest-point grid (CPU), metres.
+        survivors: hypotheses per segment kept after the first half of the coarse
+            iterations (ranked by the explained fraction alone; 0 = keep all).
+        top_k: hypotheses per segment kept for the fine stage (more iterations from a
+            smaller radius on ``fine_points`` points, then scored again); 0 = no fine stage.
+        fine_iterations: fine-stage ICP iterations.
+        fine_max_distance: first fine-stage correspondence radius, metres (decay as the
+            coarse stage).
+        fine_points: segment points used by the fine stage.
+        translation_start: 'network' (every hypothesis puts the model's centroid where
+            the network puts it) or 'surface' (each puts the model's near side on the
+            segment, see :func:`surface_translations`) or 'both' (every rotation twice).
+
+    """
+
+    num_hypotheses: int = 64
+    coarse_iterations: int = 8
+    coarse_max_distance: float = 0.03
+    coarse_radius_fraction: float = 0.15
+    coarse_decay: float = 0.75
+    coarse_points: int = 64
+    inlier_distance: float = 0.005
+    depth_tolerance: float = 0.01
+    verify_points: int = 256
+    voxel: float = 0.004
+    survivors: int = 32
+    top_k: int = 4
+    fine_iterations: int = 4
+    fine_max_distance: float = 0.01
+    fine_points: int = 256
+    translation_start: str = 'both'
+
+    def __post_init__(self):
+        """Validate ranges."""
+        for name in ('num_hypotheses', 'coarse_iterations', 'coarse_points',
+                     'verify_points', 'survivors', 'top_k', 'fine_iterations',
+                     'fine_points'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise TypeError(f'{name} must be an int, got {value!r}')
+        if self.translation_start not in ('network', 'surface', 'both'):
+            raise ValueError("translation_start must be 'network', 'surface' or 'both', got "
+                             f'{self.translation_start!r}')
+        for name in ('num_hypotheses', 'coarse_iterations', 'survivors', 'top_k',
+                     'fine_iterations'):
+            if getattr(self, name) < 0:
+                raise ValueError(f'{name} must be >= 0, got {getattr(self, name)}')
+        for name in ('coarse_points', 'verify_points', 'fine_points'):
+            if getattr(self, name) < 3:
+                raise ValueError(f'{name} must be >= 3, got {getattr(self, name)}')
+        for name in ('coarse_max_distance', 'inlier_distance', 'depth_tolerance', 'voxel',
+                     'fine_max_distance'):
+            if not getattr(self, name) > 0:
+                raise ValueError(f'{name} must be > 0 metres, got {getattr(self, name)}')
+        if not 0 <= self.coarse_radius_fraction <= 1:
+            raise ValueError('coarse_radius_fraction must be in [0, 1], got '
+                             f'{self.coarse_radius_fraction}')
+        if not 0 < self.coarse_decay <= 1:
+            raise ValueError(f'coarse_decay must be in (0, 1], got {self.coarse_decay}')
+
+    def first_radius(self, diameter):
+        """First coarse correspondence radius of an object, metres."""
+        return max(self.coarse_max_distance, self.coarse_radius_fraction * diameter)
+
+    def radii(self, diameters=None):
+        """Correspondence radii, metres, one per iteration.
+
+        Args:
+            diameters: None for the fine stage, or (S,) object diameters, metres, for
+                the coarse stage.
+
+        Returns:
+            list of floats (fine stage; empty without one) or of (S,) float64 arrays
+            (coarse stage).
+
+        """
+        if diameters is None:
+            return [self.fine_max_distance * self.coarse_decay ** k
+                    for k in range(self.fine_iterations if self.top_k else 0)]
+        first = np.array([self.first_radius(d) for d in diameters])  # (S,)
+        return [first * self.coarse_decay ** k for k in range(self.coarse_iterations)]
+
+
+class _ClassModel:
+    """Per-class constants of the search (built on first use)."""
+
+    def __init__(self, points, config):
+        self.points = np.asarray(points, dtype=np.float32)  # (M, 3) metres
+        self.centroid, self.axes = principal_axes(self.points)
+        self.turns = half_turns(self.axes)  # (3, 3, 3)
+        self.diameter = model_diameter(self.points)
+        self.visible = subsample_evenly(self.points, config.verify_points)
+        self.grid = NearestPointGrid(self.points, config.voxel,
+                                     config.first_radius(self.diameter) + 2 * config.voxel)
+
+
+def surface_translations(R, model_points, segment, front=0.3):
+    """Translations that put the model's near side onto the segment's centroid.
+
+    For each rotation the model points nearest to the camera (the ``front`` fraction
+    along the viewing ray through the segment's centroid) stand for the surface the
+    camera sees; the translation moves their centroid onto the segment's centroid, so
+    the model lies behind the observed surface, not in front of it.
+
+    Args:
+        R: (H, 3, 3) rotations, object to camera.
+        model_points: (V, 3) float, metres, object frame.
+        segment: (P, 3) float, metres, camera frame.
+        front: fraction of the model points taken as its near side.
+
+    Returns:
+        (H, 3) float64 translations, metres.
+
+    """
+    seg_c = np.asarray(segment, np.float64).mean(0)  # (3,)
+    ray = seg_c / np.linalg.norm(seg_c)
+    posed = np.einsum('hij,vj->hvi', R, np.asarray(model_points, np.float64))  # (H, V, 3)
+    depth = posed @ ray  # (H, V)
+    near = depth <= np.quantile(depth, front, axis=1, keepdims=True)
+    surface = (posed * near[..., None]).sum(1) / near.sum(1, keepdims=True)  # (H, 3)
+    return seg_c - surface
+
+
+def centre_estimate(R_net, t_net, centroid, segment, diameter):
+    """Where the model's centroid goes, metres, camera frame.
+
+    Args:
+        R_net: (3, 3) network rotation.
+        t_net: (3,) network translation, metres.
+        centroid: (3,) model centroid, metres, object frame.
+        segment: (P, 3) observed points, metres, camera frame.
+        diameter: model diameter, metres.
+
+    Returns:
+        (3,) float64: the network's centroid position, or, when that is more than a
+        diameter from the segment's centroid, that centroid pushed back along the viewing
+        ray by a quarter of the diameter.
+
+    """
+    centre = np.asarray(t_net, np.float64) + np.asarray(R_net, np.float64) @ centroid
+    seg_c = np.asarray(segment, np.float64).mean(0)  # (3,)
+    if np.linalg.norm(centre - seg_c) <= diameter:
+        return centre
+    return seg_c + 0.25 * diameter * seg_c / np.linalg.norm(seg_c)
+
+
+class HypothesisSearch:
+    """The coarse search over all segments of a frame (models cached per class)."""
+
+    def __init__(self, models, config=HypothesisConfig(), device='cpu'):
+        """Keep the class models; the per-class grids are built on first use.
+
+        Args:
+            models: list of (M_c, 3) float arrays, metres, object frame, per class.
+            config: HypothesisConfig.
+            device: torch device of the search (grid lookups on CPU, dense on CUDA).
+
+        """
+        if not isinstance(config, HypothesisConfig):
+            raise TypeError('config must be a HypothesisConfig')
+        self.models, self.config, self.device = list(models), config, torch.device(device)
+        self._classes = {}
+        self._fixed = super_fibonacci_rotations(config.num_hypotheses) \
+            if config.num_hypotheses else np.zeros((0, 3, 3))
+
+    def class_model(self, class_id):
+        """Return the cached per-class constants (centroid, axes, grid, ...)."""
+        if class_id not in self._classes:
+            self._classes[class_id] = _ClassModel(self.models[class_id], self.config)
+        return self._classes[class_id]
+
+    def hypotheses(self, class_id, segment, R_net, t_net):
+        """All starting poses of one segment.
+
+        Args:
+            class_id: class index.
+            segment: (P, 3) float, metres, camera frame, P >= 3.
+            R_net: (3, 3) network rotation.
+            t_net: (3,) network translation, metres.
+
+        Returns:
+            R (H, 3, 3) float64 and t (H, 3) float64 metres, H = num_hypotheses + 8
+            (2 num_hypotheses + 15 with translation_start 'both': rows 1.. again with
+            the surface translations); row 0 is the network's pose, rows 1-3 its half
+            turns about the principal axes.
+
+        """
+        cm = self.class_model(class_id)
+        centre = centre_estimate(R_net, t_net, cm.centroid, segment, cm.diameter)
+        _c, seg_axes = principal_axes(segment)
+        R = np.concatenate([np.asarray(R_net, np.float64)[None], R_net @ cm.turns,
+                            align_principal_axes(cm.axes, seg_axes), self._fixed])
+        t = centre - R @ cm.centroid  # (H, 3): the centroid lands on ``centre``
+        t[0] = t_net
+        start = self.config.translation_start
+        if start == 'network':
+            return R, t
+        surface = surface_translations(R[1:], cm.visible, segment)
+        if start == 'surface':
+            return R, np.concatenate([t[:1], surface])
+        return np.concatenate([R, R[1:]]), np.concatenate([t, surface])
+
+    def search(self, segments, R_net, t_net, frame):
+        """Coarse-align and verify every hypothesis; return the best of each segment.
+
+        Args:
+            segments: list of (class_id, observed (M, 3) float metres camera frame).
+            R_net: (S, 3, 3) network rotations.
+            t_net: (S, 3) network translations, metres.
+            frame: verification.FrameTensors with one mask per segment, or None (then
+                only the explained fraction scores).
+
+        Returns:
+            (R (S, 3, 3) float64, t (S, 3) float64 metres, score (S,) float64 in [0, 1]).
+
+        """
+        cfg, dev = self.config, self.device
+        cms = [self.class_model(c) for c, _o in segments]
+        models = _padded([cm.points for cm in cms], dev, repeat=True)[0]
+        grids = GridStack.of([cm.grid for cm in cms]) if dev.type == 'cpu' else None
+        starts = [self.hypotheses(c, np.asarray(o, np.float64), R_net[i], t_net[i])
+                  for i, (c, o) in enumerate(segments)]
+        R = torch.from_numpy(np.stack([s[0] for s in starts]).astype(np.float32)).to(dev)
+        t = torch.from_numpy(np.stack([s[1] for s in starts]).astype(np.float32)).to(dev)
+        radii = cfg.radii([cm.diameter for cm in cms])
+        split = cfg.coarse_iterations // 2 if cfg.survivors else 0
+        stage = [(cfg.coarse_points, radii[:split], None, cfg.survivors),
+                 (cfg.coarse_points, radii[split:], frame, cfg.top_k),
+                 (cfg.fine_points, cfg.radii(), frame, 0)]
+        for points, stage_radii, stage_frame, survivors in stage:
+            if not stage_radii:
+                continue
+            R, t, score = self._stage(segments, cms, models, grids, R, t, stage_frame, points,
+                                      stage_radii)
+            if 0 < survivors < score.shape[1]:
+                keep = score.topk(survivors, dim=1).indices  # (S, K)
+                R = torch.gather(R, 1, keep[..., None, None].expand(-1, -1, 3, 3))
+                t = torch.gather(t, 1, keep[..., None].expand(-1, -1, 3))
+                score = torch.gather(score, 1, keep)
+        best = score.argmax(1)  # (S,)
+        rows = torch.arange(len(segments), device=dev)
+        return (R[rows, best].double().cpu().numpy(), t[rows, best].double().cpu().numpy(),
+                score[rows, best].double().cpu().numpy())
+
+    def _stage(self, segments, cms, models, grids, R, t, frame, points, radii):
+        """ICP iterations over (S, H) poses on ``points`` segment points; (S, H) scores."""
+        observed, valid = _padded([subsample_evenly(np.asarray(o, np.float32), points)
+                                   for _c, o in segments], self.device)
+        R, t, dist = coarse_icp(observed, valid, models, R, t, radii, grids)
+        explained = (dist < self.config.inlier_distance).sum(-1) / valid.sum(-1, keepdim=True)
+        return R, t, explained * self._consistency(cms, R, t, frame)  # (S, H)
+
+    def _consistency(self, cms, R, t, frame):
+        """(S, H) consistency of the coarse poses with the frame (1 without a frame)."""
+        S, H = R.shape[:2]
+        if frame is None:
+            return torch.ones((S, H), dtype=R.dtype, device=R.device)
+        vis = _padded([cm.visible for cm in cms], R.device, repeat=True)[0]  # (S, V, 3)
+        extent = torch.tensor([cm.diameter for cm in cms], dtype=R.dtype, device=R.device)
+        index = torch.arange(S, device=R.device)
+        out = verify(vis.repeat_interleave(H, 0), R.reshape(S * H, 3, 3), t.reshape(S * H, 3),
+                     index.repeat_interleave(H), extent.repeat_interleave(H), frame,
+                     self.config.depth_tolerance)
+        return out.reshape(S, H)
+
+    def score_poses(self, segments, R, t, frame, explained):
+        """Verification score of one pose per segment (e.g. after the final ICP).
+
+        Args:
+            segments: list of (class_id, observed) as in :meth:`search`.
+            R: (S, 3, 3) rotations; t: (S, 3) translations, metres.
+            frame: verification.FrameTensors or None.
+            explained: (S,) float, explained fraction of each segment at its pose.
+
+        Returns:
+            (S,) float64 scores in [0, 1].
+
+        """
+        if frame is None or not segments:
+            return np.asarray(explained, np.float64)
+        cms = [self.class_model(c) for c, _o in segments]
+        Rt = torch.from_numpy(np.asarray(R, np.float32)).to(self.device)[:, None]
+        tt = torch.from_numpy(np.asarray(t, np.float32)).to(self.device)[:, None]
+        cons = self._consistency(cms, Rt, tt, frame)[:, 0].double().cpu().numpy()
+        return np.asarray(explained, np.float64) * cons
+
+
+def _padded(arrays, device, repeat=False):
+    """Stack (P_i, 3) arrays to (S, P, 3) plus (S, P) validity (padding repeats rows)."""
+    size = max(len(a) for a in arrays)
+    out = np.zeros((len(arrays), size, 3), np.float32)
+    valid = np.zeros((len(arrays), size), bool)
+    for i, a in enumerate(arrays):
+        out[i] = a[np.arange(size) % len(a)]
+        valid[i, :len(a)] = True
+    if repeat:
+        valid[:] = True
+    return torch.from_numpy(out).to(device), torch.from_numpy(valid).to(device)
