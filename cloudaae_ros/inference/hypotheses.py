@@ -255,6 +255,11 @@ class HypothesisSearch:
     def search(self, segments, R_net, t_net, frame):
         """Coarse-align and verify every hypothesis; return the best of each segment.
 
+        On the CPU the search runs on one torch thread: its tensors are small (a few
+        thousand points per op), and intra-op threads cost more than they save (on the
+        2-core development machine 53 ms per 6-object frame on one thread against 150 ms
+        or more on two).
+
         Args:
             segments: list of (class_id, observed (M, 3) float metres camera frame).
             R_net: (S, 3, 3) network rotations.
@@ -266,6 +271,16 @@ class HypothesisSearch:
             (R (S, 3, 3) float64, t (S, 3) float64 metres, score (S,) float64 in [0, 1]).
 
         """
+        if self.device.type != 'cpu':
+            return self._search(segments, R_net, t_net, frame)
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return self._search(segments, R_net, t_net, frame)
+        finally:
+            torch.set_num_threads(threads)
+
+    def _search(self, segments, R_net, t_net, frame):
         cfg, dev = self.config, self.device
         cms = [self.class_model(c) for c, _o in segments]
         models = _padded([cm.points for cm in cms], dev, repeat=True)[0]
