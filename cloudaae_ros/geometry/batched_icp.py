@@ -155,7 +155,8 @@ def nearest_model_points(local, models, grids=None):
     if grids is not None:
         idx = grids.lookup(local)  # (S, H, P)
     else:
-        idx = torch.cdist(local.reshape(S, H * P, 3), models).argmin(-1).reshape(S, H, P)
+        idx = torch.cat([torch.cdist(local[s].reshape(1, H * P, 3), models[s:s + 1]).argmin(-1)
+                         for s in range(S)]).reshape(S, H, P)  # (H P, M) distances at a time
     flat = idx + (torch.arange(S, device=idx.device) * models.shape[1])[:, None, None]
     matched = models.reshape(-1, 3)[flat]  # (S, H, P, 3)
     return matched, (local - matched).norm(dim=-1)

@@ -15,9 +15,9 @@ final pose (``inference.verification``): the fraction of the segment's points wi
 ``hypotheses.inlier_distance`` (5 mm) of the posed model, times the fraction of the posed
 model's visible surface points on valid depth that agree with the frame (within
 ``hypotheses.depth_tolerance`` of the measured depth and inside the mask). Without a
-depth frame (``estimate_segments`` without ``frame``) it is the first factor alone. A
-right pose on clean depth scores about 0.5 to 0.9; wrong poses score lower (see the
-README's model card for the measured distribution).
+depth frame (``estimate_segments`` without ``frame``) it is the first factor alone. On the
+rendered test set of the README's model card, right poses (ADD-S < 10 % of the diameter)
+score 0.63 / 0.87 / 0.97 (5th percentile / median / 95th); wrong ones mostly lower.
 """
 
 from concurrent.futures import ThreadPoolExecutor

@@ -142,8 +142,16 @@ class _ClassModel:
         self.turns = half_turns(self.axes)  # (3, 3, 3)
         self.diameter = model_diameter(self.points)
         self.visible = subsample_evenly(self.points, config.verify_points)
-        self.grid = NearestPointGrid(self.points, config.voxel,
-                                     config.first_radius(self.diameter) + 2 * config.voxel)
+        self._config, self._grid = config, None
+
+    @property
+    def grid(self):
+        """Return the model's NearestPointGrid, built on first use (only the search needs it)."""
+        if self._grid is None:
+            cfg = self._config
+            self._grid = NearestPointGrid(self.points, cfg.voxel,
+                                          cfg.first_radius(self.diameter) + 2 * cfg.voxel)
+        return self._grid
 
 
 def surface_translations(R, model_points, segment, front=0.3):
