@@ -134,6 +134,20 @@ def test_batched_coarse_icp_equals_the_loop(ycbv_points, rng):
     np.testing.assert_allclose(dist.numpy(), np.stack(d_ref), atol=1e-8)
 
 
+def test_padding_does_not_change_the_coarse_icp(ycbv_points, rng):
+    observed, models, R0, t0 = _hypothesis_batch(ycbv_points, rng)
+    radii = [0.03 * 0.75 ** k for k in range(4)]
+    obs = torch.from_numpy(np.stack(observed))
+    args = (torch.from_numpy(np.stack(models)), torch.from_numpy(R0), torch.from_numpy(t0))
+    R, t, dist = coarse_icp(obs, torch.ones(obs.shape[:2], dtype=torch.bool), *args, radii)
+    padded = torch.cat([obs, torch.full((2, 20, 3), 0.8, dtype=obs.dtype)], 1)
+    valid = torch.arange(170)[None].expand(2, -1) < 150
+    Rp, tp, dp = coarse_icp(padded, valid, *args, radii)
+    np.testing.assert_allclose(Rp.numpy(), R.numpy(), atol=1e-10)
+    np.testing.assert_allclose(tp.numpy(), t.numpy(), atol=1e-10)
+    assert torch.all(torch.isinf(dp[..., 150:])) and torch.allclose(dp[..., :150], dist)
+
+
 def test_grid_nearest_points_are_near_exact(ycbv_points, rng):
     models = np.stack([ycbv_points[1], ycbv_points[13]]).astype(np.float32)
     grids = GridStack.of([NearestPointGrid(m, 0.004, 0.03) for m in models])

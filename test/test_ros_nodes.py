@@ -38,7 +38,8 @@ from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from cloudaae_ros.data.bop_dataset import BopDataset, obj_id_to_class_id  # noqa: E402
 from cloudaae_ros.evaluation.overlay import class_bgr, depth_colormap  # noqa: E402
-from cloudaae_ros.inference.estimator import FrameResult, PoseEstimate  # noqa: E402
+from cloudaae_ros.inference.estimator import (EstimatorConfig, FrameResult,  # noqa: E402
+                                              PoseEstimate)
 from cloudaae_ros.evaluation.metrics import add_or_adds  # noqa: E402
 from cloudaae_ros.data.object_models import default_class_table, load_object_models  # noqa: E402
 from cloudaae_ros.resources import data_path, default_checkpoint  # noqa: E402
@@ -103,6 +104,13 @@ def test_params_validation():
         PoseEstimatorParams(device='tpu')
     with pytest.raises(ParameterError, match="'icp_iterations' = 0 is out of range"):
         PoseEstimatorParams(icp_iterations=0)
+    cfg = PoseEstimatorParams(refinement='icp', icp_iterations=5, num_hypotheses=32,
+                              depth_tolerance=0.02).estimator_config()
+    assert cfg.refinement == 'icp' and cfg.icp.iterations == 5
+    assert cfg.hypotheses.num_hypotheses == 32 and cfg.hypotheses.depth_tolerance == 0.02
+    assert PoseEstimatorParams().estimator_config() == EstimatorConfig(device='auto')
+    with pytest.raises(ParameterError, match="'refinement'.*none, icp, hypotheses"):
+        PoseEstimatorParams(refinement='fast')
     assert PoseEstimatorParams().input_qos == 'auto' and PoseEstimatorParams().publish_overlay
     for mode in ('sensor_data', 'reliable'):
         assert PoseEstimatorParams(input_qos=mode).input_qos == mode
@@ -535,6 +543,7 @@ def test_bad_start_up_exits_with_one_clear_line(ros_env, tmp_path):
     player = 'cloudaae_ros.ros.scene_player_node'
     cases = [
         (estimator, ['-p', 'icp_iterations:=1000'], 'icp_iterations'),
+        (estimator, ['-p', 'refinement:=fast'], 'refinement'),
         (estimator, ['-p', 'depth_min:=6.0'], 'depth_min < depth_max'),
         (estimator, ['-p', f'checkpoint:={tmp_path / "missing"}'], 'cannot load checkpoint'),
         (player, ['-p', 'depth_encoding:=rgb8'], 'depth_encoding'),
