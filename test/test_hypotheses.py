@@ -231,6 +231,8 @@ def test_config_errors_are_clean():
         HypothesisConfig(num_hypotheses=-1)
     with pytest.raises(TypeError, match='num_hypotheses must be an int'):
         HypothesisConfig(num_hypotheses=2.5)
+    with pytest.raises(ValueError, match='coarse_iterations must be >= 1'):
+        HypothesisConfig(coarse_iterations=0)
     with pytest.raises(ValueError, match='coarse_max_distance must be > 0'):
         HypothesisConfig(coarse_max_distance=0.0)
     with pytest.raises(ValueError, match=r'coarse_decay must be in \(0, 1\]'):

@@ -11,11 +11,15 @@ For every segment of a frame the search poses the model at
 * the four rotations aligning the model's principal axes with the segment's;
 * a fixed near-uniform set of ``num_hypotheses`` rotations (super-Fibonacci);
 
-every one placing the model's centroid where the network puts it (or, when that is more
-than a diameter from the segment, behind the segment's centroid along the viewing ray).
-All hypotheses of all segments go through a few iterations of observed-to-model ICP from
-a wide radius at once (``geometry.batched_icp``), are scored against the depth frame
-(``inference.verification``) and the best of each segment is returned for the paper's ICP.
+each rotation starting twice (``translation_start`` 'both'): with the model's centroid
+where the network puts it (or, when that is more than a diameter from the segment, behind
+the segment's centroid along the viewing ray), and with the model's near side on the
+segment (:func:`surface_translations`). All hypotheses of all segments then go through
+observed-to-model ICP from a wide radius at once (``geometry.batched_icp``) in three
+stages: half the coarse iterations on all of them, ranked by the explained fraction; the
+other half on the ``survivors``, scored against the depth frame
+(``inference.verification``); a fine stage on the ``top_k``, scored again. The best of
+each segment is returned for the paper's ICP.
 """
 
 from dataclasses import dataclass
@@ -93,10 +97,11 @@ class HypothesisConfig:
         if self.translation_start not in ('network', 'surface', 'both'):
             raise ValueError("translation_start must be 'network', 'surface' or 'both', got "
                              f'{self.translation_start!r}')
-        for name in ('num_hypotheses', 'coarse_iterations', 'survivors', 'top_k',
-                     'fine_iterations'):
+        for name in ('num_hypotheses', 'survivors', 'top_k', 'fine_iterations'):
             if getattr(self, name) < 0:
                 raise ValueError(f'{name} must be >= 0, got {getattr(self, name)}')
+        if self.coarse_iterations < 1:
+            raise ValueError(f'coarse_iterations must be >= 1, got {self.coarse_iterations}')
         for name in ('coarse_points', 'verify_points', 'fine_points'):
             if getattr(self, name) < 3:
                 raise ValueError(f'{name} must be >= 3, got {getattr(self, name)}')
