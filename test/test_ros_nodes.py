@@ -10,6 +10,7 @@ bundled, trained model). Each module run uses its own ROS_DOMAIN_ID and a Fast D
 with a large shared-memory segment, so 640x480 images cross best-effort QoS intact.
 """
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -92,6 +93,17 @@ def test_parse_label_map():
             parse_label_map(bad)
     with pytest.raises(ParameterError, match='maps label 2 twice'):
         parse_label_map(['2:mug', '2:bowl'])
+
+
+def test_yaml_matches_the_defaults():
+    """config/pose_estimator.yaml states the defaults, whose one home is the dataclasses."""
+    import yaml
+    values = yaml.safe_load((REPO / 'config' / 'pose_estimator.yaml').read_text())
+    values = values['/**']['ros__parameters']
+    defaults = PoseEstimatorParams()
+    assert values and set(values) <= {f.name for f in dataclasses.fields(defaults)}
+    for name, value in values.items():
+        assert value == getattr(defaults, name), name
 
 
 def test_params_validation():
