@@ -77,7 +77,7 @@ class HypothesisConfig:
     coarse_points: int = 64
     inlier_distance: float = 0.005
     depth_tolerance: float = 0.01
-    verify_points: int = 256
+    verify_points: int = 512
     voxel: float = 0.004
     survivors: int = 32
     top_k: int = 4
