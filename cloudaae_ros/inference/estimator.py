@@ -17,7 +17,7 @@ model's visible surface points on valid depth that agree with the frame (within
 ``hypotheses.depth_tolerance`` of the measured depth and inside the mask). Without a
 depth frame (``estimate_segments`` without ``frame``) it is the first factor alone. On the
 rendered test set of the README's model card, right poses (ADD-S < 10 % of the diameter)
-score 0.63 / 0.87 / 0.97 (5th percentile / median / 95th); wrong ones mostly lower.
+score 0.63 / 0.91 / 0.99 (5th percentile / median / 95th); wrong ones mostly lower.
 """
 
 from concurrent.futures import ThreadPoolExecutor
