@@ -261,24 +261,25 @@ class Estimator:
         """
         if not segments:
             return [], {'network': 0.0, 'hypotheses': 0.0, 'icp': 0.0}
-        t0 = time.perf_counter()
+        clock = [time.perf_counter()]
         R, t = self.predict(np.stack([s[1] for s in segments]), [s[0] for s in segments])
-        t1 = time.perf_counter()
+        clock.append(time.perf_counter())
         observed = [(int(s[0]), s[2]) for s in segments]
-        R0, t0_ = R, t
+        R_start, t_start = R, t
         if self.config.refinement == 'hypotheses':
             with torch.no_grad():
-                R0, t0_, _coarse = self.search.search(observed, R, t, frame)
-        t2 = time.perf_counter()
-        out = list(self._map(lambda i: self.refine(observed[i][0], observed[i][1], R0[i],
-                                                   t0_[i], i), range(len(segments))))
+                R_start, t_start, _coarse = self.search.search(observed, R, t, frame)
+        clock.append(time.perf_counter())
+        out = list(self._map(lambda i: self.refine(observed[i][0], observed[i][1],
+                                                   R_start[i], t_start[i], i),
+                             range(len(segments))))
         scores = self.search.score_poses(observed, np.stack([e.R for e in out]),
                                          np.stack([e.t for e in out]), frame,
                                          [e.score for e in out])
         out = [replace(e, score=float(sc), R_network=R[i], t_network=t[i])
                for i, (e, sc) in enumerate(zip(out, scores))]
-        return out, {'network': t1 - t0, 'hypotheses': t2 - t1,
-                     'icp': time.perf_counter() - t2}
+        return out, {'network': clock[1] - clock[0], 'hypotheses': clock[2] - clock[1],
+                     'icp': time.perf_counter() - clock[2]}
 
     def _map(self, fn, items):
         """Ordered map over a thread pool (k-d trees and BLAS release the GIL)."""

@@ -22,6 +22,7 @@ other half on the ``survivors``, scored against the depth frame
 each segment is returned for the paper's ICP.
 """
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -284,14 +285,8 @@ class HypothesisSearch:
             (R (S, 3, 3) float64, t (S, 3) float64 metres, score (S,) float64 in [0, 1]).
 
         """
-        if self.device.type != 'cpu':
+        with _one_cpu_thread(self.device):
             return self._search(segments, R_net, t_net, frame)
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            return self._search(segments, R_net, t_net, frame)
-        finally:
-            torch.set_num_threads(threads)
 
     def _search(self, segments, R_net, t_net, frame):
         cfg, dev = self.config, self.device
@@ -361,8 +356,23 @@ class HypothesisSearch:
         cms = [self.class_model(c) for c, _o in segments]
         Rt = torch.from_numpy(np.asarray(R, np.float32)).to(self.device)[:, None]
         tt = torch.from_numpy(np.asarray(t, np.float32)).to(self.device)[:, None]
-        cons = self._consistency(cms, Rt, tt, frame)[:, 0].double().cpu().numpy()
+        with _one_cpu_thread(self.device):
+            cons = self._consistency(cms, Rt, tt, frame)[:, 0].double().cpu().numpy()
         return np.asarray(explained, np.float64) * cons
+
+
+@contextmanager
+def _one_cpu_thread(device):
+    """Run torch on one intra-op thread on the CPU (see :meth:`HypothesisSearch.search`)."""
+    if device.type != 'cpu':
+        yield
+        return
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _padded(arrays, device, repeat=False):
