@@ -248,3 +248,25 @@ def test_evaluate_cli_refuses_a_bad_refinement(tmp_path):
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and '--refine must be one of none, icp, hypotheses' in lines[0], lines
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason='needs CUDA')
+def test_cuda_search_matches_cpu(ycbv_points, rng, frame):
+    observed, models, R0, t0 = _hypothesis_batch(ycbv_points, rng)
+    radii = [0.03 * 0.75 ** k for k in range(5)]
+    args = [torch.from_numpy(np.stack(observed)).float(), None,
+            torch.from_numpy(np.stack(models)).float(), torch.from_numpy(R0).float(),
+            torch.from_numpy(t0).float()]
+    args[1] = torch.ones(args[0].shape[:2], dtype=torch.bool)
+    cpu = coarse_icp(*args, radii)
+    gpu = coarse_icp(*[a.cuda() for a in args], radii)
+    for a, b in zip(cpu, gpu):
+        np.testing.assert_allclose(b.cpu().numpy(), a.numpy(), atol=1e-3)
+    est = Estimator(EstimatorConfig(device='cuda'))
+    segments = [(g.obj_id - 1, g.mask_visib) for g in frame.gts]
+    res = est.estimate_frame(frame.depth_raw, frame.K, segments, depth_scale=frame.depth_scale)
+    for e in res.estimates:
+        gt = frame.gts[e.segment_index]
+        pts = est.model_points(e.class_id)
+        assert adds(e.R, e.t, gt.R, gt.t, pts) < 0.1 * model_diameter(pts)
+        assert 0.0 <= e.score <= 1.0
