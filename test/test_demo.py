@@ -24,7 +24,11 @@ def test_demo_answers_every_object(tmp_path):
     assert summary, out
     frames, answered, total = map(int, summary.groups())
     assert frames == 6 and answered == total == 24
-    assert len(re.findall(r'ADD(-S)? +[\d.]+ mm', out)) == 24
+    assert len(re.findall(r'^  \w+ +t=\[.*\] m  ADD(-S)? +[\d.]+ mm', out, re.M)) == 24
+    surface = re.search(r'ADD-S < 10% diameter: (\d+)/24, ADD\(-S\) < 10% diameter: (\d+)/24', out)
+    assert surface, out
+    # the default pipeline (hypotheses) puts the surface of most demo objects in place
+    assert int(surface.group(1)) >= 18, out
     assert 'Traceback' not in run.stderr
     # the node's overlay topic, one PNG per frame, named by scene and image
     assert f'overlays: 6 PNGs in {tmp_path / "overlays"}' in out, out

@@ -128,7 +128,8 @@ def score(listener, models, table):
         table: ClassTable.
 
     Returns:
-        answered (int), total (int), errors: list of (error metres, diameter metres).
+        answered (int), total (int), errors: list of (ADD(-S) metres, ADD-S metres,
+        diameter metres), one per answered object.
 
     """
     answered, total, errors, diameters = 0, 0, [], {}
@@ -146,13 +147,15 @@ def score(listener, models, table):
             cid = table.id_of(name)
             R, t = found[name]
             symmetric = table.classes[cid].symmetric
-            err = (adds if symmetric else add)(R, t, R_gt, t_gt, models[cid].points)
+            e_adds = adds(R, t, R_gt, t_gt, models[cid].points)
+            err = e_adds if symmetric else add(R, t, R_gt, t_gt, models[cid].points)
             diam = diameters.setdefault(cid, models[cid].diameter)
-            errors.append((err, diam))
+            errors.append((err, e_adds, diam))
             answered += 1
+            also = '' if symmetric else f'  (ADD-S {e_adds / diam * 100:5.1f}%)'
             print(f"  {name:20s} t=[{t[0]:+.3f} {t[1]:+.3f} {t[2]:+.3f}] m  "
                   f"{'ADD-S' if symmetric else 'ADD'} {err * 1000:6.1f} mm "
-                  f'({err / diam * 100:5.1f}% of diameter)')
+                  f'({err / diam * 100:5.1f}% of diameter){also}')
     return answered, total, errors
 
 
@@ -217,12 +220,18 @@ def main(argv=None):
 
 
 def _summary(answered, total, errors, frames, refinement=EstimatorConfig.refinement):
-    correct = sum(e < 0.1 * d for e, d in errors)
-    mean_mm = np.mean([e for e, _ in errors]) * 1000 if errors else float('nan')
+    correct = sum(e < 0.1 * d for e, _, d in errors)
+    surface = sum(s < 0.1 * d for _, s, d in errors)
+    mean_mm = np.mean([e for e, _, _ in errors]) * 1000 if errors else float('nan')
     print(f'summary: {frames} frames, {answered}/{total} objects answered, '
+          f'ADD-S < 10% diameter: {surface}/{total}, '
           f'ADD(-S) < 10% diameter: {correct}/{total} '
-          f'({100.0 * correct / max(total, 1):.1f}%), mean error {mean_mm:.1f} mm, '
+          f'({100.0 * correct / max(total, 1):.1f}%), mean ADD(-S) {mean_mm:.1f} mm, '
           f'refinement {refinement}')
+    if surface > correct:
+        print('  (ADD-S counts a pose right when the surface is in place; ADD also needs the '
+              "turn about a can's axis or a box's half-turn flip, which depth alone cannot "
+              'see: README, model card)')
     return 0 if frames > 0 and answered == total else 1
 
 
