@@ -23,6 +23,10 @@ class ClassInfo:
         name: class name, usable as a ROS topic token.
         model: path of the model file (mesh, point cloud, or ``object_models.npz``).
         symmetric: whether the object is scored with ADD-S.
+        symmetries_continuous: BOP ``models_info.json`` form: tuple of dicts with ``axis``
+            (3,) unit vector and ``offset`` (3,) millimetres, object frame.
+        symmetries_discrete: BOP form: tuple of 16-float row-major 4x4 transforms
+            (translation in millimetres), the identity not listed.
 
     """
 
@@ -30,6 +34,64 @@ class ClassInfo:
     name: str
     model: str
     symmetric: bool
+    symmetries_continuous: tuple = ()
+    symmetries_discrete: tuple = ()
+
+    def __post_init__(self):
+        """Validate and normalise the symmetry lists (BOP models_info.json form)."""
+        cont = tuple(_continuous_symmetry(s, self.name)
+                     for s in (self.symmetries_continuous or ()))
+        disc = tuple(_discrete_symmetry(s, self.name)
+                     for s in (self.symmetries_discrete or ()))
+        object.__setattr__(self, 'symmetries_continuous', cont)
+        object.__setattr__(self, 'symmetries_discrete', disc)
+        if len(cont) > 1:
+            raise ValueError(f'class {self.name}: at most one continuous symmetry axis is '
+                             f'supported, got {len(cont)}')
+
+    def symmetry_rotations(self):
+        """Rotations of the discrete symmetries, the identity first.
+
+        Returns:
+            (K, 3, 3) float64, K = 1 + len(symmetries_discrete).
+
+        """
+        rots = [np.eye(3)] + [np.asarray(s, dtype=np.float64).reshape(4, 4)[:3, :3]
+                              for s in self.symmetries_discrete]
+        return np.stack(rots)
+
+    def symmetry_axis(self):
+        """Unit axis (3,) float64 of the continuous symmetry, or ``None``."""
+        if not self.symmetries_continuous:
+            return None
+        return np.asarray(self.symmetries_continuous[0]['axis'], dtype=np.float64)
+
+
+def _continuous_symmetry(entry, name):
+    """Check one ``symmetries_continuous`` entry; return it with a unit axis, as lists."""
+    if not isinstance(entry, dict) or 'axis' not in entry:
+        raise ValueError(f'class {name}: a continuous symmetry needs an "axis", got {entry!r}')
+    axis = np.asarray(entry['axis'], dtype=np.float64)
+    offset = np.asarray(entry.get('offset', (0.0, 0.0, 0.0)), dtype=np.float64)
+    if axis.shape != (3,) or offset.shape != (3,) or not np.all(np.isfinite(axis)) \
+            or np.linalg.norm(axis) < 1e-9:
+        raise ValueError(f'class {name}: continuous symmetry axis and offset must be finite '
+                         f'3-vectors, the axis non-zero, got {entry!r}')
+    return {'axis': (axis / np.linalg.norm(axis)).tolist(), 'offset': offset.tolist()}
+
+
+def _discrete_symmetry(entry, name):
+    """Check one ``symmetries_discrete`` entry (16 floats, a rigid transform)."""
+    mat = np.asarray(entry, dtype=np.float64)
+    if mat.shape != (16,) or not np.all(np.isfinite(mat)):
+        raise ValueError(f'class {name}: a discrete symmetry must be 16 finite numbers '
+                         f'(a row-major 4x4), got {entry!r}')
+    m = mat.reshape(4, 4)
+    r = m[:3, :3]
+    if not np.allclose(r @ r.T, np.eye(3), atol=1e-4) or np.linalg.det(r) < 0 \
+            or not np.allclose(m[3], (0, 0, 0, 1)):
+        raise ValueError(f'class {name}: discrete symmetry {entry!r} is not a rigid transform')
+    return tuple(float(v) for v in mat)
 
 
 @dataclass(frozen=True)
@@ -71,9 +133,16 @@ class ClassTable:
 
     def to_dict(self):
         """Return a JSON/YAML-serialisable dict."""
-        return {'points_file': self.points_file, 'classes': [
-            {'id': c.class_id, 'name': c.name, 'model': c.model, 'symmetric': c.symmetric}
-            for c in self.classes]}
+        rows = []
+        for c in self.classes:
+            row = {'id': c.class_id, 'name': c.name, 'model': c.model,
+                   'symmetric': c.symmetric}
+            if c.symmetries_continuous:
+                row['symmetries_continuous'] = [dict(s) for s in c.symmetries_continuous]
+            if c.symmetries_discrete:
+                row['symmetries_discrete'] = [list(s) for s in c.symmetries_discrete]
+            rows.append(row)
+        return {'points_file': self.points_file, 'classes': rows}
 
     @classmethod
     def from_dict(cls, data, base_dir=None):
@@ -92,7 +161,9 @@ class ClassTable:
             try:
                 rows.append(ClassInfo(int(row['id']), str(row['name']),
                                       resolve(str(row.get('model', ''))),
-                                      bool(row.get('symmetric', False))))
+                                      bool(row.get('symmetric', False)),
+                                      tuple(row.get('symmetries_continuous') or ()),
+                                      tuple(row.get('symmetries_discrete') or ())))
             except (KeyError, TypeError) as exc:
                 raise ValueError(f'bad class table row {row!r}: {exc}') from exc
         rows.sort(key=lambda r: r.class_id)

@@ -9,10 +9,12 @@ from cloudaae_ros.model.device import (  # noqa: F401
     resolve_device)
 
 from cloudaae_ros.model.network import (  # noqa: F401
-    NetworkConfig, knn_indices, EdgeConv, CloudAAE)
+    NetworkConfig, knn_indices, EdgeConv, CloudAAE, ClassOutput, PoseHead, six_d_to_matrix,
+    ROTATIONS)
 
 from cloudaae_ros.model.losses import (  # noqa: F401
-    LossConfig, nearest_indices, chamfer_distance, geodesic_loss, translation_loss, total_loss)
+    LossConfig, SymmetryTensors, nearest_indices, chamfer_distance, geodesic_loss,
+    symmetric_rotation_loss, translation_loss, total_loss, ROTATION_LOSSES)
 
 from cloudaae_ros.model.checkpoint import (  # noqa: F401
     CheckpointError, save_checkpoint, resolve_checkpoint, read_config, load_weights,

@@ -1,6 +1,11 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Training losses (SPEC section 3): Chamfer, geodesic rotation, L2 translation."""
+"""Training losses (SPEC section 3): Chamfer, geodesic rotation, L2 translation.
+
+The symmetry-aware rotation loss takes the minimum over an object's symmetries: for a
+continuous axis it compares only the axis, for discrete symmetries it takes the smallest
+geodesic angle to the listed equivalent rotations.
+"""
 
 from dataclasses import dataclass
 
@@ -8,9 +13,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 import torch
 
-from cloudaae_ros.geometry.rotations import axis_angle_to_matrix
-
 _CLAMP = 1.0 - 1e-6
+ROTATION_LOSSES = ('geodesic', 'symmetric')
 
 
 @dataclass(frozen=True)
@@ -22,6 +26,8 @@ class LossConfig:
         w_translation: weight of the translation term (paper 10).
         w_rotation: weight of the rotation term (paper 1).
         squared_chamfer: use squared distances (reference) instead of Euclidean (paper).
+        rotation_loss: ``geodesic`` (paper) or ``symmetric`` (minimum over the class's
+            symmetries, see :func:`symmetric_rotation_loss`).
 
     """
 
@@ -29,6 +35,53 @@ class LossConfig:
     w_translation: float = 10.0
     w_rotation: float = 1.0
     squared_chamfer: bool = False
+    rotation_loss: str = 'geodesic'
+
+    def __post_init__(self):
+        """Validate weights and the variant names."""
+        for name in ('w_chamfer', 'w_translation', 'w_rotation'):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not value >= 0:
+                raise ValueError(f'loss {name} must be a number >= 0, got {value!r}')
+        if not isinstance(self.squared_chamfer, bool):
+            raise ValueError(f'loss squared_chamfer must be true or false, got '
+                             f'{self.squared_chamfer!r}')
+        if self.rotation_loss not in ROTATION_LOSSES:
+            raise ValueError(f'loss rotation_loss must be one of {", ".join(ROTATION_LOSSES)}'
+                             f', got {self.rotation_loss!r}')
+
+
+@dataclass(frozen=True)
+class SymmetryTensors:
+    """Per-class symmetries as tensors for the loss and the rotation error.
+
+    Attributes:
+        rotations: (C, K, 3, 3) float: the identity, then the discrete symmetry rotations,
+            padded with identities to the largest K.
+        axes: (C, 3) float unit continuous-symmetry axes (zeros where none).
+        has_axis: (C,) bool, whether the class has a continuous axis.
+
+    """
+
+    rotations: torch.Tensor
+    axes: torch.Tensor
+    has_axis: torch.Tensor
+
+    @classmethod
+    def from_table(cls, table, dtype=torch.float32, device='cpu'):
+        """Build from a ClassTable (its ``symmetries_*`` columns)."""
+        rots = [info.symmetry_rotations() for info in table.classes]
+        k = max(len(r) for r in rots)
+        stacked = np.tile(np.eye(3), (len(rots), k, 1, 1))  # (C, K, 3, 3)
+        axes = np.zeros((len(rots), 3))
+        for i, (info, r) in enumerate(zip(table.classes, rots)):
+            stacked[i, :len(r)] = r
+            axis = info.symmetry_axis()
+            if axis is not None:
+                axes[i] = axis
+        return cls(torch.as_tensor(stacked, dtype=dtype, device=device),
+                   torch.as_tensor(axes, dtype=dtype, device=device),
+                   torch.as_tensor(np.linalg.norm(axes, axis=1) > 0, device=device))
 
 
 def _check_clouds(a, b):
@@ -103,6 +156,44 @@ def geodesic_loss(R_pred, R_gt):
     return torch.arccos(((tr - 1.0) / 2.0).clamp(-_CLAMP, _CLAMP))
 
 
+def symmetric_rotation_loss(R_pred, R_gt, class_ids, symmetries):
+    """Rotation error up to the object's symmetries, radians.
+
+    Discrete symmetries: ``min_k angle(R_pred, R_gt S_k)`` over the identity and the listed
+    rotations. A continuous axis ``a``: ``min_k angle(R_pred a, R_gt S_k a)``, the axis only.
+    A class without symmetries gets the plain geodesic angle.
+
+    Args:
+        R_pred: (B, 3, 3) rotation matrices.
+        R_gt: (B, 3, 3) rotation matrices (object to camera).
+        class_ids: (B,) int64 class indices.
+        symmetries: SymmetryTensors of the class table.
+
+    Returns:
+        (B,) angles in radians.
+
+    """
+    if R_pred.shape != R_gt.shape or R_pred.shape[-2:] != (3, 3) or R_pred.ndim != 3:
+        raise ValueError(f'rotations must both be (B, 3, 3), got {tuple(R_pred.shape)} and '
+                         f'{tuple(R_gt.shape)}')
+    if class_ids.shape != R_pred.shape[:1]:
+        raise ValueError(f'class_ids must be (B,) = {tuple(R_pred.shape[:1])}, got '
+                         f'{tuple(class_ids.shape)}')
+    if len(class_ids) and (class_ids.min() < 0 or
+                           class_ids.max() >= len(symmetries.rotations)):
+        raise ValueError(f'class ids must lie in 0..{len(symmetries.rotations) - 1}')
+    sym = symmetries.rotations.to(R_gt)[class_ids]  # (B, K, 3, 3)
+    equivalent = R_gt[:, None] @ sym  # (B, K, 3, 3)
+    tr = (R_pred[:, None] * equivalent).sum((-1, -2))  # (B, K)
+    geodesic = torch.arccos(((tr - 1.0) / 2.0).clamp(-_CLAMP, _CLAMP))  # (B, K)
+    axis = symmetries.axes.to(R_gt)[class_ids]  # (B, 3)
+    pred_axis = (R_pred @ axis[:, :, None])[:, None, :, 0]  # (B, 1, 3)
+    gt_axis = (equivalent @ axis[:, None, :, None])[..., 0]  # (B, K, 3)
+    axis_angle = torch.arccos((pred_axis * gt_axis).sum(-1).clamp(-_CLAMP, _CLAMP))  # (B, K)
+    use_axis = symmetries.has_axis.to(R_gt.device)[class_ids][:, None]  # (B, 1)
+    return torch.where(use_axis, axis_angle, geodesic).min(1).values  # (B,)
+
+
 def translation_loss(t_pred, t_gt):
     """L2 norm of the translation error, metres: (B, 3), (B, 3) -> (B,)."""
     if t_pred.shape != t_gt.shape or t_pred.shape[-1] != 3:
@@ -111,22 +202,30 @@ def translation_loss(t_pred, t_gt):
     return (t_pred - t_gt).norm(dim=-1)
 
 
-def total_loss(outputs, target, R_gt, t_residual_gt, config=LossConfig()):
+def total_loss(outputs, target, R_gt, t_residual_gt, config=LossConfig(), class_ids=None,
+               symmetries=None):
     """Weighted CloudAAE loss.
 
     Args:
-        outputs: network output dict (``reconstruction``, ``axis_angle``, ``translation``).
+        outputs: network output dict (``reconstruction``, ``rotation``, ``translation``).
         target: (B, n_target, 3) P_vis minus the segment mean, metres.
         R_gt: (B, 3, 3) ground-truth rotations.
         t_residual_gt: (B, 3) ground-truth translation minus the segment mean, metres.
         config: LossConfig.
+        class_ids: (B,) int64, needed by ``rotation_loss: symmetric``.
+        symmetries: SymmetryTensors, needed by ``rotation_loss: symmetric``.
 
     Returns:
         (loss scalar, dict of the batch-mean terms as floats: chamfer, rotation, translation).
 
     """
     cd = chamfer_distance(outputs['reconstruction'], target, config.squared_chamfer).mean()
-    rot = geodesic_loss(axis_angle_to_matrix(outputs['axis_angle']), R_gt).mean()
+    if config.rotation_loss == 'symmetric':
+        if class_ids is None or symmetries is None:
+            raise ValueError('rotation_loss symmetric needs class_ids and symmetries')
+        rot = symmetric_rotation_loss(outputs['rotation'], R_gt, class_ids, symmetries).mean()
+    else:
+        rot = geodesic_loss(outputs['rotation'], R_gt).mean()
     trans = translation_loss(outputs['translation'], t_residual_gt).mean()
     loss = config.w_chamfer * cd + config.w_translation * trans + config.w_rotation * rot
     terms = {'chamfer': cd.item(), 'rotation': rot.item(), 'translation': trans.item(),

@@ -14,7 +14,10 @@ import warnings
 import torch
 from torch import nn
 
-from cloudaae_ros.geometry.rotations import axis_angle_to_matrix
+from cloudaae_ros.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+
+ROTATIONS = ('axis_angle', '6d')
+_ROTATION_SIZE = {'axis_angle': 3, '6d': 6}
 
 
 @dataclass(frozen=True)
@@ -31,6 +34,11 @@ class NetworkConfig:
         decoder_hidden: hidden sizes of the decoder.
         head_hidden: hidden sizes of the rotation and translation heads.
         bn_momentum: batch-norm momentum (PyTorch convention).
+        rotation: rotation output, ``axis_angle`` (paper, 3 values) or ``6d`` (Zhou et
+            al. 2019: two columns, Gram-Schmidt).
+        class_heads: one output layer per class of the rotation and translation heads,
+            selected by the class id of the input's one-hot (the hidden layers are shared);
+            False: the paper's one shared output.
 
     """
 
@@ -43,9 +51,17 @@ class NetworkConfig:
     decoder_hidden: tuple = (1024, 1024)
     head_hidden: tuple = (512, 256)
     bn_momentum: float = 0.1
+    rotation: str = 'axis_angle'
+    class_heads: bool = False
 
     def __post_init__(self):
         """Validate sizes and normalise list fields to tuples."""
+        if self.rotation not in ROTATIONS:
+            raise ValueError(f'network rotation must be one of {", ".join(ROTATIONS)}, got '
+                             f'{self.rotation!r}')
+        if not isinstance(self.class_heads, bool):
+            raise ValueError(f'network class_heads must be true or false, got '
+                             f'{self.class_heads!r}')
         for name in ('edge_channels', 'decoder_hidden', 'head_hidden'):
             object.__setattr__(self, name, tuple(int(v) for v in getattr(self, name)))
         for name in ('num_classes', 'n_points', 'n_target', 'k', 'latent_size'):
@@ -156,6 +172,69 @@ class EdgeConv(nn.Module):
         return torch.relu(edge).sum(2) * (1.0 / self.k)  # mean over neighbours, (B, N, C_out)
 
 
+def six_d_to_matrix(six):
+    """Continuous 6D rotation representation to matrices (Zhou et al. 2019).
+
+    Gram-Schmidt on the two predicted columns; the third is their cross product.
+
+    Args:
+        six: (B, 6) float: first column (0:3) and second column (3:6), unnormalised.
+
+    Returns:
+        (B, 3, 3) rotation matrices, same dtype, columns ``b1, b2, b1 x b2``.
+
+    """
+    if six.ndim != 2 or six.shape[1] != 6:
+        raise ValueError(f'6D rotations must be (B, 6), got {tuple(six.shape)}')
+    a1, a2 = six[:, :3], six[:, 3:]
+    b1 = a1 / a1.norm(dim=1, keepdim=True).clamp_min(1e-8)
+    a2 = a2 - (b1 * a2).sum(1, keepdim=True) * b1
+    b2 = a2 / a2.norm(dim=1, keepdim=True).clamp_min(1e-8)
+    return torch.stack((b1, b2, torch.cross(b1, b2, dim=1)), dim=2)
+
+
+class ClassOutput(nn.Module):
+    """One linear output per class, selected by class id: (B, F), (B,) -> (B, D)."""
+
+    def __init__(self, c_in, c_out, num_classes):
+        """Create ``num_classes`` stacked ``c_in -> c_out`` layers with biases."""
+        super().__init__()
+        self.c_out = c_out
+        self.linear = nn.Linear(c_in, c_out * num_classes)
+
+    def forward(self, h, class_ids):
+        """Apply the layer of each sample's class.
+
+        Args:
+            h: (B, F) features.
+            class_ids: (B,) int64 class indices.
+
+        Returns:
+            (B, c_out): rows ``class_id * c_out .. (class_id + 1) * c_out`` of the layer.
+
+        """
+        w = self.linear.weight.view(-1, self.c_out, h.shape[1])[class_ids]  # (B, D, F)
+        b = self.linear.bias.view(-1, self.c_out)[class_ids]  # (B, D)
+        return torch.einsum('bdf,bf->bd', w, h) + b
+
+
+class PoseHead(nn.Module):
+    """Hidden FC layers shared by all classes, then a shared or a per-class output."""
+
+    def __init__(self, sizes, c_out, num_classes, class_heads, momentum):
+        """Build ``sizes`` hidden layers (batch norm + ReLU) and the output layer."""
+        super().__init__()
+        self.hidden = _mlp(sizes, False, momentum)
+        self.class_heads = class_heads
+        self.out = ClassOutput(sizes[-1], c_out, num_classes) if class_heads \
+            else nn.Linear(sizes[-1], c_out)
+
+    def forward(self, z, class_ids):
+        """Head output: (B, L) latent, (B,) class ids -> (B, c_out)."""
+        h = self.hidden(z)
+        return self.out(h, class_ids) if self.class_heads else self.out(h)
+
+
 def _mlp(sizes, last_plain, momentum):
     """FC stack; batch norm + ReLU after every layer except a plain output layer."""
     layers = []
@@ -186,9 +265,14 @@ class CloudAAE(nn.Module):
         m = config.bn_momentum
         self.decoder = _mlp((config.latent_size,) + config.decoder_hidden
                             + (config.n_target * 3,), True, m)
-        self.rotation_head = _mlp((config.latent_size,) + config.head_hidden + (3,), True, m)
-        self.translation_head = _mlp((config.latent_size,) + config.head_hidden + (3,),
-                                     True, m)
+        hidden = (config.latent_size,) + config.head_hidden
+        if config.class_heads:
+            self.rotation_head = PoseHead(hidden, _ROTATION_SIZE[config.rotation],
+                                          config.num_classes, True, m)
+            self.translation_head = PoseHead(hidden, 3, config.num_classes, True, m)
+        else:  # the paper's layout (and parameter names of old checkpoints)
+            self.rotation_head = _mlp(hidden + (_ROTATION_SIZE[config.rotation],), True, m)
+            self.translation_head = _mlp(hidden + (3,), True, m)
 
     def encode(self, x):
         """Latent code of a batch of segments.
@@ -214,6 +298,19 @@ class CloudAAE(nn.Module):
         h = self.point_bn(h.reshape(-1, h.shape[-1])).reshape(h.shape)
         return torch.relu(h).mean(1)  # (B, latent)
 
+    def _heads(self, z, x):
+        """Raw rotation output (B, 3 or 6) and translation (B, 3) from the latent."""
+        if not self.config.class_heads:
+            return self.rotation_head(z), self.translation_head(z)
+        class_ids = x[:, 0, 3:].argmax(1)  # (B,): the one-hot is the same on every point
+        return self.rotation_head(z, class_ids), self.translation_head(z, class_ids)
+
+    def _to_matrix(self, raw):
+        """Rotation output (B, 3 or 6) to (B, 3, 3) matrices of the same dtype."""
+        if self.config.rotation == '6d':
+            return six_d_to_matrix(raw)
+        return axis_angle_to_matrix(raw)
+
     def forward(self, x):
         """Run encoder, decoder and heads.
 
@@ -222,17 +319,23 @@ class CloudAAE(nn.Module):
 
         Returns:
             dict with ``latent`` (B, L), ``reconstruction`` (B, n_target, 3) metres
-            relative to the segment mean, ``axis_angle`` (B, 3) radians and
-            ``translation`` (B, 3) metres relative to the segment mean.
+            relative to the segment mean, ``rotation`` (B, 3, 3) matrices, the raw
+            ``rotation_output`` (B, 3) axis-angle radians or (B, 6) 6D (also as
+            ``axis_angle`` for the axis-angle network), and ``translation`` (B, 3) metres
+            relative to the segment mean.
 
         """
         z = self.encode(x)
         recon = self.decoder(z).reshape(-1, self.config.n_target, 3)
-        return {'latent': z, 'reconstruction': recon,
-                'axis_angle': self.rotation_head(z), 'translation': self.translation_head(z)}
+        raw, translation = self._heads(z, x)
+        out = {'latent': z, 'reconstruction': recon, 'rotation_output': raw,
+               'rotation': self._to_matrix(raw), 'translation': translation}
+        if self.config.rotation == 'axis_angle':
+            out['axis_angle'] = raw
+        return out
 
     def predict_pose(self, x):
-        """Pose heads only (no decoder): what inference needs.
+        """Pose heads only (no decoder), the rotation as axis-angle.
 
         Args:
             x: (B, n, 3 + C) float32 network input.
@@ -241,8 +344,11 @@ class CloudAAE(nn.Module):
             (axis_angle (B, 3) radians, translation (B, 3) metres relative to the mean).
 
         """
-        z = self.encode(x)
-        return self.rotation_head(z), self.translation_head(z)
+        raw, translation = self._heads(self.encode(x), x)
+        if self.config.rotation == 'axis_angle':
+            return raw, translation
+        R = self._to_matrix(raw.detach().double()).cpu().numpy()
+        return torch.from_numpy(matrix_to_axis_angle(R)).to(raw), translation
 
     def predict_pose_matrix(self, x):
         """Pose heads only, the rotation as a matrix: what the estimator calls.
@@ -254,5 +360,5 @@ class CloudAAE(nn.Module):
             (R (B, 3, 3) float64 rotation, translation (B, 3) metres relative to the mean).
 
         """
-        axis_angle, translation = self.predict_pose(x)
-        return axis_angle_to_matrix(axis_angle.double()), translation
+        raw, translation = self._heads(self.encode(x), x)
+        return self._to_matrix(raw.double()), translation

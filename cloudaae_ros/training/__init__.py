@@ -8,7 +8,8 @@ paper's rule and runs under DDP.
 
 from cloudaae_ros.training.config import (  # noqa: F401
     TrainConfig, TrainSpec, load_train_spec, build_pose_source, portable_table,
-    checkpoint_config, batch_to_tensors, SECTIONS, POSE_SOURCE_KEYS)
+    checkpoint_config, batch_to_tensors, learning_rate_at, SECTIONS, POSE_SOURCE_KEYS,
+    LR_SCHEDULES)
 
 from cloudaae_ros.training.trainer import (  # noqa: F401
     distributed_context, EarlyStopping, Trainer)

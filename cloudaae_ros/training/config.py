@@ -17,6 +17,9 @@ from cloudaae_ros.data.synthesis import SynthesisConfig
 from cloudaae_ros.model.device import resolve_device
 
 
+LR_SCHEDULES = ('constant', 'cosine')
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Optimisation and run knobs (defaults: the paper's Adam 8e-4, batch 128).
@@ -37,6 +40,15 @@ class TrainConfig:
         epoch_samples: samples per epoch for early stopping.
         min_improvement: relative improvement an epoch must reach.
         patience: epochs without improvement before stopping.
+        lr_schedule: ``constant`` (paper) or ``cosine``: half a cosine from
+            ``learning_rate`` down to ``learning_rate * lr_final`` at ``max_steps``.
+        lr_final: final learning rate as a fraction of ``learning_rate`` (cosine), 0..1.
+        warmup_steps: linear learning-rate warm-up steps from 0 (0: none).
+        init_from: warm start: a checkpoint (or run directory) whose tensors of matching
+            name and shape initialise the network ('' : random). When every tensor matches
+            and the network config is the same, the step and sample counters continue from
+            it (the optimizer state is not kept: Adam restarts).
+        compile: wrap the network in ``torch.compile`` for training.
 
     """
 
@@ -54,9 +66,25 @@ class TrainConfig:
     epoch_samples: int = 80000
     min_improvement: float = 0.1
     patience: int = 1
+    lr_schedule: str = 'constant'
+    lr_final: float = 0.05
+    warmup_steps: int = 0
+    init_from: str = ''
+    compile: bool = False
 
     def __post_init__(self):
         """Validate ranges."""
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f'training lr_schedule must be one of {", ".join(LR_SCHEDULES)}, '
+                             f'got {self.lr_schedule!r}')
+        if not 0.0 <= self.lr_final <= 1.0:
+            raise ValueError(f'training lr_final must lie in [0, 1], got {self.lr_final}')
+        if int(self.warmup_steps) < 0:
+            raise ValueError(f'training warmup_steps must be >= 0, got {self.warmup_steps}')
+        for name in ('compile', 'early_stopping'):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f'training {name} must be true or false, got '
+                                 f'{getattr(self, name)!r}')
         for name in ('batch_size', 'max_steps', 'checkpoint_every', 'keep_last', 'prefetch',
                      'log_every', 'epoch_samples', 'patience'):
             if int(getattr(self, name)) < 1:
@@ -66,6 +94,19 @@ class TrainConfig:
         if not self.learning_rate > 0:
             raise ValueError(f'learning_rate must be > 0, got {self.learning_rate}')
         resolve_device(self.device, check_only=True)
+
+
+def learning_rate_at(config, step):
+    """Learning rate of optimiser step ``step`` (0-based) under ``config``'s schedule."""
+    if step < 0:
+        raise ValueError(f'step must be >= 0, got {step}')
+    lr = config.learning_rate
+    if config.lr_schedule == 'cosine':
+        frac = min(step / max(config.max_steps, 1), 1.0)
+        lr *= config.lr_final + (1.0 - config.lr_final) * 0.5 * (1.0 + np.cos(np.pi * frac))
+    if config.warmup_steps and step < config.warmup_steps:
+        lr *= (step + 1) / config.warmup_steps
+    return float(lr)
 
 
 @dataclass(frozen=True)

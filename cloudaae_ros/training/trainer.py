@@ -10,12 +10,12 @@ import torch
 
 from cloudaae_ros.model import checkpoint as ckpt
 from cloudaae_ros.data.batch_stream import BatchStream
-from cloudaae_ros.model.losses import total_loss
+from cloudaae_ros.model.losses import SymmetryTensors, total_loss
 from cloudaae_ros.model.network import CloudAAE
 from cloudaae_ros.data.object_models import load_object_models, stack_model_points
 from cloudaae_ros.data.synthesis import Synthesizer
 from cloudaae_ros.training.config import (batch_to_tensors, build_pose_source, checkpoint_config,
-                                          resolve_device, TrainSpec)
+                                          learning_rate_at, resolve_device, TrainSpec)
 
 
 def distributed_context():
@@ -67,9 +67,12 @@ class Trainer:
         self.net = CloudAAE(spec.network).to(self.device)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=spec.train.learning_rate)
         self.step, self.samples = 0, 0
+        if spec.train.init_from:
+            self._warm_start(spec.train.init_from)
         if resume:
             self._resume()
-        self.model = self.net
+        self.model = torch.compile(self.net) if spec.train.compile else self.net
+        self.symmetries = SymmetryTensors.from_table(spec.classes, device=self.device)
         if self.world > 1:
             self.model = torch.nn.parallel.DistributedDataParallel(self.net)
         models = load_object_models(spec.classes)
@@ -96,6 +99,22 @@ class Trainer:
         self.last_checkpoint = directory
         self.log(f'resumed from step {self.step}')
 
+    def _warm_start(self, path):
+        """Initialise from the tensors of a checkpoint that match by name and shape."""
+        directory = ckpt.resolve_checkpoint(path)
+        source = ckpt.load_weights(directory, self.device)
+        own = self.net.state_dict()
+        matched = {k: v for k, v in source.items() if k in own and own[k].shape == v.shape}
+        if not matched:
+            raise ckpt.CheckpointError(f'init_from {directory}: no tensor matches the network')
+        self.net.load_state_dict({**own, **matched}, strict=True)
+        config = ckpt.read_config(directory)
+        if len(matched) == len(own) == len(source) and \
+                config.get('network') == self.spec.network.to_dict():
+            self.step, self.samples = int(config['step']), int(config['samples'])
+        self.log(f'warm start from {directory}: {len(matched)}/{len(own)} tensors; '
+                 f'step {self.step}, samples {self.samples}')
+
     def save(self):
         """Write a checkpoint of the current step (rank 0 only); return its path."""
         if self.rank != 0:
@@ -116,7 +135,11 @@ class Trainer:
         self.model.train()
         inputs, target, R, t_res = batch_to_tensors(batch, self.device)
         outputs = self.model(inputs)
-        loss, terms = total_loss(outputs, target, R, t_res, self.spec.loss)
+        class_ids = torch.from_numpy(batch.class_ids).to(self.device)
+        loss, terms = total_loss(outputs, target, R, t_res, self.spec.loss, class_ids,
+                                 self.symmetries)
+        for group in self.opt.param_groups:
+            group['lr'] = learning_rate_at(self.spec.train, self.step)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
