@@ -4,10 +4,10 @@
 # symmetries_continuous / symmetries_discrete (BOP models_info.json form: axis + offset in
 # mm; row-major 4x4 transforms, translation in mm, identity not listed) are the geometric
 # symmetries of the model points, used by the symmetry-aware rotation loss and error. Each
-# was verified on data/ycbv/object_models.npz: the transformed points lie within 0.95x the
-# mean point spacing of the model (a group closure of 180/90-degree turns about the
-# bounding-box centre; continuous axes through the origin). Texture is ignored: depth
-# cannot see it.
+# was verified on data/ycbv/object_models.npz (test_recipes.py checks it): the transformed
+# points lie closer than the mean point spacing of the model to it (discrete: a group closure
+# of 180/90-degree turns about the bounding-box centre; continuous axes through the origin).
+# Texture is ignored: depth cannot see it.
 dataset: ycbv
 points_file: data/ycbv/object_models.npz
 classes:

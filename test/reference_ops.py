@@ -154,3 +154,32 @@ def coarse_icp_naive(observed, models, R, t, radii):
             dist_s.append(tree.query((obs - th) @ Rh)[0])
         dists.append(np.stack(dist_s))
     return R, t, dists
+
+
+def symmetric_rotation_loss_naive(R_pred, R_gt, class_ids, table):
+    """Loop reference of ``losses.symmetric_rotation_loss``: one sample, one symmetry at a time.
+
+    Args:
+        R_pred: (B, 3, 3) float64 rotations.
+        R_gt: (B, 3, 3) float64 rotations.
+        class_ids: (B,) int.
+        table: ClassTable with the symmetries.
+
+    Returns:
+        (B,) float64 radians.
+
+    """
+    out = np.empty(len(R_pred))
+    for b in range(len(R_pred)):
+        info = table.classes[int(class_ids[b])]
+        axis = info.symmetry_axis()
+        best = np.inf
+        for S in info.symmetry_rotations():
+            R_eq = R_gt[b] @ S
+            if axis is None:
+                cos = (np.trace(R_pred[b].T @ R_eq) - 1.0) / 2.0
+            else:
+                cos = float(np.dot(R_pred[b] @ axis, R_eq @ axis))
+            best = min(best, float(np.arccos(np.clip(cos, -1.0, 1.0))))
+        out[b] = best
+    return out

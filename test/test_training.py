@@ -92,7 +92,7 @@ def _free_port():
 
 
 def test_bundled_train_config():
-    spec = load_train_spec(REPO / 'config' / 'train_ycbv.yaml')
+    spec = load_train_spec(REPO / 'config' / 'train_ycbv_paper.yaml')
     assert len(spec.classes) == 21 and spec.network.num_classes == 21
     assert spec.train.learning_rate == 8e-4 and spec.train.batch_size == 128
     assert (spec.network.n_points, spec.network.n_target) == (256, 1024)
@@ -100,6 +100,8 @@ def test_bundled_train_config():
     assert (spec.loss.w_chamfer, spec.loss.w_translation, spec.loss.w_rotation) == \
         (1000.0, 10.0, 1.0)
     assert Path(spec.pose_source['path']).is_file()
+    default = load_train_spec(REPO / 'config' / 'train_ycbv.yaml')
+    assert replace(default.network, rotation='axis_angle', class_heads=False) == spec.network
     over = load_train_spec(REPO / 'config' / 'train_ycbv.yaml',
                            {'batch_size': 8, 'device': None, 'seed': 5})
     assert over.train.batch_size == 8 and over.train.seed == 5
@@ -387,3 +389,25 @@ def test_ddp_ranks_stop_together(tiny, tmp_path):
     assert s0['steps'] == s1['steps'] == 2
     for name in w0:
         assert torch.equal(w0[name], w1[name]), name
+
+
+def test_warm_start_continues_or_initialises_matching_tensors(tiny, tmp_path):
+    spec = load_train_spec(tiny)
+    Trainer(spec, tmp_path / 'a', log=lambda *_: None).run(progress=False)
+    same = replace(spec, train=replace(spec.train, init_from=str(tmp_path / 'a')))
+    logs = []
+    full = Trainer(same, tmp_path / 'b', log=logs.append)
+    assert (full.step, full.samples) == (4, 16)  # every tensor matched: counters continue
+    source = ckpt.load_weights(ckpt.resolve_checkpoint(tmp_path / 'a'))
+    for name, value in full.net.state_dict().items():
+        torch.testing.assert_close(value, source[name])
+    heads = replace(same, network=replace(spec.network, rotation='6d', class_heads=True))
+    partial = Trainer(heads, tmp_path / 'c', log=logs.append)
+    assert (partial.step, partial.samples) == (0, 0)
+    own = partial.net.state_dict()
+    assert all(torch.equal(own[k], source[k]) for k in own if k.startswith(('edges', 'decoder')))
+    assert 'rotation_head.out.linear.weight' not in source
+    assert re.search(r'warm start from .*: \d+/\d+ tensors', logs[-1])
+    bad = replace(spec, train=replace(spec.train, init_from=str(tmp_path / 'missing')))
+    with pytest.raises(FileNotFoundError, match='checkpoint not found'):
+        Trainer(bad, tmp_path / 'd')
