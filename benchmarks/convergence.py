@@ -27,8 +27,12 @@ from cloudaae_ros.data.object_models import load_object_models, stack_model_poin
 from cloudaae_ros.data.synthesis import Synthesizer
 from cloudaae_ros.evaluation.metrics import adds_batch, auc
 from cloudaae_ros.model.losses import SymmetryTensors, symmetric_rotation_loss
+from cloudaae_ros.model.network import CloudAAE, NetworkConfig
+from cloudaae_ros.resources import config_path
 from cloudaae_ros.training.config import build_pose_source, load_train_spec
 from cloudaae_ros.training.trainer import Trainer
+
+_DEFAULT = config_path('train_ycbv.yaml')
 
 
 def validation_set(spec, per_class, seed):
@@ -137,21 +141,39 @@ def train_variant(path, args, val, out_dir):
     return {'name': run_dir.name, 'config': str(path), 'curve': curve, 'final': final}
 
 
+def score_checkpoint(path, args, val):
+    """Score an existing checkpoint (e.g. the bundled model) like a trained recipe."""
+    from cloudaae_ros.model import checkpoint as ckpt
+    directory = ckpt.resolve_checkpoint(path)
+    meta = ckpt.read_config(directory)
+    net = CloudAAE(NetworkConfig.from_dict(meta['network']))
+    ckpt.apply_weights(net, ckpt.load_weights(directory), directory)
+    # The current class table: every model is scored with the same symmetries.
+    table = load_train_spec(args.configs[0] if args.configs else _DEFAULT).classes
+    points = stack_model_points(load_object_models(table), 512)
+    final = {'samples': int(meta.get('samples', 0)), **score_segments(net, val, table, points)}
+    if args.dataset:
+        final.update(score_dataset(directory, args.dataset))
+    return {'name': f'checkpoint:{Path(path).name}', 'config': str(directory),
+            'curve': [final], 'final': final}
+
+
 def write_outputs(results, out_dir, args):
     """Write the markdown table, the learning-curve PNG and the JSON."""
     import matplotlib
     matplotlib.use('Agg')
     from matplotlib import pyplot as plt
-    cols = ('rot_med_deg', 'rot_med_nosym_deg', 'trans_med_mm', 'auc_adds', 'test_auc_adds',
-            'test_accuracy', 'samples_per_s')
-    lines = [f'{args.samples} samples per recipe, seed {args.seed}, validation '
+    cols = ('samples', 'rot_med_deg', 'rot_med_nosym_deg', 'trans_med_mm', 'auc_adds',
+            'test_auc_adds', 'test_accuracy', 'samples_per_s')
+    lines = [f'{args.samples} samples per trained recipe, seed {args.seed}, validation '
              f'{args.per_class} segments x {len(results[0]["final"]["per_class_rot_deg"])} '
              f'classes (seed {args.val_seed}); test set {args.dataset or "none"}',
              '', '| recipe | ' + ' | '.join(cols) + ' |', '|---' * (len(cols) + 1) + '|']
     for r in results:
         f = r['final']
         lines.append(f'| {r["name"]} | ' + ' | '.join(
-            f'{f[c]:.1f}' if c in f else '-' for c in cols) + ' |')
+            f'{f[c]:.1f}' if isinstance(f.get(c), float) else str(f.get(c, '-'))
+            for c in cols) + ' |')
     (out_dir / 'convergence.md').write_text('\n'.join(lines) + '\n')
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
     for r in results:
@@ -170,8 +192,11 @@ def write_outputs(results, out_dir, args):
 def main(argv=None):
     """Train and score every recipe; print the table and one key=value line each."""
     p = parser(__doc__)
-    p.add_argument('--configs', nargs='+', required=True, help='training YAML files')
-    p.add_argument('--samples', type=int, required=True, help='samples per recipe')
+    p.add_argument('--configs', nargs='*', default=[], help='training YAML files')
+    p.add_argument('--samples', type=int, default=0, help='samples per recipe')
+    p.add_argument('--checkpoints', nargs='*', default=[],
+                   help='also score these trained checkpoints (no training), e.g. the '
+                   'bundled models/ycbv_default')
     p.add_argument('--eval-every', type=int, default=2000, help='samples between scores')
     p.add_argument('--per-class', type=int, default=12, help='validation segments per class')
     p.add_argument('--seed', type=int, default=0, help='training seed of every recipe')
@@ -180,15 +205,18 @@ def main(argv=None):
     p.add_argument('--output', default='/tmp/cloudaae_convergence', help='output folder')
     p.add_argument('--threads', type=int, default=0, help='torch threads (0: default)')
     args = p.parse_args(argv)
-    if args.samples < 1 or args.per_class < 1:
-        raise ValueError('--samples and --per-class must be >= 1')
+    if not args.configs and not args.checkpoints:
+        raise ValueError('give --configs to train and/or --checkpoints to score')
+    if (args.configs and args.samples < 1) or args.per_class < 1:
+        raise ValueError('--samples (with --configs) and --per-class must be >= 1')
     if args.threads:
         torch.set_num_threads(args.threads)
     out_dir = Path(args.output)
     out_dir.mkdir(parents=True, exist_ok=True)
-    val = validation_set(load_train_spec(args.configs[0]), args.per_class, args.val_seed)
+    val = validation_set(load_train_spec(args.configs[0] if args.configs else _DEFAULT),
+                         args.per_class, args.val_seed)
     print(f'machine: {machine()}', flush=True)
-    results = []
+    results = [score_checkpoint(path, args, val) for path in args.checkpoints]
     for path in args.configs:
         results.append(train_variant(path, args, val, out_dir))
         write_outputs(results, out_dir, args)

@@ -407,6 +407,13 @@ def test_warm_start_continues_or_initialises_matching_tensors(tiny, tmp_path):
     own = partial.net.state_dict()
     assert all(torch.equal(own[k], source[k]) for k in own if k.startswith(('edges', 'decoder')))
     assert 'rotation_head.out.linear.weight' not in source
+    # The shared head's hidden layers carry over; each class starts from its translation
+    # output; the 6D rotation output cannot come from an axis-angle one and stays random.
+    torch.testing.assert_close(own['translation_head.hidden.0.weight'],
+                               source['translation_head.0.weight'])
+    torch.testing.assert_close(own['translation_head.out.linear.weight'],
+                               source['translation_head.6.weight'].repeat(3, 1))
+    assert own['rotation_head.out.linear.weight'].shape == (18, 32)
     assert re.search(r'warm start from .*: \d+/\d+ tensors', logs[-1])
     bad = replace(spec, train=replace(spec.train, init_from=str(tmp_path / 'missing')))
     with pytest.raises(FileNotFoundError, match='checkpoint not found'):

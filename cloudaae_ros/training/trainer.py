@@ -24,6 +24,34 @@ def distributed_context():
     return int(os.environ.get('RANK', '0')), world, int(os.environ.get('LOCAL_RANK', '0'))
 
 
+def _head_tensors(source, own, num_classes):
+    """Map a shared pose head's tensors onto a per-class head (warm start).
+
+    The shared head is ``X_head.<i>`` (hidden layers, then the output layer); a per-class
+    head keeps the same hidden layers under ``X_head.hidden.<i>`` and stacks one output
+    layer per class in ``X_head.out.linear``: each class starts from the shared output
+    where the output size is the same (translation; a rotation of the same representation).
+
+    Returns:
+        dict of own tensor names -> tensors taken from ``source``.
+
+    """
+    found = {}
+    for name, value in source.items():
+        head, _, rest = name.partition('.')
+        if not head.endswith('_head') or not rest.split('.')[0].isdigit():
+            continue
+        hidden = f'{head}.hidden.{rest}'
+        if hidden in own and own[hidden].shape == value.shape:
+            found[hidden] = value
+            continue
+        out = f'{head}.out.linear.{rest.split(".")[1]}'
+        if out in own and len(own[out]) == num_classes * len(value) \
+                and own[out].shape[1:] == value.shape[1:]:
+            found[out] = value.repeat(num_classes, *(1,) * (value.ndim - 1))
+    return found
+
+
 class EarlyStopping:
     """The paper's rule: stop when an epoch's mean loss fails to beat the best by a margin."""
 
@@ -105,6 +133,7 @@ class Trainer:
         source = ckpt.load_weights(directory, self.device)
         own = self.net.state_dict()
         matched = {k: v for k, v in source.items() if k in own and own[k].shape == v.shape}
+        matched.update(_head_tensors(source, own, self.spec.network.num_classes))
         if not matched:
             raise ckpt.CheckpointError(f'init_from {directory}: no tensor matches the network')
         self.net.load_state_dict({**own, **matched}, strict=True)
