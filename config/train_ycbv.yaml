@@ -9,7 +9,7 @@ pose_source:
 training:
   batch_size: 32
   learning_rate: 0.0008
-  max_steps: 1300
+  max_steps: 31250        # 1M samples; the cosine schedule spans max_steps
   checkpoint_every: 100
   keep_last: 3
   seed: 0

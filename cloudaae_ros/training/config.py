@@ -168,6 +168,8 @@ def load_train_spec(path, overrides=None):
     train = _dataclass_from(TrainConfig, data.get('training'), 'training')
     if overrides:
         train = replace(train, **{k: v for k, v in overrides.items() if v is not None})
+    if train.init_from:
+        train = replace(train, init_from=str(_resolve(train.init_from, base)))
     network = _dataclass_from(NetworkConfig, {'num_classes': len(classes),
                                               **(data.get('network') or {})}, 'network')
     synthesis = _dataclass_from(SynthesisConfig, data.get('synthesis'), 'synthesis')
