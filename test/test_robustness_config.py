@@ -19,7 +19,7 @@ import pytest
 from cloudaae_ros.resources import default_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
-TRAIN_YAML = (REPO / 'config' / 'train_ycbv.yaml').read_text()
+TRAIN_YAML = (REPO / 'config' / 'train_ycbv_paper.yaml').read_text()
 CLASSES_YAML = (REPO / 'config' / 'ycbv_classes.yaml').read_text()
 
 

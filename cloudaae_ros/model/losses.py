@@ -13,6 +13,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 import torch
 
+from cloudaae_ros.geometry.rotations import axis_angle_to_matrix
+
 _CLAMP = 1.0 - 1e-6
 ROTATION_LOSSES = ('geodesic', 'symmetric')
 
@@ -207,7 +209,8 @@ def total_loss(outputs, target, R_gt, t_residual_gt, config=LossConfig(), class_
     """Weighted CloudAAE loss.
 
     Args:
-        outputs: network output dict (``reconstruction``, ``rotation``, ``translation``).
+        outputs: network output dict (``reconstruction``, ``translation`` and ``rotation``
+            (B, 3, 3) matrices, or only ``axis_angle`` (B, 3) radians).
         target: (B, n_target, 3) P_vis minus the segment mean, metres.
         R_gt: (B, 3, 3) ground-truth rotations.
         t_residual_gt: (B, 3) ground-truth translation minus the segment mean, metres.
@@ -220,12 +223,14 @@ def total_loss(outputs, target, R_gt, t_residual_gt, config=LossConfig(), class_
 
     """
     cd = chamfer_distance(outputs['reconstruction'], target, config.squared_chamfer).mean()
+    R_pred = outputs['rotation'] if 'rotation' in outputs \
+        else axis_angle_to_matrix(outputs['axis_angle'])
     if config.rotation_loss == 'symmetric':
         if class_ids is None or symmetries is None:
             raise ValueError('rotation_loss symmetric needs class_ids and symmetries')
-        rot = symmetric_rotation_loss(outputs['rotation'], R_gt, class_ids, symmetries).mean()
+        rot = symmetric_rotation_loss(R_pred, R_gt, class_ids, symmetries).mean()
     else:
-        rot = geodesic_loss(outputs['rotation'], R_gt).mean()
+        rot = geodesic_loss(R_pred, R_gt).mean()
     trans = translation_loss(outputs['translation'], t_residual_gt).mean()
     loss = config.w_chamfer * cd + config.w_translation * trans + config.w_rotation * rot
     terms = {'chamfer': cd.item(), 'rotation': rot.item(), 'translation': trans.item(),
