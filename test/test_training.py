@@ -415,6 +415,13 @@ def test_warm_start_continues_or_initialises_matching_tensors(tiny, tmp_path):
                                source['translation_head.6.weight'].repeat(3, 1))
     assert own['rotation_head.out.linear.weight'].shape == (18, 32)
     assert re.search(r'warm start from .*: \d+/\d+ tensors', logs[-1])
+    # A checkpoint from before the recipe keys (like the first bundled model) continues too.
+    meta_file = ckpt.resolve_checkpoint(tmp_path / 'a') / ckpt.CONFIG
+    meta = json.loads(meta_file.read_text())
+    for key in ('rotation', 'class_heads'):
+        del meta['network'][key]
+    meta_file.write_text(json.dumps(meta))
+    assert Trainer(same, tmp_path / 'e', log=logs.append).step == 4
     bad = replace(spec, train=replace(spec.train, init_from=str(tmp_path / 'missing')))
     with pytest.raises(FileNotFoundError, match='checkpoint not found'):
         Trainer(bad, tmp_path / 'd')

@@ -11,7 +11,7 @@ import torch
 from cloudaae_ros.model import checkpoint as ckpt
 from cloudaae_ros.data.batch_stream import BatchStream
 from cloudaae_ros.model.losses import SymmetryTensors, total_loss
-from cloudaae_ros.model.network import CloudAAE
+from cloudaae_ros.model.network import CloudAAE, NetworkConfig
 from cloudaae_ros.data.object_models import load_object_models, stack_model_points
 from cloudaae_ros.data.synthesis import Synthesizer
 from cloudaae_ros.training.config import (batch_to_tensors, build_pose_source, checkpoint_config,
@@ -139,7 +139,7 @@ class Trainer:
         self.net.load_state_dict({**own, **matched}, strict=True)
         config = ckpt.read_config(directory)
         if len(matched) == len(own) == len(source) and \
-                config.get('network') == self.spec.network.to_dict():
+                NetworkConfig.from_dict(config.get('network', {})) == self.spec.network:
             self.step, self.samples = int(config['step']), int(config['samples'])
         self.log(f'warm start from {directory}: {len(matched)}/{len(own)} tensors; '
                  f'step {self.step}, samples {self.samples}')
