@@ -1,6 +1,6 @@
 # Resume recipe of the bundled model: config/train_ycbv.yaml continued from the weights
-# in this directory (model.safetensors + config.json carry the step and sample counters).
-# python -m cloudaae_ros train --config models/ycbv_default/train.yaml --output runs/ycbv
+# in models/ycbv_default (model.safetensors + config.json carry the step and sample counters).
+# python -m cloudaae_ros train --config config/train_ycbv_resume.yaml --output runs/ycbv
 # then python -m cloudaae_ros export --checkpoint runs/ycbv --output models/ycbv_default
 # (only when it beats the bundled weights on the rendered test set, network only).
 # Paths are relative to the package share directory (or the source tree root).
@@ -11,7 +11,7 @@ pose_source:
 training:
   batch_size: 32
   learning_rate: 0.0008
-  max_steps: 10000
+  max_steps: 10000       # cosine horizon; the counters continue from the bundled step (2600)
   checkpoint_every: 100
   keep_last: 3
   seed: 0
