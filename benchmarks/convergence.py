@@ -97,10 +97,8 @@ def score_dataset(run_dir, dataset_root):
     from cloudaae_ros.data.bop_dataset import BopDataset
     from cloudaae_ros.evaluation.dataset_evaluation import evaluate_dataset
     from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
-    names = {f.name for f in dataclasses.fields(EstimatorConfig)}
-    no_refine = {'refine': 'none'} if 'refine' in names else {'icp': False}
     with Estimator(EstimatorConfig(checkpoint=str(run_dir), device='cpu', threads=1,
-                                   **no_refine)) as estimator:
+                                   refinement='none')) as estimator:
         result = evaluate_dataset(BopDataset(dataset_root, 'test'), estimator)
     pooled = result.table()['all']
     return {'test_auc_adds': pooled['auc_adds'], 'test_accuracy': pooled['accuracy'],
