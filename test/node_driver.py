@@ -133,8 +133,14 @@ class Driver:
         return {}
 
     def close(self):
-        """Stop spinning and shut the context down."""
-        self.executor.shutdown()
+        """Stop spinning, wait for the spin thread, then destroy the node and the context.
+
+        The thread is joined before anything is destroyed: a spin thread still inside rcl
+        at interpreter exit aborts the process ('terminate called without an active
+        exception').
+        """
+        self.executor.shutdown(timeout_sec=5.0)
+        self.thread.join(timeout=10.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
 

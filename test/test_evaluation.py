@@ -86,7 +86,7 @@ def test_perfect_poses_score_100(bop_root):
     assert {row['name'] for row in table['objects']} >= {'bowl', 'sugar_box'}
     assert [row['symmetric'] for row in table['objects'] if row['name'] == 'bowl'] == [True]
     for row in table['objects'] + [table['mean'], table['all']]:
-        assert row['accuracy'] == 100.0
+        assert row['accuracy'] == 100.0 and row['accuracy_adds'] == 100.0
         assert row['auc_adds'] == pytest.approx(100.0) and row['auc_add'] == pytest.approx(100)
     assert table['all']['instances'] == len(result.records)
 
@@ -101,12 +101,17 @@ def test_perturbed_and_missing_poses_score_less(bop_root):
     for row in table['objects']:  # ADD = 2 cm against 10% of the diameter
         if not row['symmetric']:
             assert row['accuracy'] == (100.0 if row['diameter'] > 0.2 else 0.0), row
+        errors = [r.adds for r in result.records if r.obj_id == row['obj_id']]
+        expected = 100.0 * np.mean([e < 0.1 * row['diameter'] for e in errors])
+        assert row['accuracy_adds'] == pytest.approx(expected), row
+        assert row['accuracy_adds'] >= row['accuracy'] or row['symmetric'], row
     missing = _evaluate(bop_root, drop={(0, 0, 0)})
     lost = [r for r in missing.records if not r.estimated]
     assert len(lost) == 1 and lost[0].add == np.inf and lost[0].score == 0.0
     mt = missing.table()
     assert mt['all']['estimated'] == mt['all']['instances'] - 1
     assert mt['all']['accuracy'] == pytest.approx(100.0 * (1 - 1 / len(missing.records)))
+    assert mt['all']['accuracy_adds'] == pytest.approx(100.0 * (1 - 1 / len(missing.records)))
 
 
 def test_score_and_evaluate_errors(bop_root):

@@ -211,6 +211,7 @@ def _row(name, obj_id, recs, diameter, symmetric):
             'estimated': sum(r.estimated for r in recs), 'symmetric': bool(symmetric),
             'diameter': float(diameter),
             'accuracy': float(100.0 * np.mean(is_correct(main, diameter, FRACTION))),
+            'accuracy_adds': float(100.0 * np.mean(is_correct(e_adds, diameter, FRACTION))),
             'auc_adds': auc(e_adds, MAX_THRESHOLD), 'auc_add': auc(e_add, MAX_THRESHOLD)}
 
 
@@ -225,9 +226,10 @@ def score_records(records, diameters, symmetric=None, names=None):
 
     Returns:
         dict with ``objects``: list of rows sorted by obj_id, each {obj_id, name,
-        instances, estimated, symmetric, diameter (m), accuracy, auc_adds, auc_add}
-        (percentages 0..100); ``mean``: the unweighted mean of the object rows (the
-        paper's mean); ``all``: the same numbers pooled over all instances.
+        instances, estimated, symmetric, diameter (m), accuracy (ADD(-S) < 10 % of the
+        diameter), accuracy_adds (ADD-S < 10 %), auc_adds, auc_add} (percentages
+        0..100); ``mean``: the unweighted mean of the object rows (the paper's mean);
+        ``all``: the same numbers pooled over all instances.
 
     Raises:
         ValueError: no records, or an obj_id without a diameter.
@@ -245,7 +247,7 @@ def score_records(records, diameters, symmetric=None, names=None):
         sym = groups[obj_id][0].symmetric if symmetric is None else symmetric[obj_id]
         name = (names or {}).get(obj_id, f'obj_{obj_id:06d}')
         rows.append(_row(name, obj_id, groups[obj_id], diameters[obj_id], sym))
-    keys = ('accuracy', 'auc_adds', 'auc_add')
+    keys = ('accuracy', 'accuracy_adds', 'auc_adds', 'auc_add')
     mean = {'name': 'mean', 'instances': len(records),
             'estimated': sum(r.estimated for r in records),
             **{k: float(np.mean([row[k] for row in rows])) for k in keys}}
@@ -258,6 +260,8 @@ def _pooled(records, diameters, symmetric):
     return {'name': 'all', 'instances': len(records),
             'estimated': sum(r.estimated for r in records),
             'accuracy': float(100.0 * np.mean(ok)),
+            'accuracy_adds': float(100.0 * np.mean(
+                [is_correct(r.adds, diameters[r.obj_id], FRACTION) for r in records])),
             'auc_adds': auc([r.adds for r in records], MAX_THRESHOLD),
             'auc_add': auc([r.add for r in records], MAX_THRESHOLD)}
 
@@ -266,19 +270,20 @@ def format_table(table):
     """Render a :func:`score_records` table as fixed-width text (one line per object).
 
     Returns:
-        str, with columns object, instances, estimated, ADD(-S) accuracy (%), AUC ADD-S,
-        AUC ADD; symmetric objects are marked with ``*``.
+        str, with columns object, instances, estimated, ADD(-S) and ADD-S accuracy (%),
+        AUC ADD-S, AUC ADD; symmetric objects are marked with ``*``.
 
     """
-    head = f'{"object":22s} {"inst":>5s} {"est":>5s} {"ADD(-S)":>8s} {"AUC ADD-S":>10s} ' \
-           f'{"AUC ADD":>8s}'
+    head = f'{"object":22s} {"inst":>5s} {"est":>5s} {"ADD(-S)":>8s} {"ADD-S":>6s} ' \
+           f'{"AUC ADD-S":>10s} {"AUC ADD":>8s}'
     lines = [head, '-' * len(head)]
     for row in table['objects'] + [table['mean'], table['all']]:
         name = row['name'] + ('*' if row.get('symmetric') else '')
         if row['name'] == 'mean':
             lines.append('-' * len(head))
         lines.append(f'{name:22s} {row["instances"]:5d} {row["estimated"]:5d} '
-                     f'{row["accuracy"]:8.1f} {row["auc_adds"]:10.1f} {row["auc_add"]:8.1f}')
+                     f'{row["accuracy"]:8.1f} {row["accuracy_adds"]:6.1f} '
+                     f'{row["auc_adds"]:10.1f} {row["auc_add"]:8.1f}')
     lines.append('* symmetric: ADD-S in the ADD(-S) column; accuracy at 10% of the diameter, '
                  'AUC over 0..0.1 m; mean = over objects, all = over instances')
     return '\n'.join(lines)
@@ -402,6 +407,7 @@ def write_summary(path, table, meta=None):
     """
     data = {**(meta or {}), 'metrics': {
         'accuracy': 'ADD(-S) < 10% of the diameter, % (ADD-S for symmetric objects)',
+        'accuracy_adds': 'ADD-S < 10% of the diameter, % (every object)',
         'auc_adds': 'AUC of ADD-S accuracy over 0..0.1 m, 0..100',
         'auc_add': 'AUC of ADD accuracy over 0..0.1 m, 0..100'}, **table}
     with open(path, 'w', encoding='utf-8') as f:
