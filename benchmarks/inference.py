@@ -35,7 +35,7 @@ def six_object_frame(root):
 
 
 def naive_forward(net, x):
-    """Forward pass of the encoder with the gather-based EdgeConv (reference)."""
+    """Encoder with the gather-based EdgeConv (reference), then the pose heads."""
     h, feats = x, []
     for layer in net.edges:
         h = edge_conv_naive(layer, h)
@@ -43,7 +43,7 @@ def naive_forward(net, x):
     h = net.point_mlp(torch.cat(feats, -1))
     h = net.point_bn(h.reshape(-1, h.shape[-1])).reshape(h.shape)
     z = torch.relu(h).mean(1)
-    return net.rotation_head(z), net.translation_head(z), net.decoder(z)
+    return net._heads(z, x)  # the pose heads, as Estimator.predict (no decoder)
 
 
 def refinement_costs(est, frame, segs, prepared, repeats):
