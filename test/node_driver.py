@@ -7,6 +7,7 @@ helpers; tests never import benchmarks).
 """
 
 
+import signal
 import subprocess
 import sys
 import threading
@@ -232,3 +233,14 @@ def spawn_estimator(env, params):
     for k, v in params.items():
         cmd += ['-p', f'{k}:={v}']
     return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL)
+
+
+def stop_process(proc, timeout=10.0):
+    """Stop a node process as Ctrl-C does (SIGINT), killing it after ``timeout`` seconds."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()

@@ -23,7 +23,6 @@ import json
 import os
 from pathlib import Path
 import random
-import signal
 import subprocess
 import sys
 import threading
@@ -292,13 +291,7 @@ def dds(tmp_path_factory):
             yield {'proc': proc, 'driver': driver, 'log': log_path, 'per_class': per_class}
         finally:
             driver.close()
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+            ov.stop_process(proc)
             assert 'Traceback' not in log_path.read_text()
 
 

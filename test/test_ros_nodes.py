@@ -15,7 +15,6 @@ import json
 import os
 from pathlib import Path
 import random
-import signal
 import subprocess
 import sys
 import threading
@@ -35,6 +34,8 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 from std_msgs.msg import Header, String  # noqa: E402
+
+import node_driver  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from cloudaae_ros.data.bop_dataset import BopDataset, obj_id_to_class_id  # noqa: E402
@@ -306,13 +307,7 @@ def _start(module, ros_env, log_name, *ros_args):
 
 
 def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    node_driver.stop_process(proc)
     return proc.log_path.read_text()
 
 

@@ -18,7 +18,6 @@ import json
 import os
 from pathlib import Path
 import random
-import signal
 import subprocess
 import sys
 
@@ -26,6 +25,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 
+import node_driver  # noqa: E402
 from cloudaae_ros.resources import default_checkpoint  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -47,13 +47,7 @@ def no_profile(tmp_path_factory):
              '-p', 'device:=cpu', '-p', 'diagnostics_period:=0.5', '-p',
              'publish_markers:=false'], env=env, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
     yield {'env': env, 'proc': proc, 'log': log_path}
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    node_driver.stop_process(proc)
     assert 'Traceback' not in log_path.read_text()
 
 
