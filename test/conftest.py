@@ -44,6 +44,22 @@ def ycbv_pose_source():
     return FilePoseSource.from_file(YCBV / 'train_poses.npz')
 
 
+@pytest.fixture(scope='session')
+def estimator():
+    """The bundled model on the CPU with the default EstimatorConfig (do not reconfigure it)."""
+    from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
+    with Estimator(EstimatorConfig(device='cpu')) as est:
+        yield est
+
+
+@pytest.fixture(scope='session')
+def frame():
+    """The first frame of the bundled demo scenes (a BopFrame)."""
+    from cloudaae_ros.data.bop_dataset import BopDataset
+    from cloudaae_ros.resources import data_path
+    return next(iter(BopDataset(data_path('demo_scenes'), 'test').frames()))
+
+
 @pytest.fixture
 def rng():
     """A fresh, seeded numpy Generator."""

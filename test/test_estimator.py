@@ -8,23 +8,13 @@ import shutil
 import numpy as np
 import pytest
 
-from cloudaae_ros.data.bop_dataset import BopDataset, frame_segments, obj_id_to_class_id
+from cloudaae_ros.data.bop_dataset import frame_segments, obj_id_to_class_id
 from cloudaae_ros.model.checkpoint import CheckpointError
 from cloudaae_ros.geometry.icp import IcpConfig
 from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
 from cloudaae_ros.inference.hypotheses import HypothesisConfig
-from cloudaae_ros.resources import data_path, default_checkpoint
+from cloudaae_ros.resources import default_checkpoint
 from cloudaae_ros.geometry.rotations import axis_angle_to_matrix, geodesic_angle
-
-
-@pytest.fixture(scope='module')
-def estimator():
-    return Estimator(EstimatorConfig(device='cpu'))
-
-
-@pytest.fixture(scope='module')
-def frame():
-    return next(iter(BopDataset(data_path('demo_scenes'), 'test').frames()))
 
 
 def test_bundled_model_loads(estimator):
@@ -87,8 +77,7 @@ def test_estimate_frame_float_depth_matches_uint16(estimator, frame):
 
 def test_no_icp_returns_network_pose(frame):
     est = Estimator(EstimatorConfig(device='cpu', refinement='none'))
-    g = frame.gts[0]
-    res = est.estimate_frame(frame.depth_raw, frame.K, [(g.obj_id - 1, g.mask_visib)],
+    res = est.estimate_frame(frame.depth_raw, frame.K, frame_segments(frame)[:1],
                              depth_scale=frame.depth_scale)
     e = res.estimates[0]
     np.testing.assert_array_equal(e.R, e.R_network)
@@ -145,8 +134,7 @@ def test_threads_do_not_change_results(frame):
 def test_icp_model_subsampling(frame):
     sub = Estimator(EstimatorConfig(device='cpu', icp_model_points=500))
     assert sub._icp_models[1].shape == (500, 3)
-    g = frame.gts[0]
-    res = sub.estimate_frame(frame.depth_raw, frame.K, [(g.obj_id - 1, g.mask_visib)],
+    res = sub.estimate_frame(frame.depth_raw, frame.K, frame_segments(frame)[:1],
                              depth_scale=frame.depth_scale)
     assert len(res.estimates) == 1
     with pytest.raises(ValueError, match='icp_model_points'):
@@ -164,8 +152,7 @@ def test_reconfigure_keeps_weights_and_close_stops_threads(frame):
     other = est.reconfigure(replace(est.config, threads=1))
     assert other is not est and other._pool is None
     with other:
-        g = frame.gts[0]
-        assert other.estimate_frame(frame.depth_raw, frame.K, [(g.obj_id - 1, g.mask_visib)],
+        assert other.estimate_frame(frame.depth_raw, frame.K, frame_segments(frame)[:1],
                                     depth_scale=frame.depth_scale).estimates
     with pytest.raises(TypeError, match='EstimatorConfig'):
         est.reconfigure({'refinement': 'none'})

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from cloudaae_ros.data.bop_dataset import BopDataset
+from cloudaae_ros.data.bop_dataset import frame_segments, obj_id_to_class_id
 from cloudaae_ros.data.object_models import model_diameter
 from cloudaae_ros.evaluation.metrics import add, adds
 from cloudaae_ros.geometry.batched_icp import (
@@ -23,18 +23,7 @@ from cloudaae_ros.geometry.rotations import (
     axis_angle_to_matrix, geodesic_angle, random_rotations)
 from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
 from cloudaae_ros.inference.hypotheses import HypothesisConfig
-from cloudaae_ros.resources import data_path
 from reference_ops import coarse_icp_naive
-
-
-@pytest.fixture(scope='module')
-def estimator():
-    return Estimator(EstimatorConfig(device='cpu'))
-
-
-@pytest.fixture(scope='module')
-def frame():
-    return next(iter(BopDataset(data_path('demo_scenes'), 'test').frames()))
 
 
 @pytest.mark.parametrize('dtype', [np.float32, np.float64])
@@ -172,7 +161,7 @@ def test_true_pose_scores_above_flipped_and_shifted(estimator, frame):
     from cloudaae_ros.geometry.backprojection import prepare_segment
     flips = 0
     for i, gt in enumerate(frame.gts):
-        c = gt.obj_id - 1
+        c = obj_id_to_class_id(gt.obj_id)
         seg = prepare_segment(frame.depth_raw, frame.K, gt.mask_visib, cfg,
                               np.random.default_rng(0), depth_scale=frame.depth_scale)
         cm = estimator.search.class_model(c)
@@ -195,7 +184,7 @@ def test_true_pose_scores_above_flipped_and_shifted(estimator, frame):
 
 def _wrong_predict(estimator, frame, angle):
     """A predict that returns the ground truth turned by ``angle`` about x, t off by 1 cm."""
-    by_class = {g.obj_id - 1: g for g in frame.gts}
+    by_class = {obj_id_to_class_id(g.obj_id): g for g in frame.gts}
     turn = axis_angle_to_matrix(np.array([angle, 0.0, 0.0]))
 
     def predict(points, class_ids):
@@ -207,7 +196,7 @@ def _wrong_predict(estimator, frame, angle):
 
 @pytest.mark.slow
 def test_hypotheses_recover_a_wrong_rotation_where_icp_does_not(frame, monkeypatch):
-    segments = [(g.obj_id - 1, g.mask_visib) for g in frame.gts]
+    segments = frame_segments(frame)
     errors = {}
     for refinement in ('icp', 'hypotheses'):
         est = Estimator(EstimatorConfig(device='cpu', refinement=refinement, threads=1))
@@ -263,7 +252,7 @@ def test_cuda_search_matches_cpu(ycbv_points, rng, frame):
     for a, b in zip(cpu, gpu):
         np.testing.assert_allclose(b.cpu().numpy(), a.numpy(), atol=1e-3)
     est = Estimator(EstimatorConfig(device='cuda'))
-    segments = [(g.obj_id - 1, g.mask_visib) for g in frame.gts]
+    segments = frame_segments(frame)
     res = est.estimate_frame(frame.depth_raw, frame.K, segments, depth_scale=frame.depth_scale)
     for e in res.estimates:
         gt = frame.gts[e.segment_index]
