@@ -18,7 +18,7 @@ import numpy as np
 
 from cloudaae_ros.data.bop_dataset import obj_id_to_class_id
 from cloudaae_ros.data.object_models import subsample_evenly
-from cloudaae_ros.geometry.backprojection import check_intrinsics, depth_to_metres
+from cloudaae_ros.geometry.backprojection import check_intrinsics, depth_to_metres, project
 
 #: distinct RGB colours in 0..1, picked by class id (cycled)
 PALETTE = ((0.90, 0.10, 0.10), (0.10, 0.70, 0.10), (0.10, 0.30, 0.95), (0.95, 0.75, 0.05),
@@ -128,8 +128,7 @@ def _project_posed(points, R, t, K, shape):
     t = np.asarray(t, dtype=np.float64).reshape(3)
     cam = pts @ R.T + t  # (N, 3) metres, camera frame
     cam = cam[np.isfinite(cam).all(axis=1) & (cam[:, 2] > 1e-6)]
-    uvw = cam @ K.T  # (M, 3)
-    uv = np.round(uvw[:, :2] / uvw[:, 2:3])
+    uv = np.round(project(cam, K))  # (M, 2)
     inside = (uv[:, 0] >= 0) & (uv[:, 0] < shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < shape[0])
     return uv[inside].astype(np.int64)
 
