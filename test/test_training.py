@@ -425,3 +425,23 @@ def test_warm_start_continues_or_initialises_matching_tensors(tiny, tmp_path):
     bad = replace(spec, train=replace(spec.train, init_from=str(tmp_path / 'missing')))
     with pytest.raises(FileNotFoundError, match='checkpoint not found'):
         Trainer(bad, tmp_path / 'd')
+
+
+def test_compile_wraps_the_ddp_module_not_the_bare_network(tiny, monkeypatch):
+    # Compiling first and wrapping the bare network in DDP afterwards dropped the compiled
+    # graph under DDP; the step must call compile(DDP(net)).
+    class FakeDDP(torch.nn.Module):
+        def __init__(self, module):
+            super().__init__()
+            self.module = module
+
+    monkeypatch.setattr(torch.nn.parallel, 'DistributedDataParallel', FakeDDP)
+    trainer = Trainer(load_train_spec(tiny, {'compile': True}), tiny.parent / 'unused',
+                      log=lambda m: None)
+    assert trainer.model._orig_mod is trainer.net  # alone: the compiled network
+    trainer.world = 2
+    wrapped = trainer._wrap_model()
+    assert isinstance(wrapped._orig_mod, FakeDDP)
+    assert wrapped._orig_mod.module is trainer.net
+    trainer.spec = replace(trainer.spec, train=replace(trainer.spec.train, compile=False))
+    assert isinstance(trainer._wrap_model(), FakeDDP)

@@ -99,10 +99,8 @@ class Trainer:
             self._warm_start(spec.train.init_from)
         if resume:
             self._resume()
-        self.model = torch.compile(self.net) if spec.train.compile else self.net
         self.symmetries = SymmetryTensors.from_table(spec.classes, device=self.device)
-        if self.world > 1:
-            self.model = torch.nn.parallel.DistributedDataParallel(self.net)
+        self.model = self._wrap_model()
         models = load_object_models(spec.classes)
         self.synthesizer = Synthesizer(stack_model_points(models), spec.synthesis)
         self.pose_source = build_pose_source(spec.pose_source, len(spec.classes))
@@ -110,6 +108,17 @@ class Trainer:
         self.last_checkpoint = None
         self.last_terms = {}
         self.data_wait = 0.0
+
+    def _wrap_model(self):
+        """Return the module the step calls: DDP first (when world > 1), then compiled.
+
+        Compiling the DDP wrapper (not the bare network under it) keeps both: DDP's
+        gradient hooks and the compiled graph.
+        """
+        model = self.net
+        if self.world > 1:
+            model = torch.nn.parallel.DistributedDataParallel(model)
+        return torch.compile(model) if self.spec.train.compile else model
 
     def _resume(self):
         runs = ckpt.list_checkpoints(self.output_dir)
