@@ -52,6 +52,22 @@ def stamp_ns(header):
     return header.stamp.sec * 10**9 + header.stamp.nanosec
 
 
+def wait_locked(lock, predicate, timeout, period=0.02):
+    """Poll ``predicate()`` under ``lock`` until it is true or ``timeout`` s pass.
+
+    Returns:
+        True when the predicate became true in time, else False.
+
+    """
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        with lock:
+            if predicate():
+                return True
+        time.sleep(period)
+    return False
+
+
 class Driver:
     """A node that sends frames to the estimator and records every answer (own thread).
 
@@ -102,13 +118,7 @@ class Driver:
 
     def wait(self, predicate, timeout):
         """Wait until ``predicate()`` (called under the lock) is true; return it."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            with self.lock:
-                if predicate():
-                    return True
-            time.sleep(0.02)
-        return False
+        return wait_locked(self.lock, predicate, timeout)
 
     def wait_for_estimator(self, timeout=60.0):
         """Wait until the estimator subscribes and reports; return True when it does."""

@@ -369,13 +369,7 @@ class Listener:
                     self.diagnostics.append({kv.key: kv.value for kv in status.values})
 
     def wait(self, predicate, timeout):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            with self.lock:
-                if predicate():
-                    return True
-            time.sleep(0.05)
-        return False
+        return node_driver.wait_locked(self.lock, predicate, timeout, period=0.05)
 
     def close(self):
         self.executor.shutdown()
