@@ -6,8 +6,9 @@ Each recipe (a training YAML) trains from the same seed for ``--samples`` sample
 scored, network only (no ICP), on one fixed seeded validation set of synthetic segments of
 all classes (``--per-class`` each) every ``--eval-every`` samples, and at the end also on a
 rendered BOP test set (``--dataset``). Numbers: median symmetry-aware rotation error
-(degrees; also over the classes without any symmetry), median translation error (mm),
-AUC of ADD-S on the validation segments and, on the test set, AUC ADD-S and ADD(-S) < 10 %.
+(degrees; also over the classes without any symmetry), median translation error (mm, to the
+matched symmetry twin's translation), AUC of ADD-S on the validation segments and, on the
+test set, AUC ADD-S and ADD(-S) < 10 %.
 Writes ``convergence.md`` (the table), ``convergence.png`` (learning curves) and
 ``convergence.json`` into ``--output``; the last lines are one ``key=value`` line per recipe.
 """
@@ -26,7 +27,8 @@ from benchmarks.common import machine, parser
 from cloudaae_ros.data.object_models import load_object_models, stack_model_points
 from cloudaae_ros.data.synthesis import Synthesizer
 from cloudaae_ros.evaluation.metrics import adds_batch, auc
-from cloudaae_ros.model.losses import SymmetryTensors, symmetric_rotation_loss
+from cloudaae_ros.model.losses import (symmetric_translation_target, symmetry_match,
+                                       SymmetryTensors)
 from cloudaae_ros.model.network import CloudAAE, NetworkConfig
 from cloudaae_ros.resources import config_path
 from cloudaae_ros.training.config import build_pose_source, load_train_spec
@@ -63,7 +65,8 @@ def score_segments(net, batch, table, model_points, chunk=64):
 
     Returns:
         dict: rot_med_deg, rot_med_nosym_deg (classes with no symmetry listed),
-        trans_med_mm, auc_adds (0..100, 0.1 m), per-class rotation medians.
+        trans_med_mm (to the translation of the symmetry twin the rotation matched),
+        auc_adds (0..100, 0.1 m), per-class rotation medians.
 
     """
     net.eval()
@@ -76,10 +79,12 @@ def score_segments(net, batch, table, model_points, chunk=64):
     R_est = np.concatenate(rs)  # (V, 3, 3)
     t_est = np.concatenate(ts) + batch.mean  # (V, 3) metres, camera frame
     sym = SymmetryTensors.from_table(table, dtype=torch.float64)
-    rot = np.degrees(symmetric_rotation_loss(
-        torch.from_numpy(R_est), torch.from_numpy(batch.R.astype(np.float64)),
-        torch.from_numpy(batch.class_ids), sym).numpy())  # (V,)
-    trans = np.linalg.norm(t_est - batch.t, axis=1) * 1000.0  # (V,) mm
+    R_gt, ids = torch.from_numpy(batch.R.astype(np.float64)), torch.from_numpy(batch.class_ids)
+    angle, index = symmetry_match(torch.from_numpy(R_est), R_gt, ids, sym)
+    rot = np.degrees(angle.numpy())  # (V,)
+    t_twin = symmetric_translation_target(R_gt, torch.from_numpy(batch.t.astype(np.float64)),
+                                          ids, index, sym).numpy()  # (V, 3) metres
+    trans = np.linalg.norm(t_est - t_twin, axis=1) * 1000.0  # (V,) mm, to the matched twin
     adds = np.concatenate([adds_batch(R_est[m], t_est[m], batch.R[m], batch.t[m],
                                       model_points[c]) for c in range(len(table))
                            for m in [batch.class_ids == c] if m.any()])

@@ -21,7 +21,8 @@ from cloudaae_ros.data.object_models import (ClassInfo, ClassTable, default_clas
                                              load_object_models)
 from cloudaae_ros.model.checkpoint import read_config, save_checkpoint
 from cloudaae_ros.model.losses import (geodesic_loss, LossConfig, symmetric_rotation_loss,
-                                       SymmetryTensors)
+                                       symmetric_translation_target, symmetry_match,
+                                       SymmetryTensors, total_loss)
 from cloudaae_ros.model.network import CloudAAE, NetworkConfig, six_d_to_matrix
 from cloudaae_ros.training.config import (checkpoint_config, learning_rate_at, load_train_spec,
                                           TrainConfig)
@@ -154,6 +155,39 @@ def test_symmetric_loss_matches_naive_reference_and_has_gradients():
     assert torch.isfinite(R_a.grad).all() and R_a.grad.abs().sum() > 0
     with pytest.raises(ValueError, match='class ids must lie in 0..20'):
         symmetric_rotation_loss(R_a, torch.from_numpy(R_b), torch.full((63,), 21), sym)
+
+
+def test_symmetric_loss_scores_translation_against_the_matched_twin():
+    table = default_class_table()
+    sym = SymmetryTensors.from_table(table, dtype=torch.float64)
+    info = table.classes[1]  # cracker_box: three half-turns, each with a 6-10 mm offset
+    S, s = info.symmetry_rotations()[1:], info.symmetry_offsets()[1:]  # (3, 3, 3), (3, 3)
+    R_gt = _random_rotations(3, 5)
+    t_gt = np.random.default_rng(5).normal(0.0, 0.02, (3, 3))
+    R_eq, t_eq = R_gt @ S, t_gt + np.einsum('kij,kj->ki', R_gt, s)  # the twin poses
+    pts = load_object_models(table)[1].points.astype(np.float64)
+    tree = cKDTree(pts @ R_gt[0].T + t_gt[0])
+    spacing = cKDTree(pts).query(pts, k=2)[0][:, 1].mean()
+    assert tree.query(pts @ R_eq[0].T + t_eq[0])[0].mean() < spacing  # same surface
+    ids = torch.full((3,), 1)
+    R_gt_t, R_eq_t, t_gt_t = (torch.from_numpy(a) for a in (R_gt, R_eq, t_gt))
+    angle, index = symmetry_match(R_eq_t, R_gt_t, ids, sym)
+    assert index.tolist() == [1, 2, 3] and float(angle.max()) < 1e-2
+    twin = symmetric_translation_target(R_gt_t, t_gt_t, ids, index, sym)
+    np.testing.assert_allclose(twin.numpy(), t_eq, atol=1e-12)
+    outputs = {'reconstruction': torch.zeros(3, 8, 3), 'rotation': R_eq_t,
+               'translation': torch.from_numpy(t_eq)}
+    args = (outputs, torch.zeros(3, 8, 3), R_gt_t, t_gt_t)
+    _, terms = total_loss(*args, LossConfig(rotation_loss='symmetric'), ids, sym)
+    _, plain = total_loss(*args, LossConfig(rotation_loss='geodesic'))
+    assert terms['translation'] < 1e-9 and plain['translation'] > 0.005
+    banana = torch.full((3,), 9)  # no symmetry: the target stays the ground truth
+    index = symmetry_match(R_eq_t, R_gt_t, banana, sym)[1]
+    assert index.tolist() == [0, 0, 0]
+    assert torch.equal(symmetric_translation_target(R_gt_t, t_gt_t, banana, index, sym),
+                       t_gt_t)
+    with pytest.raises(ValueError, match=r't_gt must be \(B, 3\) and index \(B,\)'):
+        symmetric_translation_target(R_gt_t, t_gt_t[:2], ids, index, sym)
 
 
 def test_listed_symmetries_map_the_model_onto_itself():

@@ -60,6 +60,21 @@ class ClassInfo:
                               for s in self.symmetries_discrete]
         return np.stack(rots)
 
+    def symmetry_offsets(self):
+        """Translations of the discrete symmetries, the identity's zero first.
+
+        ``x -> S x + s`` maps the model onto itself, so the pose ``(R S, t + R s)`` shows the
+        same surface as ``(R, t)``.
+
+        Returns:
+            (K, 3) float64, metres (the BOP form stores millimetres), K as
+            :meth:`symmetry_rotations`.
+
+        """
+        offsets = [np.zeros(3)] + [np.asarray(s, dtype=np.float64).reshape(4, 4)[:3, 3] / 1e3
+                                   for s in self.symmetries_discrete]
+        return np.stack(offsets)
+
     def symmetry_axis(self):
         """Unit axis (3,) float64 of the continuous symmetry, or ``None``."""
         if not self.symmetries_continuous:

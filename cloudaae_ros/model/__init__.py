@@ -14,7 +14,8 @@ from cloudaae_ros.model.network import (  # noqa: F401
 
 from cloudaae_ros.model.losses import (  # noqa: F401
     LossConfig, SymmetryTensors, nearest_indices, chamfer_distance, geodesic_loss,
-    symmetric_rotation_loss, translation_loss, total_loss, ROTATION_LOSSES)
+    symmetric_rotation_loss, symmetric_translation_target, symmetry_match,
+    translation_loss, total_loss, ROTATION_LOSSES)
 
 from cloudaae_ros.model.checkpoint import (  # noqa: F401
     CheckpointError, save_checkpoint, resolve_checkpoint, read_config, load_weights,

@@ -4,7 +4,8 @@
 
 The symmetry-aware rotation loss takes the minimum over an object's symmetries: for a
 continuous axis it compares only the axis, for discrete symmetries it takes the smallest
-geodesic angle to the listed equivalent rotations.
+geodesic angle to the listed equivalent rotations. A discrete symmetry ``x -> S x + s``
+also moves the origin, so the translation is scored against the matched twin's.
 """
 
 from dataclasses import dataclass
@@ -62,12 +63,16 @@ class SymmetryTensors:
             padded with identities to the largest K.
         axes: (C, 3) float unit continuous-symmetry axes (zeros where none).
         has_axis: (C,) bool, whether the class has a continuous axis.
+        offsets: (C, K, 3) float, metres: the translations of the discrete symmetries
+            (zeros for the identity and the padding). A continuous axis is taken through
+            the model origin (the BOP offset of the YCB-V axes is zero).
 
     """
 
     rotations: torch.Tensor
     axes: torch.Tensor
     has_axis: torch.Tensor
+    offsets: torch.Tensor
 
     @classmethod
     def from_table(cls, table, dtype=torch.float32, device='cpu'):
@@ -75,15 +80,18 @@ class SymmetryTensors:
         rots = [info.symmetry_rotations() for info in table.classes]
         k = max(len(r) for r in rots)
         stacked = np.tile(np.eye(3), (len(rots), k, 1, 1))  # (C, K, 3, 3)
+        offsets = np.zeros((len(rots), k, 3))
         axes = np.zeros((len(rots), 3))
         for i, (info, r) in enumerate(zip(table.classes, rots)):
             stacked[i, :len(r)] = r
+            offsets[i, :len(r)] = info.symmetry_offsets()
             axis = info.symmetry_axis()
             if axis is not None:
                 axes[i] = axis
         return cls(torch.as_tensor(stacked, dtype=dtype, device=device),
                    torch.as_tensor(axes, dtype=dtype, device=device),
-                   torch.as_tensor(np.linalg.norm(axes, axis=1) > 0, device=device))
+                   torch.as_tensor(np.linalg.norm(axes, axis=1) > 0, device=device),
+                   torch.as_tensor(offsets, dtype=dtype, device=device))
 
 
 def _check_clouds(a, b):
@@ -175,6 +183,42 @@ def symmetric_rotation_loss(R_pred, R_gt, class_ids, symmetries):
         (B,) angles in radians.
 
     """
+    return symmetry_match(R_pred, R_gt, class_ids, symmetries)[0]
+
+
+def symmetric_translation_target(R_gt, t_gt, class_ids, index, symmetries):
+    """Translation of the symmetry twin ``(R_gt S_k, t_gt + R_gt s_k)`` picked by ``index``.
+
+    The twin shows the same surface as the ground truth, so a prediction matched to it
+    (:func:`symmetry_match`) is scored against the twin's translation, not ``t_gt``.
+
+    Args:
+        R_gt: (B, 3, 3) rotation matrices (object to camera).
+        t_gt: (B, 3) translations, metres (any origin: the offset is added).
+        class_ids: (B,) int64 class indices.
+        index: (B,) int64 symmetry indices, 0 = identity (from :func:`symmetry_match`).
+        symmetries: SymmetryTensors of the class table.
+
+    Returns:
+        (B, 3) translations, metres.
+
+    """
+    if t_gt.shape != R_gt.shape[:1] + (3,) or index.shape != class_ids.shape:
+        raise ValueError(f't_gt must be (B, 3) and index (B,) for B = {R_gt.shape[0]}, got '
+                         f'{tuple(t_gt.shape)} and {tuple(index.shape)}')
+    offset = symmetries.offsets.to(R_gt)[class_ids, index]  # (B, 3)
+    return t_gt + (R_gt @ offset[:, :, None])[:, :, 0]
+
+
+def symmetry_match(R_pred, R_gt, class_ids, symmetries):
+    """Closest symmetry-equivalent ground truth: its angle and which symmetry it is.
+
+    Args and the angle as :func:`symmetric_rotation_loss`.
+
+    Returns:
+        (angle (B,) radians, index (B,) int64 into the class's symmetries, 0 = identity).
+
+    """
     if R_pred.shape != R_gt.shape or R_pred.shape[-2:] != (3, 3) or R_pred.ndim != 3:
         raise ValueError(f'rotations must both be (B, 3, 3), got {tuple(R_pred.shape)} and '
                          f'{tuple(R_gt.shape)}')
@@ -193,7 +237,8 @@ def symmetric_rotation_loss(R_pred, R_gt, class_ids, symmetries):
     gt_axis = (equivalent @ axis[:, None, :, None])[..., 0]  # (B, K, 3)
     axis_angle = torch.arccos((pred_axis * gt_axis).sum(-1).clamp(-_CLAMP, _CLAMP))  # (B, K)
     use_axis = symmetries.has_axis.to(R_gt.device)[class_ids][:, None]  # (B, 1)
-    return torch.where(use_axis, axis_angle, geodesic).min(1).values  # (B,)
+    best = torch.where(use_axis, axis_angle, geodesic).min(1)  # (B,)
+    return best.values, best.indices
 
 
 def translation_loss(t_pred, t_gt):
@@ -216,7 +261,9 @@ def total_loss(outputs, target, R_gt, t_residual_gt, config=LossConfig(), class_
         t_residual_gt: (B, 3) ground-truth translation minus the segment mean, metres.
         config: LossConfig.
         class_ids: (B,) int64, needed by ``rotation_loss: symmetric``.
-        symmetries: SymmetryTensors, needed by ``rotation_loss: symmetric``.
+        symmetries: SymmetryTensors, needed by ``rotation_loss: symmetric`` (which also
+            scores the translation against the matched symmetry twin's,
+            :func:`symmetric_translation_target`).
 
     Returns:
         (loss scalar, dict of the batch-mean terms as floats: chamfer, rotation, translation).
@@ -228,7 +275,10 @@ def total_loss(outputs, target, R_gt, t_residual_gt, config=LossConfig(), class_
     if config.rotation_loss == 'symmetric':
         if class_ids is None or symmetries is None:
             raise ValueError('rotation_loss symmetric needs class_ids and symmetries')
-        rot = symmetric_rotation_loss(R_pred, R_gt, class_ids, symmetries).mean()
+        rot, index = symmetry_match(R_pred, R_gt, class_ids, symmetries)
+        rot = rot.mean()
+        t_residual_gt = symmetric_translation_target(R_gt, t_residual_gt, class_ids,
+                                                     index, symmetries)
     else:
         rot = geodesic_loss(R_pred, R_gt).mean()
     trans = translation_loss(outputs['translation'], t_residual_gt).mean()
