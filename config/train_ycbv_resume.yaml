@@ -23,7 +23,7 @@ training:
   epoch_samples: 80000
   min_improvement: 0.1
   patience: 1
-  warmup_steps: 0
+  warmup_steps: 100      # Adam restarts empty at the bundled step: ramp up over 100 steps
   init_from: models/ycbv_default   # continue the bundled model (counters continue; Adam restarts)
   compile: true
   lr_schedule: cosine

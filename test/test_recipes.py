@@ -266,8 +266,14 @@ def test_learning_rate_schedule():
     assert lrs[100] == pytest.approx(1e-4)
     assert all(a >= b for a, b in zip(lrs[10:], lrs[11:]))
     assert learning_rate_at(TrainConfig(learning_rate=5e-4), 77) == 5e-4
-    with pytest.raises(ValueError, match='step must be >= 0'):
+    with pytest.raises(ValueError, match='step and warmup_from must be >= 0'):
         learning_rate_at(cfg, -1)
+    # After a warm start at step 60 (fresh Adam moments) the warm-up restarts there, while
+    # the cosine keeps following the carried-over counter.
+    cosine = [learning_rate_at(replace(cfg, warmup_steps=0), s) for s in (60, 64, 70)]
+    assert learning_rate_at(cfg, 60, warmup_from=60) == pytest.approx(cosine[0] / 10)
+    assert learning_rate_at(cfg, 64, warmup_from=60) == pytest.approx(cosine[1] / 2)
+    assert learning_rate_at(cfg, 70, warmup_from=60) == pytest.approx(cosine[2])
 
 
 @pytest.mark.parametrize('variant', VARIANTS, ids=lambda v: '-'.join(map(str, v.values())))

@@ -398,6 +398,11 @@ def test_warm_start_continues_or_initialises_matching_tensors(tiny, tmp_path):
     logs = []
     full = Trainer(same, tmp_path / 'b', log=logs.append)
     assert (full.step, full.samples) == (4, 16)  # every tensor matched: counters continue
+    assert full.warmup_from == 4  # Adam starts empty here: the warm-up counts from step 4
+    longer = replace(same, train=replace(same.train, max_steps=6))
+    Trainer(longer, tmp_path / 'b6', log=logs.append).run(progress=False)
+    resumed = Trainer(longer, tmp_path / 'b6', resume=True, log=logs.append)
+    assert (resumed.step, resumed.warmup_from) == (6, 4)  # the origin is saved with Adam
     source = ckpt.load_weights(ckpt.resolve_checkpoint(tmp_path / 'a'))
     for name, value in full.net.state_dict().items():
         torch.testing.assert_close(value, source[name])

@@ -96,16 +96,22 @@ class TrainConfig:
         resolve_device(self.device, check_only=True)
 
 
-def learning_rate_at(config, step):
-    """Learning rate of optimiser step ``step`` (0-based) under ``config``'s schedule."""
-    if step < 0:
-        raise ValueError(f'step must be >= 0, got {step}')
+def learning_rate_at(config, step, warmup_from=0):
+    """Learning rate of optimiser step ``step`` (0-based) under ``config``'s schedule.
+
+    The cosine follows the run's step counter; the linear warm-up covers the
+    ``warmup_steps`` steps from ``warmup_from``, the step at which Adam's moments started
+    empty (0 for a new run; the carried-over step after a warm start).
+    """
+    if step < 0 or warmup_from < 0:
+        raise ValueError(f'step and warmup_from must be >= 0, got {step} and {warmup_from}')
     lr = config.learning_rate
     if config.lr_schedule == 'cosine':
         frac = min(step / max(config.max_steps, 1), 1.0)
         lr *= config.lr_final + (1.0 - config.lr_final) * 0.5 * (1.0 + np.cos(np.pi * frac))
-    if config.warmup_steps and step < config.warmup_steps:
-        lr *= (step + 1) / config.warmup_steps
+    since = step - warmup_from
+    if config.warmup_steps and 0 <= since < config.warmup_steps:
+        lr *= (since + 1) / config.warmup_steps
     return float(lr)
 
 

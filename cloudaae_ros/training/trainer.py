@@ -95,6 +95,7 @@ class Trainer:
         self.net = CloudAAE(spec.network).to(self.device)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=spec.train.learning_rate)
         self.step, self.samples = 0, 0
+        self.warmup_from = 0  # the step at which Adam's moments started empty
         if spec.train.init_from:
             self._warm_start(spec.train.init_from)
         if resume:
@@ -129,10 +130,12 @@ class Trainer:
         config = ckpt.read_config(directory)
         ckpt.apply_weights(self.net, ckpt.load_weights(directory, self.device), directory)
         state = ckpt.load_training_state(directory)
+        self.step, self.samples = int(config['step']), int(config['samples'])
+        self.warmup_from = self.step  # no saved moments: Adam starts again here
         if state is not None:
             self.opt.load_state_dict(state['optimizer'])
             torch.set_rng_state(state['torch_rng'])
-        self.step, self.samples = int(config['step']), int(config['samples'])
+            self.warmup_from = int(state.get('warmup_from', 0))
         self.last_checkpoint = directory
         self.log(f'resumed from step {self.step}')
 
@@ -150,6 +153,7 @@ class Trainer:
         if len(matched) == len(own) == len(source) and \
                 NetworkConfig.from_dict(config.get('network', {})) == self.spec.network:
             self.step, self.samples = int(config['step']), int(config['samples'])
+            self.warmup_from = self.step  # fresh Adam moments: warm up from here
         self.log(f'warm start from {directory}: {len(matched)}/{len(own)} tensors; '
                  f'step {self.step}, samples {self.samples}')
 
@@ -160,7 +164,8 @@ class Trainer:
         name = f'ckpt-{self.step:08d}'
         target = self.output_dir / name
         if not target.exists():
-            state = {'optimizer': self.opt.state_dict(), 'torch_rng': torch.get_rng_state()}
+            state = {'optimizer': self.opt.state_dict(), 'torch_rng': torch.get_rng_state(),
+                     'warmup_from': self.warmup_from}
             ckpt.save_checkpoint(target, self.net, checkpoint_config(
                 self.spec, self.step, self.samples), state)
         ckpt.write_latest(self.output_dir, name)
@@ -177,7 +182,7 @@ class Trainer:
         loss, terms = total_loss(outputs, target, R, t_res, self.spec.loss, class_ids,
                                  self.symmetries)
         for group in self.opt.param_groups:
-            group['lr'] = learning_rate_at(self.spec.train, self.step)
+            group['lr'] = learning_rate_at(self.spec.train, self.step, self.warmup_from)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
