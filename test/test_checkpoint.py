@@ -183,5 +183,9 @@ def test_list_and_prune_keep_the_last_k(tmp_path):
     assert (run / 'ckpt-notes').is_dir()
     ckpt.prune_checkpoints(run, 5)
     assert len(ckpt.list_checkpoints(run)) == 2
+    ckpt.save_checkpoint(run / 'ckpt-3', _model(), {'step': 3})
+    ckpt.write_latest(run, 'ckpt-3')  # the latest is never pruned, whatever its step
+    ckpt.prune_checkpoints(run, 1)
+    assert [p.name for p in ckpt.list_checkpoints(run)] == ['ckpt-3', 'ckpt-11']
     with pytest.raises(ValueError, match='keep must be >= 1, got 0'):
         ckpt.prune_checkpoints(run, 0)

@@ -239,6 +239,15 @@ def test_resume_is_bit_identical(tiny, tmp_path):
         assert torch.equal(state_a[key]['exp_avg_sq'], state_b[key]['exp_avg_sq'])
 
 
+def test_a_new_run_refuses_a_directory_holding_checkpoints(tiny, tmp_path):
+    spec = load_train_spec(tiny, {'max_steps': 2})
+    Trainer(spec, tmp_path / 'run', log=lambda *_: None).run(progress=False)
+    with pytest.raises(ValueError, match=r'already holds checkpoints of a run \(newest '
+                       r'ckpt-00000002\); resume it \(--resume\) or choose another output'):
+        Trainer(spec, tmp_path / 'run')
+    assert Trainer(spec, tmp_path / 'run', resume=True, log=lambda *_: None).step == 2
+
+
 def test_resume_without_checkpoint_starts_at_zero(tiny, tmp_path):
     messages = []
     trainer = Trainer(load_train_spec(tiny), tmp_path / 'empty', resume=True,
@@ -300,6 +309,9 @@ def test_cli_train_and_resume(tiny, tmp_path):
     assert second.returncode == 0, second.stderr
     assert 'resumed from step 2' in second.stdout
     assert json.loads(second.stdout.strip().splitlines()[-1])['steps'] == 3
+    again = _cli('train', '--config', tiny, '--output', out, '--no-progress')
+    assert again.returncode == 2 and 'already holds checkpoints' in again.stderr
+    assert len(again.stderr.strip().splitlines()) == 1, again.stderr
 
 
 @pytest.mark.slow

@@ -167,5 +167,8 @@ def prune_checkpoints(run_dir, keep):
     if keep < 1:
         raise ValueError(f'keep must be >= 1, got {keep}')
     ckpts = list_checkpoints(run_dir)
+    latest = Path(run_dir) / LATEST
+    named = latest.read_text().strip() if latest.is_file() else None
     for old in ckpts[:-keep]:
-        shutil.rmtree(old, ignore_errors=True)
+        if old.name != named:
+            shutil.rmtree(old, ignore_errors=True)

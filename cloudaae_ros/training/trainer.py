@@ -94,6 +94,11 @@ class Trainer:
         torch.manual_seed(spec.train.seed)
         self.net = CloudAAE(spec.network).to(self.device)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=spec.train.learning_rate)
+        if not resume and ckpt.list_checkpoints(self.output_dir):
+            raise ValueError(
+                f'{self.output_dir} already holds checkpoints of a run (newest '
+                f'{ckpt.list_checkpoints(self.output_dir)[-1].name}); resume it (--resume) or '
+                f'choose another output directory')
         self.step, self.samples = 0, 0
         self.warmup_from = 0  # the step at which Adam's moments started empty
         if spec.train.init_from:
