@@ -11,7 +11,7 @@ pose_source:
 training:
   batch_size: 32
   learning_rate: 0.0008
-  max_steps: 10000       # cosine horizon; the counters continue from the bundled step (2600)
+  max_steps: 25000       # cosine horizon; the counters continue from the bundled step (12489)
   checkpoint_every: 100
   keep_last: 3
   seed: 0
