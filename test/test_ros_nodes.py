@@ -42,7 +42,7 @@ from cloudaae_ros.data.bop_dataset import BopDataset, obj_id_to_class_id  # noqa
 from cloudaae_ros.evaluation.overlay import class_bgr, depth_colormap  # noqa: E402
 from cloudaae_ros.inference.estimator import (EstimatorConfig, FrameResult,  # noqa: E402
                                               PoseEstimate)
-from cloudaae_ros.evaluation.metrics import add_or_adds  # noqa: E402
+from cloudaae_ros.evaluation.metrics import adds  # noqa: E402
 from cloudaae_ros.data.object_models import default_class_table, load_object_models  # noqa: E402
 from cloudaae_ros.resources import data_path, default_checkpoint  # noqa: E402
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
@@ -450,20 +450,19 @@ def test_scene_player_to_estimator(ros_env, estimator, listener, encoding):
                     errors = [_pose_error(name, m, gt_pose)
                               for m in lst.per_class.get((k, name), [])]
                     if errors:
-                        (trans, add_s), diameter = min(errors), MODELS[name][1]
+                        (trans, surface), diameter = min(errors), MODELS[name][1]
                         assert trans < 0.10, (name, trans)  # on the object
-                        correct.append(add_s < 0.1 * diameter)
-        if TRAINED:
-            assert np.mean(correct) >= 0.5, f'ADD(-S) accuracy {np.mean(correct):.2f}'
+                        correct.append(surface < 0.1 * diameter)
+        if TRAINED:  # ADD-S: the surface in place (ADD would also need what depth cannot see)
+            assert np.mean(correct) >= 0.8, f'ADD-S accuracy {np.mean(correct):.2f}'
 
 
 def _pose_error(name, est_msg, gt_pose):
-    """Translation error (m) and ADD(-S) error (m) of an estimate against ground truth."""
+    """Translation error (m) and ADD-S error (m) of an estimate against ground truth."""
     R, t = conv.msg_to_pose(est_msg)
     R_gt, t_gt = conv.msg_to_pose(gt_pose)
-    points, _, symmetric = MODELS[name]
-    return float(np.linalg.norm(t - t_gt)), float(add_or_adds(R, t, R_gt, t_gt, points,
-                                                              symmetric))
+    points = MODELS[name][0]
+    return float(np.linalg.norm(t - t_gt)), float(adds(R, t, R_gt, t_gt, points))
 
 
 def _publish_frame(lst, depth, info, mask):
