@@ -56,9 +56,7 @@ class ClassInfo:
             (K, 3, 3) float64, K = 1 + len(symmetries_discrete).
 
         """
-        rots = [np.eye(3)] + [np.asarray(s, dtype=np.float64).reshape(4, 4)[:3, :3]
-                              for s in self.symmetries_discrete]
-        return np.stack(rots)
+        return self._symmetry_transforms()[:, :3, :3]
 
     def symmetry_offsets(self):
         """Translations of the discrete symmetries, the identity's zero first.
@@ -71,9 +69,12 @@ class ClassInfo:
             :meth:`symmetry_rotations`.
 
         """
-        offsets = [np.zeros(3)] + [np.asarray(s, dtype=np.float64).reshape(4, 4)[:3, 3] / 1e3
-                                   for s in self.symmetries_discrete]
-        return np.stack(offsets)
+        return self._symmetry_transforms()[:, :3, 3] / 1e3
+
+    def _symmetry_transforms(self):
+        """(K, 4, 4) float64 BOP-form transforms (millimetres), the identity first."""
+        return np.stack([np.eye(4)] + [np.asarray(s, dtype=np.float64).reshape(4, 4)
+                                       for s in self.symmetries_discrete])
 
     def symmetry_axis(self):
         """Unit axis (3,) float64 of the continuous symmetry, or ``None``."""
