@@ -94,11 +94,12 @@ class Trainer:
         torch.manual_seed(spec.train.seed)
         self.net = CloudAAE(spec.network).to(self.device)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=spec.train.learning_rate)
-        if not resume and ckpt.list_checkpoints(self.output_dir):
+        existing = [] if resume else ckpt.list_checkpoints(self.output_dir)
+        if existing:
             raise ValueError(
                 f'{self.output_dir} already holds checkpoints of a run (newest '
-                f'{ckpt.list_checkpoints(self.output_dir)[-1].name}); resume it (--resume) or '
-                f'choose another output directory')
+                f'{existing[-1].name}); resume it (--resume) or choose another output '
+                f'directory')
         self.step, self.samples = 0, 0
         self.warmup_from = 0  # the step at which Adam's moments started empty
         if spec.train.init_from:
