@@ -58,8 +58,8 @@ TRAINED_MIN_STEP = 10000
 TRAINED = BUNDLED and json.loads((default_checkpoint() / 'config.json').read_text()).get(
     'step', 0) >= TRAINED_MIN_STEP
 TABLE = default_class_table()
-#: class name -> (model points (N, 3) metres, diameter metres, symmetric)
-MODELS = {m.name: (m.points, m.diameter, m.symmetric) for m in load_object_models(TABLE)}
+#: class name -> (model points (N, 3) metres, diameter metres)
+MODELS = {m.name: (m.points, m.diameter) for m in load_object_models(TABLE)}
 FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
