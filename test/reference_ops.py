@@ -183,3 +183,35 @@ def symmetric_rotation_loss_naive(R_pred, R_gt, class_ids, table):
             best = min(best, float(np.arccos(np.clip(cos, -1.0, 1.0))))
         out[b] = best
     return out
+
+
+def motion_compensated_changes_naive(R_est, t_est, R_gt, t_gt, valid):
+    """Loop reference of ``temporal.motion_compensated_changes`` with 4x4 matrices.
+
+    Args:
+        R_est: (T, 3, 3) float rotations; t_est: (T, 3) float metres.
+        R_gt: (T, 3, 3) float rotations; t_gt: (T, 3) float metres.
+        valid: (T,) bool.
+
+    Returns:
+        (first (P,) int, rotation (P,) degrees, translation (P,) metres) of the pairs
+        (k, k+1) with both frames valid.
+
+    """
+    def pose(R, t):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, t
+        return T
+
+    first, rot, trans = [], [], []
+    for k in range(len(R_gt) - 1):
+        if not (valid[k] and valid[k + 1]):
+            continue
+        motion = pose(R_gt[k + 1], t_gt[k + 1]) @ np.linalg.inv(pose(R_gt[k], t_gt[k]))
+        predicted = motion @ pose(R_est[k], t_est[k])
+        delta = pose(R_est[k + 1], t_est[k + 1]) @ np.linalg.inv(predicted)
+        cos = (np.trace(delta[:3, :3]) - 1.0) / 2.0
+        first.append(k)
+        rot.append(float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))))
+        trans.append(float(np.linalg.norm(t_est[k + 1] - predicted[:3, 3])))
+    return np.array(first, dtype=np.int64), np.array(rot), np.array(trans)

@@ -2,7 +2,8 @@
 # Licensed under the Apache License, Version 2.0
 """Evaluation stage: pose metrics, evaluation on BOP datasets, pictures of the poses.
 
-ADD, ADD-S, ADD(-S), accuracy curves and AUC (bop_toolkit argument order), BOP19 CSV, and
+ADD, ADD-S, ADD(-S), accuracy curves and AUC (bop_toolkit argument order), BOP19 CSV, the
+temporal measures of a sequence (motion-compensated rotation change, flips, jitter), and
 the overlay (posed models drawn on the depth colour map) of the node and ``visualize``.
 """
 
@@ -21,3 +22,10 @@ from cloudaae_ros.evaluation.overlay import (OverlayPose, class_rgb, class_bgr, 
                                              FrameEstimate, estimates_by_frame,
                                              check_frames_in_dataset, frame_overlay,
                                              write_overlays)
+
+from cloudaae_ros.evaluation.temporal import (PairChanges, TemporalSummary,  # noqa: F401
+                                              InstanceTrack, rotation_angle_deg,
+                                              motion_compensated_changes, summarize_changes,
+                                              track_changes, summarize_tracks,
+                                              tracks_from_records, format_summaries,
+                                              FLIP_DEG, LARGE_DEG)
