@@ -56,7 +56,7 @@ def refinement_costs(est, frame, segs, prepared, repeats):
         est.reconfigure(replace(est.config, refinement=refinement))
         times = []
         for _ in range(repeats + 1):
-            timings = est.estimate_segments(segments, tensors)[1]
+            timings = est.estimate_segments(segments, tensors).timings
             times.append(timings['hypotheses'] + timings['icp'])
         out.append(float(np.median(times[1:])) / len(segments))
     est.reconfigure(replace(est.config, refinement='hypotheses'))

@@ -22,7 +22,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 DEPTH_RANGE = (0.1, 5.0)  # metres: the default valid depth (near, far)
-REASONS = frozenset({'size_mismatch', 'empty_mask', 'no_valid_depth', 'too_few_points'})
+REASONS = frozenset({'size_mismatch', 'empty_mask', 'no_valid_depth', 'too_few_points',
+                     'non_finite', 'degenerate', 'estimation_failed'})
+MIN_POINTS_FLOOR = 10  # points: principal axes, Kabsch and the search need a spread cloud
+MIN_SPREAD = 0.001  # metres: a segment thinner than this about its second axis is a line
 
 
 class SegmentRejected(ValueError):
@@ -64,7 +67,8 @@ class SegmentConfig:
     """Parameters of segment preparation.
 
     Attributes:
-        min_points: minimum number of cleaned points, else ``too_few_points``.
+        min_points: minimum number of cleaned points, else ``too_few_points``; at least
+            :data:`MIN_POINTS_FLOOR` (10), fewer give no usable principal axes or fit.
         depth_range: (near, far) metres; depth outside is invalid.
         max_radius: metres; points farther than this from the segment centre are dropped
             (choose about the object diameter).
@@ -93,9 +97,11 @@ class SegmentConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise TypeError(f'SegmentConfig.{name} must be an int, got {value!r}')
-        if self.min_points < 1 or self.n < 1 or self.outlier_k < 0 or self.max_points < 0:
-            raise ValueError('SegmentConfig needs min_points >= 1, n >= 1, outlier_k >= 0, '
-                             'max_points >= 0')
+        if self.min_points < MIN_POINTS_FLOOR:
+            raise ValueError(f'SegmentConfig.min_points must be >= {MIN_POINTS_FLOOR}, got '
+                             f'{self.min_points}')
+        if self.n < 1 or self.outlier_k < 0 or self.max_points < 0:
+            raise ValueError('SegmentConfig needs n >= 1, outlier_k >= 0, max_points >= 0')
         _check_range(self.depth_range)
         if not (np.isfinite(self.max_radius) and self.max_radius > 0):
             raise ValueError(f'SegmentConfig.max_radius must be > 0, got {self.max_radius}')
@@ -322,6 +328,30 @@ def resample(points, n, rng):
     return pts[idx]
 
 
+def check_spread(points, min_spread=MIN_SPREAD):
+    """Reject a segment whose points are not finite or lie on a line.
+
+    Args:
+        points: (M, 3) float, metres, M >= 1.
+        min_spread: metres; the standard deviation about the second principal axis must
+            reach this (a line of points gives no rotation to fit).
+
+    Raises:
+        SegmentRejected: reason 'non_finite' or 'degenerate'.
+
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if not np.all(np.isfinite(pts)):
+        raise SegmentRejected('non_finite', int(np.count_nonzero(~np.isfinite(pts).all(1))),
+                              'the segment has NaN or infinite points')
+    sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False) / np.sqrt(len(pts))  # (3,)
+    if len(sv) < 2 or sv[1] < min_spread:
+        spread = sv[1] if len(sv) > 1 else 0.0
+        raise SegmentRejected('degenerate', len(pts),
+                              f'the points lie on a line (spread {spread * 1000:.2f} mm about '
+                              f'the second axis, need {min_spread * 1000:.1f} mm)')
+
+
 def prepare_segment(depth, K, mask, config, rng, depth_scale=None):
     """Turn one instance mask into a network input (back-project, clean, resample).
 
@@ -338,8 +368,9 @@ def prepare_segment(depth, K, mask, config, rng, depth_scale=None):
         (M, 3) float32 metres and the per-stage counts.
 
     Raises:
-        SegmentRejected: reason 'size_mismatch', 'empty_mask', 'no_valid_depth' or
-            'too_few_points'.
+        SegmentRejected: reason 'size_mismatch', 'empty_mask', 'no_valid_depth',
+            'too_few_points', 'non_finite' (NaN or infinite points, e.g. from bad
+            intrinsics) or 'degenerate' (all points on a line: see :func:`check_spread`).
 
     """
     if not isinstance(config, SegmentConfig):
@@ -364,4 +395,5 @@ def prepare_segment(depth, K, mask, config, rng, depth_scale=None):
         raise SegmentRejected('too_few_points', len(cleaned),
                               f'{len(cleaned)} points after cleaning (counts {counts}), '
                               f'need at least {config.min_points}')
+    check_spread(cleaned)
     return PreparedSegment(resample(cleaned, config.n, rng), cleaned, counts)

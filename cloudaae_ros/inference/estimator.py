@@ -246,7 +246,10 @@ class Estimator:
         return float(np.mean(dist <= self.config.hypotheses.inlier_distance))
 
     def estimate_segments(self, segments, frame=None):
-        """Estimate poses of already back-projected segments.
+        """Estimate poses of already back-projected segments, each segment on its own.
+
+        A segment whose network pose, search or ICP fails (an exception, or a pose that is
+        not finite) is rejected alone; the other segments' estimates are unaffected.
 
         Args:
             segments: list of (class_id, sampled (n, 3), observed (M, 3)) arrays in metres:
@@ -255,31 +258,82 @@ class Estimator:
                 includes the consistency with the depth frame), or None.
 
         Returns:
-            (list of PoseEstimate, timings dict with ``network``, ``hypotheses`` and
-            ``icp`` seconds).
+            FrameResult: estimates (``segment_index`` = position in ``segments``),
+            rejected as (position, SegmentRejected with reason 'non_finite' or
+            'estimation_failed'), timings with ``network``, ``hypotheses`` and ``icp``
+            seconds.
 
         """
         if not segments:
-            return [], {'network': 0.0, 'hypotheses': 0.0, 'icp': 0.0}
+            return FrameResult([], [], {'network': 0.0, 'hypotheses': 0.0, 'icp': 0.0})
         clock = [time.perf_counter()]
         R, t = self.predict(np.stack([s[1] for s in segments]), [s[0] for s in segments])
         clock.append(time.perf_counter())
         observed = [(int(s[0]), s[2]) for s in segments]
-        R_start, t_start = R, t
+        failed = {i: SegmentRejected('non_finite', len(segments[i][2]),
+                                     'the network pose is not finite')
+                  for i in range(len(segments))
+                  if not (np.all(np.isfinite(R[i])) and np.all(np.isfinite(t[i])))}
+        R_start, t_start = R.copy(), t.copy()
         if self.config.refinement == 'hypotheses':
-            with torch.no_grad():
-                R_start, t_start, _coarse = self.search.search(observed, R, t, frame)
+            self._search_isolated(observed, R, t, frame, R_start, t_start, failed)
         clock.append(time.perf_counter())
-        out = list(self._map(lambda i: self.refine(observed[i][0], observed[i][1],
-                                                   R_start[i], t_start[i], i),
-                             range(len(segments))))
-        scores = self.search.score_poses(observed, np.stack([e.R for e in out]),
-                                         np.stack([e.t for e in out]), frame,
-                                         [e.score for e in out])
-        out = [replace(e, score=float(sc), R_network=R[i], t_network=t[i])
-               for i, (e, sc) in enumerate(zip(out, scores))]
-        return out, {'network': clock[1] - clock[0], 'hypotheses': clock[2] - clock[1],
-                     'icp': time.perf_counter() - clock[2]}
+        keep = [i for i in range(len(segments)) if i not in failed]
+        refined = self._map(lambda i: _attempt(
+            lambda: self.refine(observed[i][0], observed[i][1], R_start[i], t_start[i], i),
+            'ICP'), keep)
+        out = []
+        for i, est in zip(keep, refined):
+            if isinstance(est, SegmentRejected):
+                failed[i] = est
+            else:
+                out.append(est)
+        out = self._final_scores(observed, out, frame, R, t)
+        return FrameResult(out, sorted(failed.items()),
+                           {'network': clock[1] - clock[0], 'hypotheses': clock[2] - clock[1],
+                            'icp': time.perf_counter() - clock[2]})
+
+    def _search_isolated(self, observed, R, t, frame, R_out, t_out, failed):
+        """Run the search on all good segments at once; on an error, one segment at a time.
+
+        Writes the best poses into ``R_out`` (S, 3, 3) and ``t_out`` (S, 3) in place and adds
+        the segments that fail alone to ``failed`` (dict position -> SegmentRejected).
+        """
+        good = [i for i in range(len(observed)) if i not in failed]
+        if not good:
+            return
+        with torch.no_grad():
+            try:
+                groups = [(good, self.search.search(
+                    [observed[i] for i in good], R[good], t[good], _subset(frame, good)))]
+            except Exception:  # noqa: BLE001 (one bad segment must not lose the frame)
+                groups = []
+                for i in good:
+                    res = _attempt(lambda: self.search.search(
+                        [observed[i]], R[[i]], t[[i]], _subset(frame, [i])), 'search')
+                    if isinstance(res, SegmentRejected):
+                        failed[i] = res
+                    else:
+                        groups.append(([i], res))
+        for rows, (R_best, t_best, _score) in groups:
+            for k, i in enumerate(rows):
+                if np.all(np.isfinite(R_best[k])) and np.all(np.isfinite(t_best[k])):
+                    R_out[i], t_out[i] = R_best[k], t_best[k]
+                else:
+                    failed[i] = SegmentRejected('non_finite', len(observed[i][1]),
+                                                'the search returned a non-finite pose')
+
+    def _final_scores(self, observed, estimates, frame, R_net, t_net):
+        """Rescore the final poses against the frame; network poses go into the estimates."""
+        if not estimates:
+            return []
+        rows = [e.segment_index for e in estimates]
+        scores = self.search.score_poses([observed[i] for i in rows],
+                                         np.stack([e.R for e in estimates]),
+                                         np.stack([e.t for e in estimates]),
+                                         _subset(frame, rows), [e.score for e in estimates])
+        return [replace(e, score=float(sc), R_network=R_net[i], t_network=t_net[i])
+                for e, sc, i in zip(estimates, scores, rows)]
 
     def _map(self, fn, items):
         """Ordered map over a thread pool (k-d trees and BLAS release the GIL)."""
@@ -349,10 +403,12 @@ class Estimator:
             masks.append(np.asarray(segments[i][1]).astype(bool, copy=False))
         tensors = self._frame_tensors(depth, K, masks, depth_scale) if masks else None
         t1 = time.perf_counter()
-        estimates, timings = self.estimate_segments(accepted, tensors)
-        estimates = [_with_index(e, index[k]) for k, e in enumerate(estimates)]
-        timings = {'backprojection': t1 - t0, **timings, 'total': time.perf_counter() - t0}
-        return FrameResult(estimates, rejected, timings)
+        result = self.estimate_segments(accepted, tensors)
+        estimates = [_with_index(e, index[e.segment_index]) for e in result.estimates]
+        rejected += [(index[k], exc) for k, exc in result.rejected]
+        timings = {'backprojection': t1 - t0, **result.timings,
+                   'total': time.perf_counter() - t0}
+        return FrameResult(estimates, sorted(rejected, key=lambda r: r[0]), timings)
 
     def _frame_tensors(self, depth, K, masks, depth_scale):
         """Return the FrameTensors of a frame (depth metres, 0 outside depth_range; masks; K)."""
@@ -366,3 +422,24 @@ class Estimator:
 
 def _with_index(estimate, index):
     return replace(estimate, segment_index=index)
+
+
+def _subset(frame, rows):
+    """FrameTensors restricted to the masks of ``rows`` (list of int), or None."""
+    rows = list(rows)
+    if frame is None or rows == list(range(len(frame.masks))):
+        return frame
+    return replace(frame, masks=frame.masks[rows])
+
+
+def _attempt(fn, stage):
+    """Return fn() or, if it raises or returns a non-finite pose, a SegmentRejected."""
+    try:
+        out = fn()
+    except Exception as exc:  # noqa: BLE001 (isolate one segment's failure)
+        return SegmentRejected('estimation_failed', 0,
+                               f'{stage} failed: {type(exc).__name__}: {exc}')
+    if isinstance(out, PoseEstimate) and not (np.all(np.isfinite(out.R))
+                                              and np.all(np.isfinite(out.t))):
+        return SegmentRejected('non_finite', 0, f'{stage} returned a non-finite pose')
+    return out
