@@ -23,6 +23,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 import torch
 
+from cloudaae_ros.geometry.icp import RANK_TOLERANCE
+
 
 class NearestPointGrid:
     """Voxel lookup of the nearest model point, object frame.
@@ -119,7 +121,10 @@ def kabsch_batched(source, target, weights):
 
     Returns:
         R (B, 3, 3), t (B, 3) metres with ``target ~ source @ R.T + t``; batches with a
-        total weight below 3 get the identity.
+        total weight below 3 get the identity; batches whose weighted cross-covariance is
+        near rank 1 (second singular value at most ``icp.RANK_TOLERANCE`` times the first:
+        collinear or coincident pairs) get a translation-only step (``R = I``, ``t`` = the
+        difference of the weighted means), as :func:`icp.kabsch`.
 
     """
     w_sum = weights.sum(1, keepdim=True)  # (B, 1)
@@ -128,13 +133,15 @@ def kabsch_batched(source, target, weights):
     mu_t = torch.bmm(w[:, None], target)[:, 0]
     h = torch.bmm(((source - mu_s[:, None]) * w[..., None]).transpose(1, 2),
                   target - mu_t[:, None])  # (B, 3, 3)
-    u, _s, vt = torch.linalg.svd(h)
+    u, s, vt = torch.linalg.svd(h)  # s: (B, 3), descending
     d = torch.sign(torch.linalg.det(vt.transpose(1, 2) @ u.transpose(1, 2)))  # (B,)
     fix = torch.ones_like(h[:, 0])  # (B, 3)
     fix[:, 2] = torch.where(d == 0, torch.ones_like(d), d)
     R = vt.transpose(1, 2) @ (fix[..., None] * u.transpose(1, 2))
     ok = (w_sum[:, 0] >= 3)[:, None, None]  # (B, 1, 1)
-    R = torch.where(ok, R, torch.eye(3, dtype=R.dtype, device=R.device).expand_as(R))
+    eye = torch.eye(3, dtype=R.dtype, device=R.device).expand_as(R)
+    R = torch.where((s[:, 1] <= RANK_TOLERANCE * s[:, 0])[:, None, None], eye, R)
+    R = torch.where(ok, R, eye)
     t = torch.where(ok[:, 0], mu_t - (R @ mu_s[..., None])[..., 0], torch.zeros_like(mu_t))
     return R, t
 

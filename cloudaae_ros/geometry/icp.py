@@ -106,8 +106,20 @@ def _check_inputs(model_points, observed, R, t):
     return model_points, observed, pose
 
 
+RANK_TOLERANCE = 1e-3
+"""A cross-covariance whose second singular value is at most this fraction of its first is
+treated as rank <= 1 (collinear or coincident correspondences): Kabsch then returns a
+translation-only step (``R = I``), since the turn about the line is undetermined."""
+
+
 def kabsch(source, target):
     """Least-squares rigid transform mapping ``source`` onto ``target``.
+
+    With a near-rank-1 (or rank-0) cross-covariance (second singular value at most
+    ``RANK_TOLERANCE`` times the first: collinear or coincident points on either side) the
+    rotation about the line is undetermined and the SVD would pick an arbitrary one (up to
+    180 degrees); the step is then translation-only: ``R = I``, ``t = mean(target) -
+    mean(source)``.
 
     Args:
         source: (K, 3) float, metres.
@@ -119,7 +131,9 @@ def kabsch(source, target):
     """
     mu_s, mu_t = source.mean(0), target.mean(0)
     h = (source - mu_s).T @ (target - mu_t)  # (3, 3)
-    u, _s, vt = np.linalg.svd(h)
+    u, s, vt = np.linalg.svd(h)
+    if s[1] <= RANK_TOLERANCE * s[0]:
+        return np.eye(3, dtype=h.dtype), mu_t - mu_s
     d = np.sign(np.linalg.det(vt.T @ u.T))
     R = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
     return R, mu_t - R @ mu_s
