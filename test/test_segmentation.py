@@ -64,3 +64,37 @@ def test_any_depth_in_range_errors():
         any_depth_in_range(np.ones(4, np.float32), None, 0.1, 5.0)
     with pytest.raises(TypeError, match='integer or float'):
         any_depth_in_range(np.ones((2, 2), bool), None, 0.1, 5.0)
+
+
+def _split_naive(labels, num_classes, min_pixels, max_segments):
+    """One full-image comparison per component (the old way): the reference."""
+    import cv2
+    segments, skipped = [], {}
+    for label in np.unique(labels):
+        if label <= 0 or label - 1 >= num_classes:
+            continue
+        count, comp = cv2.connectedComponents((labels == label).astype(np.uint8),
+                                              connectivity=8)
+        for c in range(1, count):
+            part = comp == c
+            reason = 'small_component' if part.sum() < min_pixels else \
+                'too_many_segments' if len(segments) >= max_segments else None
+            if reason:
+                skipped[reason] = skipped.get(reason, 0) + 1
+            else:
+                segments.append((int(label) - 1, part))
+    return segments, skipped
+
+
+def test_split_instances_matches_reference_on_a_speckled_mask(rng):
+    labels = np.zeros((60, 80), np.int32)
+    labels[::2, ::2] = 4  # isolated pixels: 1200 one-pixel components
+    labels[rng.random(labels.shape) < 0.2] = 7  # random blobs of another label
+    labels[10:30, 10:40] = 2  # one large component
+    for min_pixels, cap in ((1, 10_000), (2, 5), (3, 10_000)):
+        got = labels_to_segments(labels, 21, split_instances=True, min_pixels=min_pixels,
+                                 max_segments=cap)
+        want = _split_naive(labels, 21, min_pixels, cap)
+        assert [c for c, _m in got[0]] == [c for c, _m in want[0]]
+        assert all(np.array_equal(a, b) for (_c, a), (_d, b) in zip(got[0], want[0]))
+        assert dict(got[1]) == want[1]

@@ -55,16 +55,39 @@ def labels_to_segments(labels, num_classes, label_ids=None, split_instances=Fals
         if not split_instances:
             segments.append((class_id, mask))
             continue
-        count, comp = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-        for c in range(1, count):
-            part = comp == c
-            if np.count_nonzero(part) < min_pixels:
-                skipped['small_component'] += 1
-            elif len(segments) >= limit:
-                skipped['too_many_segments'] += 1
-            else:
-                segments.append((class_id, part))
+        parts, too_small, beyond = _components(mask, min_pixels, limit - len(segments))
+        skipped.update({k: n for k, n in (('small_component', too_small),
+                                          ('too_many_segments', beyond)) if n})
+        segments.extend((class_id, part) for part in parts)
     return segments, skipped
+
+
+def _components(mask, min_pixels, room):
+    """Split a mask into its 8-connected components, filtered by area before any mask is built.
+
+    Args:
+        mask: (H, W) bool.
+        min_pixels: int, components with fewer pixels are skipped.
+        room: int or inf, at most this many components are kept (the first in label order).
+
+    Returns:
+        (list of (H, W) bool masks, number too small, number beyond ``room``). Only the kept
+        components' masks are built, each from its bounding box, so a speckled mask of
+        many tiny components costs one labelling pass.
+
+    """
+    count, comp, stats, _c = cv2.connectedComponentsWithStats(
+        mask.astype(np.uint8), connectivity=8)
+    area = stats[1:, cv2.CC_STAT_AREA]  # (count - 1,) pixels per component
+    big = np.flatnonzero(area >= min_pixels) + 1  # component labels, in label order
+    kept = big[:int(min(room, len(big)))] if room > 0 else big[:0]
+    parts = []
+    for c in kept:
+        x, y, w, h = stats[c, :4]
+        part = np.zeros(mask.shape, bool)
+        part[y:y + h, x:x + w] = comp[y:y + h, x:x + w] == c
+        parts.append(part)
+    return parts, int(count - 1 - len(big)), int(len(big) - len(kept))
 
 
 def any_depth_in_range(depth, depth_scale, depth_min, depth_max):
