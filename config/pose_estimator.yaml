@@ -17,6 +17,7 @@
     depth_min: 0.1            # metres
     depth_max: 5.0            # metres, > depth_min
     sync_slop: 0.01           # seconds, 0 .. 1
+    sync_max_latency: 1.0     # seconds a message waits for its partners (late masks); 0.01 .. 2
     # label_map: ['1:master_chef_can', '5:mustard_bottle']   # default: label L = class L - 1
     split_instances: false
     max_segments: 32          # segments estimated per frame; the rest: too_many_segments

@@ -13,11 +13,12 @@ or fixed ``sensor_data`` / ``reliable``):
 
 Each message is checked in its callback before it is kept (size limit ``max_pixels`` first,
 then encoding, ``step`` and data length for images, K for camera_info); the three are then
-matched by stamp (within ``sync_slop``, a few messages per topic kept, unmatched ones
-dropped and counted) and cross-checked (one frame_id, one image size). Only then does the
-frame go to a single-slot mailbox read by a worker thread, so callbacks never block, a bad
-message never displaces a good frame, and a frame that is overwritten before the worker
-takes it is dropped (counted), never queued. Nothing grows without bound.
+matched by stamp (within ``sync_slop``; each topic's messages wait ``sync_max_latency``
+seconds of stamp time for their partners, so a late mask still finds its depth; older or
+unmatched ones are dropped and counted) and cross-checked (one frame_id, one image size).
+Only then does the frame go to a single-slot mailbox read by a worker thread, so callbacks
+never block, a bad message never displaces a good frame, and a frame that is overwritten
+before the worker takes it is dropped (counted), never queued. Nothing grows without bound.
 
 Bad input never raises out of a callback: it is counted by kind (``bad_<kind>`` in
 /diagnostics, see :data:`BAD_KINDS`) and logged as a warning, throttled per kind.
@@ -122,7 +123,8 @@ class PoseEstimatorNode(Node):
         self._applied = self.params
         self._kind_loggers = {}
         self.stats = PipelineStats()
-        self.sync = StampSynchronizer(self.params.sync_slop)
+        self.sync = StampSynchronizer(self.params.sync_slop,
+                                      max_age_sec=self.params.sync_max_latency)
         self.pub_poses = self.create_publisher(PoseArray, 'poses', 10)
         self.pub_markers = self.create_publisher(MarkerArray, 'markers', 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -160,6 +162,7 @@ class PoseEstimatorNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         self.params = new
         self.sync.slop_sec = new.sync_slop
+        self.sync.max_age_sec = new.sync_max_latency
         return SetParametersResult(successful=True)
 
     def _apply_params(self, params):

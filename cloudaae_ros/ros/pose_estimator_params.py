@@ -75,6 +75,12 @@ class PoseEstimatorParams:
     depth_max: float = param(DEPTH_RANGE[1], 'Farthest valid depth, m.', range=(0.001, 100.0))
     sync_slop: float = param(0.01, 'Largest stamp spread of a matched depth / camera_info / '
                              'mask triple, s (0 = exact stamps).', range=(0.0, 1.0))
+    sync_max_latency: float = param(1.0, 'Seconds (of stamp time, behind the newest input '
+                                    'stamp) a message waits for its partners, e.g. a mask '
+                                    'from a slow segmentation network for its depth image; '
+                                    'older ones are dropped (sync_dropped_<topic>). Each '
+                                    'topic also keeps at most enough messages for this long '
+                                    'at 60 Hz.', range=(0.01, 2.0))
     label_map: tuple = param((), "Label image values to class names, entries 'L:class_name'; "
                              'labels not listed are ignored. Empty: label L is class L - 1.')
     split_instances: bool = param(False, 'Split each label into 8-connected components, one '

@@ -2,23 +2,41 @@
 # Licensed under the Apache License, Version 2.0
 """A tiny approximate-time synchroniser (replaces message_filters for our three topics).
 
-Each key keeps only its newest few messages. When a message arrives, the newest message of
-every other key whose stamp lies within ``slop`` of it is looked for; if every key has one
-and the whole set spans at most ``slop``, the set is returned and those messages, together
-with everything older, leave the queues. Messages that leave a queue unmatched (evicted by a
-newer one or older than a returned set) are counted as dropped: stale frames are dropped,
-never queued.
+Each key keeps its messages for ``max_age_sec`` seconds of stamp time: a message whose
+stamp is more than ``max_age_sec`` older than the newest stamp seen on any key is dropped,
+so a mask that arrives up to that long after its depth image still finds it (segmentation
+networks are often slower than a camera's frame period). Each queue is bounded in count as
+well (``queue_size``, by default enough for ``max_age_sec`` at :data:`MAX_RATE_HZ`).
+
+When a message arrives, the newest message of every other key whose stamp lies within
+``slop`` of it is looked for; if every key has one and the whole set spans at most
+``slop``, the set is returned and those messages, together with everything older, leave the
+queues. Messages that leave a queue unmatched (too old, evicted by count, or older than a
+returned set) are counted as dropped: stale frames are dropped, never queued.
+
+Age is judged by stamps, not by the wall clock, so bag playback and simulated time work. A
+key whose stamps jump back by more than ``max_age_sec`` (a bag played again from its start)
+empties every queue (counted as dropped) and matching starts afresh.
 
 Pure Python: it only reads ``msg.header.stamp`` (``sec``, ``nanosec``).
 """
 
 from collections import deque
+import math
 import threading
+
+#: highest message rate (Hz) the default queue size keeps ``max_age_sec`` of
+MAX_RATE_HZ = 60.0
 
 
 def stamp_to_ns(stamp):
     """Return a builtin_interfaces/Time (or anything with sec, nanosec) as int nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def default_queue_size(max_age_sec):
+    """Return the messages per key that hold ``max_age_sec`` s at :data:`MAX_RATE_HZ` (>= 4)."""
+    return max(4, int(math.ceil(float(max_age_sec) * MAX_RATE_HZ)) + 2)
 
 
 class StampSynchronizer:
@@ -27,7 +45,10 @@ class StampSynchronizer:
     Args:
         slop_sec: float >= 0, largest stamp spread (seconds) of a matched set; 0 = exact.
         keys: tuple of str, the message kinds; :meth:`add` returns sets in this order.
-        queue_size: int >= 1, messages kept per key.
+        max_age_sec: float > 0, seconds (of stamp time, behind the newest stamp seen) a
+            message waits for its partners.
+        queue_size: int >= 1, messages kept per key at most, or None for
+            :func:`default_queue_size` of ``max_age_sec`` (follows it when it changes).
 
     Attributes:
         dropped: dict key -> number of messages of that key dropped unmatched.
@@ -35,20 +56,23 @@ class StampSynchronizer:
 
     """
 
-    def __init__(self, slop_sec, keys=('depth', 'camera_info', 'mask'), queue_size=4):
+    def __init__(self, slop_sec, keys=('depth', 'camera_info', 'mask'), max_age_sec=1.0,
+                 queue_size=None):
         """Create an empty synchroniser (see the class docstring)."""
         keys = tuple(keys)
         if len(keys) < 1 or len(set(keys)) != len(keys):
             raise ValueError(f'keys must be unique and non-empty, got {keys!r}')
-        if int(queue_size) < 1:
+        if queue_size is not None and int(queue_size) < 1:
             raise ValueError(f'queue_size must be >= 1, got {queue_size}')
         self.keys = keys
-        self.queue_size = int(queue_size)
+        self._fixed_queue_size = None if queue_size is None else int(queue_size)
         self._queues = {k: deque() for k in keys}
+        self._newest = {k: None for k in keys}  # newest stamp ns seen per key
         self._lock = threading.Lock()
         self.dropped = {k: 0 for k in keys}
         self.matched = 0
         self.slop_sec = slop_sec
+        self.max_age_sec = max_age_sec
 
     @property
     def slop_sec(self):
@@ -62,6 +86,37 @@ class StampSynchronizer:
             raise ValueError(f'slop_sec must be >= 0, got {value}')
         self._slop_ns = int(round(value * 1e9))
 
+    @property
+    def max_age_sec(self):
+        """Seconds of stamp time a message is kept behind the newest stamp seen."""
+        return self._max_age_ns / 1e9
+
+    @max_age_sec.setter
+    def max_age_sec(self, value):
+        value = float(value)
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f'max_age_sec must be finite and > 0, got {value}')
+        self._max_age_ns = int(round(value * 1e9))
+        self.queue_size = self._fixed_queue_size or default_queue_size(value)
+
+    def _restart(self):
+        """Empty every queue (counted as dropped) and forget the newest stamps (locked)."""
+        for k, queue in self._queues.items():
+            self.dropped[k] += len(queue)
+            queue.clear()
+            self._newest[k] = None
+
+    def _prune(self, horizon):
+        """Drop (and count) messages stamped before ``horizon`` ns or beyond queue_size."""
+        for k, queue in self._queues.items():
+            if any(s < horizon for s, _ in queue):
+                kept = deque(item for item in queue if item[0] >= horizon)
+                self.dropped[k] += len(queue) - len(kept)
+                self._queues[k] = queue = kept
+            while len(queue) > self.queue_size:
+                queue.popleft()
+                self.dropped[k] += 1
+
     def add(self, key, msg):
         """Add a message; return a matched set if this message completes one.
 
@@ -70,51 +125,64 @@ class StampSynchronizer:
             msg: a message with ``header.stamp``.
 
         Returns:
-            tuple of messages in :attr:`keys` order, or None.
+            tuple of messages in :attr:`keys` order, or None (also when ``msg`` itself is
+            already more than ``max_age_sec`` older than the newest stamp: dropped).
 
         """
         if key not in self._queues:
             raise KeyError(f'unknown key {key!r}; expected one of {", ".join(self.keys)}')
         stamp = stamp_to_ns(msg.header.stamp)
         with self._lock:
-            queue = self._queues[key]
-            queue.append((stamp, msg))
-            while len(queue) > self.queue_size:
-                queue.popleft()
-                self.dropped[key] += 1
-            chosen = {key: (stamp, msg)}
-            for other in self.keys:
-                if other == key:
-                    continue
-                best = None
-                for item in self._queues[other]:
-                    if abs(item[0] - stamp) <= self._slop_ns and (
-                            best is None or abs(item[0] - stamp) < abs(best[0] - stamp)):
-                        best = item
-                if best is None:
-                    return None
-                chosen[other] = best
-            stamps = [s for s, _ in chosen.values()]
-            if max(stamps) - min(stamps) > self._slop_ns:
+            last = self._newest[key]
+            if last is not None and stamp < last - self._max_age_ns:
+                self._restart()  # this key's time jumped back (bag replayed): start afresh
+                last = None
+            self._newest[key] = stamp if last is None else max(last, stamp)
+            horizon = max(s for s in self._newest.values() if s is not None) \
+                - self._max_age_ns
+            if stamp < horizon:
+                self.dropped[key] += 1  # arrived later than max_age_sec: stale
                 return None
-            for k, (s, m) in chosen.items():
-                kept = deque()
-                for item in self._queues[k]:
-                    if item[1] is m:
-                        continue
-                    if item[0] <= s:
-                        self.dropped[k] += 1  # as old as the match: stale
-                    else:
-                        kept.append(item)
-                self._queues[k] = kept
-            self.matched += 1
-            return tuple(chosen[k][1] for k in self.keys)
+            self._queues[key].append((stamp, msg))
+            self._prune(horizon)
+            return self._match(key, stamp, msg)
+
+    def _match(self, key, stamp, msg):
+        """Return the set completed by ``msg`` (removing it from the queues) or None."""
+        chosen = {key: (stamp, msg)}
+        for other in self.keys:
+            if other == key:
+                continue
+            best = None
+            for item in self._queues[other]:
+                if abs(item[0] - stamp) <= self._slop_ns and (
+                        best is None or abs(item[0] - stamp) < abs(best[0] - stamp)):
+                    best = item
+            if best is None:
+                return None
+            chosen[other] = best
+        stamps = [s for s, _ in chosen.values()]
+        if max(stamps) - min(stamps) > self._slop_ns:
+            return None
+        for k, (s, m) in chosen.items():
+            kept = deque()
+            for item in self._queues[k]:
+                if item[1] is m:
+                    continue
+                if item[0] <= s:
+                    self.dropped[k] += 1  # as old as the match: stale
+                else:
+                    kept.append(item)
+            self._queues[k] = kept
+        self.matched += 1
+        return tuple(chosen[k][1] for k in self.keys)
 
     def clear(self):
-        """Forget every queued message (not counted as dropped)."""
+        """Forget every queued message and the newest stamps (not counted as dropped)."""
         with self._lock:
-            for queue in self._queues.values():
+            for k, queue in self._queues.items():
                 queue.clear()
+                self._newest[k] = None
 
     def pending(self):
         """Return dict key -> number of queued messages."""

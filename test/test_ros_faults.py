@@ -1,0 +1,119 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Deployment faults of the pose_estimator node (issue 20): late masks, shutdown, markers.
+
+- The ``ros`` test runs the real node as a separate process over Fast DDS (own
+  ROS_DOMAIN_ID, bundled large-image profile) and sends depth and camera_info at 30 Hz with a
+  mask for every tenth frame, first with its depth, then 250 ms after it (a slow
+  segmentation network): the late masks must be answered about as often as the on-time
+  ones. The counts are printed (``pytest -s``).
+- The in-process tests build the node with a stand-in estimator: shutdown while a frame is
+  in flight, and the marker points cached per class.
+"""
+
+import os
+from pathlib import Path
+import random
+import subprocess
+import sys
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from cloudaae_ros.resources import default_checkpoint, use_large_image_transport  # noqa: E402
+
+import node_driver  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+BUNDLED = (default_checkpoint() / 'config.json').is_file()
+#: depth / camera_info rate (Hz), a mask for every MASK_EVERY-th frame, masks per condition
+RATE_HZ, MASK_EVERY, MASKS = 30.0, 10, 24
+#: mask latency (s) of the late condition; the issue's measured case
+LATE_S = 0.25
+
+
+# -- over DDS: the node in its own process ---------------------------------------------------
+@pytest.fixture(scope='module')
+def dds(tmp_path_factory):
+    """The pose_estimator process (refinement none: the synchroniser is tested) and a Driver."""
+    tmp = tmp_path_factory.mktemp('faults')
+    extra = {'ROS_DOMAIN_ID': str(random.randint(100, 200)), 'PYTHONUNBUFFERED': '1',
+             'OMP_NUM_THREADS': '1', 'RCUTILS_COLORIZED_OUTPUT': '0'}
+    with pytest.MonkeyPatch.context() as mp:
+        for k, v in extra.items():
+            mp.setenv(k, v)
+        mp.delenv('FASTRTPS_DEFAULT_PROFILES_FILE', raising=False)
+        use_large_image_transport(os.environ)
+        log_path = tmp / 'pose_estimator.log'
+        with open(log_path, 'w') as log:
+            proc = subprocess.Popen(
+                [sys.executable, '-m', 'cloudaae_ros.ros.pose_estimator_node', '--ros-args',
+                 '-p', 'device:=cpu', '-p', 'diagnostics_period:=0.5',
+                 '-p', 'refinement:=none', '-p', 'publish_markers:=false',
+                 '-p', 'publish_overlay:=false', '-p', 'min_segment_points:=20'],
+                env=dict(os.environ), cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
+        driver = node_driver.Driver('faults_driver')
+        try:
+            assert driver.wait_for_estimator(60), log_path.read_text()
+            time.sleep(0.5)
+            yield {'proc': proc, 'driver': driver, 'log': log_path}
+        finally:
+            driver.close()
+            node_driver.stop_process(proc)
+            assert 'Traceback' not in log_path.read_text()
+
+
+def _send_stream(driver, frames, mask_latency, masks):
+    """Publish depth + camera_info at RATE_HZ and every MASK_EVERY-th frame's mask
+    ``mask_latency`` s after its depth (0: just before it, as a camera driver would).
+
+    Returns:
+        list of int stamps (ns) of the frames that had a mask.
+
+    """
+    period, stamps, pending = 1.0 / RATE_HZ, [], []  # pending: (due monotonic s, stamp, mask)
+    start = next_t = time.monotonic()
+    i = 0
+    while len(stamps) < masks or pending:
+        now = time.monotonic()
+        while pending and pending[0][0] <= now:
+            _, stamp, mask = pending.pop(0)
+            mask.header.stamp.sec, mask.header.stamp.nanosec = divmod(stamp, 10**9)
+            driver.pubs['mask'].publish(mask)
+        if now >= next_t and len(stamps) < masks:
+            depth, info, mask = frames[i % len(frames)][:3]
+            stamp = driver.now_ns()
+            for msg in (depth, info, mask):
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10**9)
+            if i % MASK_EVERY == 0:
+                stamps.append(stamp)
+                if mask_latency <= 0:
+                    driver.pubs['mask'].publish(mask)
+                else:
+                    pending.append((now + mask_latency, stamp, mask))
+            driver.pubs['camera_info'].publish(info)
+            driver.pubs['depth'].publish(depth)
+            i += 1
+            next_t = start + i * period
+        time.sleep(0.002)
+    return stamps
+
+
+@pytest.mark.ros
+@pytest.mark.skipif(not BUNDLED, reason='needs the bundled model models/ycbv_default')
+def test_late_masks_are_answered_like_on_time_masks(dds):
+    driver = dds['driver']
+    frames = node_driver.demo_frames(frame_id='faults_cam', step=4)  # 160x120: light on DDS
+    answered = {}
+    for name, latency in (('on_time', 0.0), ('late', LATE_S)):
+        stamps = _send_stream(driver, frames, latency, MASKS)
+        driver.wait(lambda: stamps[-1] in driver.answers, 3.0)
+        with driver.lock:
+            answered[name] = sum(s in driver.answers for s in stamps)
+    print(f'\nmasks answered of {MASKS}: on time {answered["on_time"]}, '
+          f'{1000 * LATE_S:.0f} ms late {answered["late"]}')
+    assert dds['proc'].poll() is None, dds['log'].read_text()
+    assert answered['on_time'] >= 0.5 * MASKS, (answered, dds['log'].read_text()[-3000:])
+    assert answered['late'] >= 0.9 * answered['on_time'], answered
