@@ -13,7 +13,7 @@
     num_hypotheses: 64        # fixed near-uniform rotations per segment; 0 .. 1024
     inlier_distance: 0.005    # metres, verification: segment point explained; 0.0005 .. 0.1
     depth_tolerance: 0.01     # metres, verification: visible model point agrees; 0.001 .. 0.2
-    min_segment_points: 50    # 1 .. 1000000
+    min_segment_points: 50    # 10 .. 1000000 (fewer give no usable principal axes or fit)
     depth_min: 0.1            # metres
     depth_max: 5.0            # metres, > depth_min
     sync_slop: 0.01           # seconds, 0 .. 1

@@ -117,6 +117,14 @@ def test_params_validation():
         PoseEstimatorParams(device='tpu')
     with pytest.raises(ParameterError, match="'icp_iterations' = 0 is out of range"):
         PoseEstimatorParams(icp_iterations=0)
+    # a segment of fewer points cannot give principal axes or a fit: the range has a floor
+    with pytest.raises(ParameterError, match=r"'min_segment_points' = 9 is out of range "
+                       r'\[10, '):
+        PoseEstimatorParams(min_segment_points=9)
+    assert PoseEstimatorParams(min_segment_points=10).estimator_config().segment.min_points \
+        == 10
+    with pytest.raises(ParameterError, match="'sync_max_latency' = 0.0 is out of range"):
+        PoseEstimatorParams(sync_max_latency=0.0)
     cfg = PoseEstimatorParams(refinement='icp', icp_iterations=5, num_hypotheses=32,
                               depth_tolerance=0.02).estimator_config()
     assert cfg.refinement == 'icp' and cfg.icp.iterations == 5

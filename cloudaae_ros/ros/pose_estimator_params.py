@@ -12,6 +12,12 @@ from cloudaae_ros.ros import parameters
 from cloudaae_ros.ros.input_qos import INPUT_QOS_CHOICES
 from cloudaae_ros.ros.parameters import param, ParameterError
 
+#: floor of ``min_segment_points``: the principal axes (a 3x3 covariance) and the Kabsch fit
+#: need at least 3 non-collinear points; 10 leaves a margin, so a speck of a few pixels
+#: (often nearly collinear, or mostly depth noise) is rejected as too_few_points instead of
+#: giving a degenerate fit. The library's SegmentConfig validates the same floor.
+MIN_SEGMENT_POINTS = 10
+
 
 def parse_label_map(entries):
     """Parse ``label_map`` entries 'L:class_name'.
@@ -69,8 +75,9 @@ class PoseEstimatorParams:
                                    'agrees with the measured depth within this distance, m '
                                    '(verification score).', range=(0.001, 0.2))
     min_segment_points: int = param(SegmentConfig.min_points, 'Segments with fewer valid '
-                                    'cleaned points are rejected (too_few_points).',
-                                    range=(1, 1000000))
+                                    'cleaned points are rejected (too_few_points); at least '
+                                    f'{MIN_SEGMENT_POINTS}: fewer give no usable principal '
+                                    'axes or fit.', range=(MIN_SEGMENT_POINTS, 1000000))
     depth_min: float = param(DEPTH_RANGE[0], 'Nearest valid depth, m.', range=(0.0, 100.0))
     depth_max: float = param(DEPTH_RANGE[1], 'Farthest valid depth, m.', range=(0.001, 100.0))
     sync_slop: float = param(0.01, 'Largest stamp spread of a matched depth / camera_info / '
