@@ -49,17 +49,17 @@ def _project(points, K):
     return u, v, points[..., 2]
 
 
-def visible_surface(posed, t, K, extent, cells=24, tolerance=0.01):
+def visible_surface(posed, K, extent, cells=24, tolerance=0.01):
     """Which posed model points are on the surface facing the camera (z-buffer).
 
-    Each hypothesis gets its own ``cells`` x ``cells`` grid centred on the projection of
-    its translation, one cell ``extent / cells`` metres wide at the object's depth, so a
-    point set of a few hundred points fills it; the buffer keeps the nearest depth per
-    cell and a 3x3 minimum closes the gaps between points.
+    Each pose gets its own ``cells`` x ``cells`` grid centred on the middle of its points'
+    projection (so a model whose origin is far from its centre, e.g. a CAD model with the
+    origin at its base, is still covered), one cell ``extent / cells`` metres wide at the
+    points' mean depth, so a point set of a few hundred points fills it; the buffer keeps
+    the nearest depth per cell and a 3x3 minimum closes the gaps between points.
 
     Args:
-        posed: (B, M, 3) float tensor, metres, camera frame, posed model points.
-        t: (B, 3) float tensor, metres, the poses' translations (z > 0).
+        posed: (B, M, 3) float tensor, metres, camera frame, posed model points (z > 0).
         K: (3, 3) float tensor, intrinsics, pixels.
         extent: (B,) float tensor, metres, the width the grid spans (about the diameter).
         cells: grid cells per side.
@@ -71,7 +71,9 @@ def visible_surface(posed, t, K, extent, cells=24, tolerance=0.01):
     """
     B, M, _ = posed.shape
     u, v, z = _project(posed, K)  # (B, M)
-    uc, vc, zc = _project(t, K)  # (B,)
+    uc = (u.amax(1) + u.amin(1)) / 2  # (B,) pixels: the middle of the projection
+    vc = (v.amax(1) + v.amin(1)) / 2  # (B,)
+    zc = z.mean(1)  # (B,) metres
     cell_px = (K[0, 0] * extent / (cells * zc.clamp_min(1e-3)))[:, None]  # (B, 1)
     cu = ((u - uc[:, None]) / cell_px + cells / 2).floor().long().clamp(0, cells - 1)
     cv = ((v - vc[:, None]) / cell_px + cells / 2).floor().long().clamp(0, cells - 1)
@@ -132,5 +134,5 @@ def verify(models, R, t, segment_index, extent, frame, depth_tolerance, cells=24
 
     """
     posed = models @ R.transpose(1, 2) + t[:, None]  # (B, M, 3)
-    visible = visible_surface(posed, t, frame.K, extent, cells, depth_tolerance)
+    visible = visible_surface(posed, frame.K, extent, cells, depth_tolerance)
     return consistency(posed, visible, segment_index, frame, depth_tolerance)
