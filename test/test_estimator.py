@@ -167,3 +167,17 @@ def test_cuda_index_out_of_range_is_refused():
     else:
         with pytest.raises(ValueError, match='CUDA device'):
             resolve_device(f'cuda:{torch.cuda.device_count()}')
+
+
+def test_grids_built_at_start_up_and_kept_across_reconfiguration():
+    with Estimator(EstimatorConfig(device='cpu', threads=1)) as est:
+        grids = [est.search.class_model(c).grid for c in range(len(est.class_table))]
+        assert len(est._grids) == len(est.class_table)  # all built by the constructor
+        cfg = replace(est.config, hypotheses=replace(est.config.hypotheses,
+                                                     inlier_distance=0.004, top_k=2))
+        assert est.reconfigure(cfg) is est
+        assert all(est.search.class_model(c).grid is g for c, g in enumerate(grids))
+        cfg = replace(cfg, hypotheses=replace(cfg.hypotheses, voxel=0.005))
+        est.reconfigure(cfg)
+        assert est.search.class_model(0).grid is not grids[0]
+        assert est.search.class_model(0).grid.voxel == pytest.approx(0.005)

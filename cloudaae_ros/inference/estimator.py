@@ -159,7 +159,11 @@ class Estimator:
                 from exc
         self._trees = [cKDTree(p) for p in self._models]
         self._icp_models = [subsample_evenly(p, config.icp_model_points) for p in self._models]
-        self.search = HypothesisSearch(self._models, config.hypotheses, self.device)
+        self._grids = {}  # nearest-point grids, kept across reconfigurations
+        self.search = HypothesisSearch(self._models, config.hypotheses, self.device,
+                                       self._grids)
+        if config.refinement == 'hypotheses':
+            self.search.prepare()  # grids at start-up, not on the first frame
         threads = config.threads or os.cpu_count() or 1
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix='estimator') \
             if threads > 1 else None
@@ -182,7 +186,10 @@ class Estimator:
             self.close()
             return Estimator(config)
         if config.hypotheses != self.config.hypotheses:
-            self.search = HypothesisSearch(self._models, config.hypotheses, self.device)
+            self.search = HypothesisSearch(self._models, config.hypotheses, self.device,
+                                           self._grids)
+        if config.refinement == 'hypotheses':
+            self.search.prepare()  # builds only grids this configuration has not seen
         self.config = config
         return self
 

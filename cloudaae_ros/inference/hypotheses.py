@@ -140,24 +140,25 @@ class HypothesisConfig:
 
 
 class _ClassModel:
-    """Per-class constants of the search (built on first use)."""
+    """Per-class constants of the search; the grid comes from a cache shared across configs."""
 
-    def __init__(self, points, config):
+    def __init__(self, class_id, points, config, grids):
         self.points = np.asarray(points, dtype=np.float32)  # (M, 3) metres
         self.centroid, self.axes = principal_axes(self.points)
         self.turns = half_turns(self.axes)  # (3, 3, 3)
         self.diameter = model_diameter(self.points)
         self.visible = subsample_evenly(self.points, config.verify_points)
-        self._config, self._grid = config, None
+        self._key = (class_id, config.voxel, config.first_radius(self.diameter) + 2 * config.voxel)
+        self._grids = grids
 
     @property
     def grid(self):
-        """Return the model's NearestPointGrid, built on first use (only the search needs it)."""
-        if self._grid is None:
-            cfg = self._config
-            self._grid = NearestPointGrid(self.points, cfg.voxel,
-                                          cfg.first_radius(self.diameter) + 2 * cfg.voxel)
-        return self._grid
+        """Return the model's NearestPointGrid (built once per voxel and margin, then cached)."""
+        grid = self._grids.get(self._key)
+        if grid is None:
+            _c, voxel, margin = self._key
+            grid = self._grids[self._key] = NearestPointGrid(self.points, voxel, margin)
+        return grid
 
 
 def surface_translations(R, model_points, segment, front=0.3):
@@ -213,27 +214,39 @@ def centre_estimate(R_net, t_net, centroid, segment, diameter):
 class HypothesisSearch:
     """The coarse search over all segments of a frame (models cached per class)."""
 
-    def __init__(self, models, config=HypothesisConfig(), device='cpu'):
-        """Keep the class models; the per-class grids are built on first use.
+    def __init__(self, models, config=HypothesisConfig(), device='cpu', grids=None):
+        """Keep the class models; per-class constants and grids are built on first use.
 
         Args:
             models: list of (M_c, 3) float arrays, metres, object frame, per class.
             config: HypothesisConfig.
             device: torch device of the search (grid lookups on CPU, dense on CUDA).
+            grids: dict cache of nearest-point grids keyed by (class, voxel, margin), shared
+                with other searches over the same models (e.g. after a reconfiguration
+                that keeps ``voxel`` and the coarse radius); None = a private cache.
 
         """
         if not isinstance(config, HypothesisConfig):
             raise TypeError('config must be a HypothesisConfig')
         self.models, self.config, self.device = list(models), config, torch.device(device)
         self._classes = {}
+        self._grids = {} if grids is None else grids
         self._fixed = super_fibonacci_rotations(config.num_hypotheses) \
             if config.num_hypotheses else np.zeros((0, 3, 3))
 
     def class_model(self, class_id):
         """Return the cached per-class constants (centroid, axes, grid, ...)."""
         if class_id not in self._classes:
-            self._classes[class_id] = _ClassModel(self.models[class_id], self.config)
+            self._classes[class_id] = _ClassModel(class_id, self.models[class_id], self.config,
+                                                  self._grids)
         return self._classes[class_id]
+
+    def prepare(self):
+        """Build every class's constants now (and its grid on the CPU), not on a first frame."""
+        for class_id in range(len(self.models)):
+            cm = self.class_model(class_id)
+            if self.device.type == 'cpu':
+                cm.grid
 
     def hypotheses(self, class_id, segment, R_net, t_net):
         """All starting poses of one segment.
