@@ -4,6 +4,8 @@
 """Render a BOP-layout YCB-Video-like depth test set by ray casting the bundled meshes.
 
 Example: ``render_ycbv_bop.py --output data/demo_scenes --scenes 2 --frames-per-scene 3``.
+With ``--sequence`` each scene's frames (``im_id`` order) are consecutive frames of one smooth
+hand-held camera path around the static table (``--speed``, ``--angular-speed``, ``--rate``).
 """
 
 import argparse
@@ -13,11 +15,11 @@ import sys
 
 try:
     from cloudaae_ros.data.bop_rendering import render_bop_dataset
-    from cloudaae_ros.data.scene_rendering import RenderConfig
+    from cloudaae_ros.data.scene_rendering import RenderConfig, TrajectoryConfig
 except ImportError:  # run from the source tree without installing
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from cloudaae_ros.data.bop_rendering import render_bop_dataset
-    from cloudaae_ros.data.scene_rendering import RenderConfig
+    from cloudaae_ros.data.scene_rendering import RenderConfig, TrajectoryConfig
 
 
 def parse_args(argv=None):
@@ -46,6 +48,13 @@ def parse_args(argv=None):
     p.add_argument('--min-visib-fract', type=float, default=0.1,
                    help='instances less visible than this are not written')
     p.add_argument('--all-models', action='store_true', help='write all 21 models')
+    p.add_argument('--sequence', action='store_true',
+                   help='frames of a scene are consecutive frames of a camera path')
+    p.add_argument('--speed', type=float, default=0.5,
+                   help='--sequence: maximum camera speed, m/s')
+    p.add_argument('--angular-speed', type=float, default=30.0,
+                   help='--sequence: maximum camera rotation speed, deg/s')
+    p.add_argument('--rate', type=float, default=30.0, help='--sequence: frame rate, Hz')
     return p.parse_args(argv)
 
 
@@ -61,8 +70,11 @@ def main(argv=None):
             fx, fy, cx, cy = args.intrinsics
             config = replace(config, K=(fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0))
         config = config.scaled(args.scale) if args.scale != 1.0 else config
+        motion = TrajectoryConfig(speed=args.speed, angular_speed_deg=args.angular_speed,
+                                  rate_hz=args.rate) if args.sequence else None
         summary = render_bop_dataset(args.output, args.scenes, args.frames_per_scene, config,
-                                     split=args.split, all_models=args.all_models)
+                                     split=args.split, all_models=args.all_models,
+                                     motion=motion)
     except (ValueError, RuntimeError) as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2

@@ -17,7 +17,8 @@ import numpy as np
 
 from cloudaae_ros.data.bop_dataset import obj_id_to_class_id
 from cloudaae_ros.data.scene_rendering import (load_meshes, RenderConfig, render_frame,
-                                               sample_camera, sample_table_layout)
+                                               sample_camera, sample_table_layout,
+                                               sample_trajectory, TrajectoryConfig)
 
 
 def _table_mesh(config, world_to_cam):
@@ -91,15 +92,35 @@ def _write_frame(folder, im_id, frame, kept):
                     png)
 
 
-def _render_scene(folder, scene_id, meshes, frames, config, rng):
-    """Render and write one scene; return (targets, instance count, obj ids, skipped)."""
+def _layout_and_path(meshes, frames, config, rng, motion, layouts=20):
+    """Return a layout and, with ``motion``, a camera path (F, 4, 4) that sees it (else None).
+
+    A sequence redraws the layout when no path of ``frames`` frames keeps it in view.
+    """
+    for attempt in range(layouts if motion is not None else 1):
+        layout = sample_table_layout(meshes, config, rng)
+        if motion is None:
+            return layout, None
+        try:
+            return layout, sample_trajectory(layout, meshes, config, motion, frames, rng,
+                                             max_tries=50)
+        except RuntimeError:
+            if attempt == layouts - 1:
+                raise
+
+
+def _render_scene(folder, scene_id, meshes, frames, config, rng, motion=None):
+    """Render and write one scene; return (targets, obj ids, skipped).
+
+    ``motion`` None draws an independent camera per frame, else a TrajectoryConfig path.
+    """
     for sub in ('depth', 'mask', 'mask_visib'):
         (folder / sub).mkdir(parents=True, exist_ok=True)
-    layout = sample_table_layout(meshes, config, rng)
+    layout, path = _layout_and_path(meshes, frames, config, rng, motion)
     K = config.camera_matrix()
     cams, gts, infos, targets, skipped = {}, {}, {}, [], 0
     for im_id in range(frames):
-        cam_pose = sample_camera(layout, meshes, config, rng)
+        cam_pose = sample_camera(layout, meshes, config, rng) if path is None else path[im_id]
         background = [_table_mesh(config, cam_pose)] if config.table else []
         frame = render_frame([meshes[c] for c, _ in layout], [cam_pose @ T for _, T in layout],
                              K, config, rng, background=background)
@@ -118,7 +139,7 @@ def _render_scene(folder, scene_id, meshes, frames, config, rng):
 
 
 def render_bop_dataset(root, num_scenes, frames_per_scene, config, split='test',
-                       meshes=None, all_models=False):
+                       meshes=None, all_models=False, motion=None):
     """Render a BOP-layout YCB-V-like depth dataset.
 
     All randomness comes from one ``numpy.random.default_rng(config.seed)``, so the same
@@ -133,6 +154,9 @@ def render_bop_dataset(root, num_scenes, frames_per_scene, config, split='test',
         meshes: list of (vertices (V, 3) metres, triangles) per class id (default: the
             bundled YCB-V meshes from ``load_meshes``).
         all_models: write every model instead of only those that appear.
+        motion: None (each frame an independent camera pose), or a TrajectoryConfig: the
+            frames of a scene, in im_id order, are consecutive camera frames of one smooth
+            hand-held path around the static table (``1 / motion.rate_hz`` s apart).
 
     Returns:
         dict: ``scenes``, ``frames``, ``instances`` (written), ``skipped_instances``
@@ -144,6 +168,8 @@ def render_bop_dataset(root, num_scenes, frames_per_scene, config, split='test',
     for name, value in (('num_scenes', num_scenes), ('frames_per_scene', frames_per_scene)):
         if not isinstance(value, (int, np.integer)) or value < 1:
             raise ValueError(f'{name} must be a positive int, got {value!r}')
+    if motion is not None and not isinstance(motion, TrajectoryConfig):
+        raise TypeError('motion must be None or a TrajectoryConfig')
     if not isinstance(split, str) or not split or '/' in split:
         raise ValueError(f'split must be a non-empty folder name, got {split!r}')
     start = time.perf_counter()
@@ -153,7 +179,8 @@ def render_bop_dataset(root, num_scenes, frames_per_scene, config, split='test',
     targets, obj_ids, skipped = [], set(), 0
     for scene_id in range(int(num_scenes)):
         folder = root / split / f'{scene_id:06d}'
-        t, ids, s = _render_scene(folder, scene_id, meshes, int(frames_per_scene), config, rng)
+        t, ids, s = _render_scene(folder, scene_id, meshes, int(frames_per_scene), config, rng,
+                                  motion)
         targets, obj_ids, skipped = targets + t, obj_ids | ids, skipped + s
     write_models(root, meshes, range(1, len(meshes) + 1) if all_models else obj_ids)
     _write_json(root / 'test_targets_bop19.json', targets)
