@@ -18,6 +18,7 @@
     depth_max: 5.0            # metres, > depth_min
     sync_slop: 0.01           # seconds, 0 .. 1
     sync_max_latency: 1.0     # seconds a message waits for its partners (late masks); 0.01 .. 2
+    camera_matrix: P          # P (rectified depth, REP 104; K when P is zero) | K (raw depth)
     # label_map: ['1:master_chef_can', '5:mustard_bottle']   # default: label L = class L - 1
     split_instances: false
     max_segments: 32          # segments estimated per frame; the rest: too_many_segments

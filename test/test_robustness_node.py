@@ -152,7 +152,8 @@ def _bad_cases():
                             'bad_depth_too_large', 'has more than max_pixels = 1000000'),
         'mask_too_large': (setattrs(2, width=2000, height=1000), 'bad_mask_too_large',
                            'max_pixels'),
-        'zero_intrinsics': (setattrs(1, k=[0.0] * 9), 'bad_camera_info_intrinsics',
+        'zero_intrinsics': (setattrs(1, k=[0.0] * 9, p=[0.0] * 12),
+                            'bad_camera_info_intrinsics',
                             'camera_info K is all zeros'),
         'nan_intrinsics': (setattrs(1, k=nan_k), 'bad_camera_info_intrinsics',
                            'camera_info K has NaN'),
@@ -335,6 +336,7 @@ def _fuzz_kinds():
         'mask_empty': ('bad_mask_empty', with_fields(2, lambda rng, _: {
             'width': 0, 'height': int(rng.integers(0, 5)), 'step': 0, 'data': b''})),
         'intrinsics': ('bad_camera_info_intrinsics', with_fields(1, lambda rng, _: {
+            'p': [0.0] * 12,  # P unset: K is used (a malformed K is refused even with P)
             'k': [[0.0] * 9, [float('nan')] * 9, [float('inf'), 0, 1, 0, 1, 1, 0, 0, 1],
                   [-500.0, 0, 1, 0, 500, 1, 0, 0, 1], [500.0, 0, 1, 0, 500, 1, 1, 1, 1]][
                 int(rng.integers(0, 5))]})),

@@ -146,6 +146,58 @@ def test_camera_info_round_trip_and_errors():
         conv.matrix_to_camera_info(K, 0, 12, HEADER)
 
 
+def _rectified_info(d=(0.1, -0.05, 0.0, 0.0, 0.0)):
+    """A CameraInfo of a distorted camera: raw K, rectified P (new focal and centre)."""
+    msg = conv.matrix_to_camera_info(K, 16, 12, HEADER)
+    msg.d = list(d)
+    P = np.array([[450.0, 0, 7.5, 0], [0, 455.0, 6.25, 0], [0, 0, 1, 0]])
+    msg.p = P.reshape(12).tolist()
+    return msg, P[:, :3]
+
+
+def test_camera_info_rectified_uses_p():
+    """REP 104: a rectified image's intrinsics are P[:3, :3]; K (with D) is the raw image's."""
+    msg, P3 = _rectified_info()
+    np.testing.assert_array_equal(conv.camera_info_to_matrix(msg), P3)  # default 'P'
+    matrix, source = conv.camera_info_to_intrinsics(msg, 'P')
+    assert source == 'P' and np.array_equal(matrix, P3)
+    matrix, source = conv.camera_info_to_intrinsics(msg, 'K')
+    assert source == 'K' and np.array_equal(matrix, K)
+    assert conv.camera_info_is_distorted(msg)
+    assert not conv.camera_info_is_distorted(conv.matrix_to_camera_info(K, 16, 12, HEADER))
+    # P all zero (some drivers leave it unset): K
+    msg.p = [0.0] * 12
+    assert conv.camera_info_to_intrinsics(msg, 'P')[1] == 'K'
+    np.testing.assert_array_equal(conv.camera_info_to_matrix(msg), K)
+    # K unset but P set: P; both unset: uncalibrated
+    only_p, P3 = _rectified_info()
+    only_p.k = [0.0] * 9
+    np.testing.assert_array_equal(conv.camera_info_to_matrix(only_p), P3)
+    with pytest.raises(conv.MessageError, match='K is all zeros'):
+        conv.camera_info_to_matrix(only_p, 'K')
+    with pytest.raises(conv.MessageError, match='K is all zeros and so is P'):
+        conv.camera_info_to_matrix(CameraInfo())
+
+
+def test_camera_info_p_errors():
+    bad_p, _ = _rectified_info()
+    bad_p.p[5] = float('inf')
+    with pytest.raises(conv.MessageError, match='camera_info P has NaN or infinite') as info:
+        conv.camera_info_to_matrix(bad_p)
+    assert info.value.problem == 'intrinsics'
+    assert conv.camera_info_to_matrix(bad_p, 'K').shape == (3, 3)  # P not read for 'K'
+    neg_p, _ = _rectified_info()
+    neg_p.p[0] = -450.0
+    with pytest.raises(conv.MessageError, match='camera_info P is not a pinhole matrix'):
+        conv.camera_info_to_matrix(neg_p)
+    bad_k, _ = _rectified_info()
+    bad_k.k[4] = float('nan')  # a malformed K refuses the message even when P is used
+    with pytest.raises(conv.MessageError, match='camera_info K has NaN'):
+        conv.camera_info_to_matrix(bad_k)
+    with pytest.raises(ValueError, match="camera_matrix must be one of P, K, got 'R'"):
+        conv.camera_info_to_matrix(bad_k, 'R')
+
+
 def test_pose_round_trip():
     rng = np.random.default_rng(3)
     for R in random_rotations(20, rng):

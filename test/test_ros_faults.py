@@ -18,15 +18,26 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
+from builtin_interfaces.msg import Time  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
+
+from cloudaae_ros.data.object_models import default_class_table  # noqa: E402
+from cloudaae_ros.inference.estimator import FrameResult, PoseEstimate  # noqa: E402
 from cloudaae_ros.resources import default_checkpoint, use_large_image_transport  # noqa: E402
+
+from cloudaae_ros.ros import conversions as conv  # noqa: E402
+from cloudaae_ros.ros.pose_estimator_node import PoseEstimatorNode  # noqa: E402
 
 import node_driver  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+TABLE = default_class_table()
 BUNDLED = (default_checkpoint() / 'config.json').is_file()
 #: depth / camera_info rate (Hz), a mask for every MASK_EVERY-th frame, masks per condition
 RATE_HZ, MASK_EVERY, MASKS = 30.0, 10, 24
@@ -117,3 +128,78 @@ def test_late_masks_are_answered_like_on_time_masks(dds):
     assert dds['proc'].poll() is None, dds['log'].read_text()
     assert answered['on_time'] >= 0.5 * MASKS, (answered, dds['log'].read_text()[-3000:])
     assert answered['late'] >= 0.9 * answered['on_time'], answered
+
+
+# -- in process, with a stand-in estimator ----------------------------------------------------
+class _Estimator:
+    """Poses each segment at (0, 0, 1 m), rotated 90 degrees about z; records K per frame."""
+
+    def __init__(self, config):
+        self.config = config
+        self.class_table = TABLE
+        self.device = 'cpu'
+        self.Ks = []
+        self.points = {}
+
+    def model_points(self, class_id):
+        """(N, 3) float32 metres: a small class-dependent cloud (the same array each call)."""
+        if class_id not in self.points:
+            rng = np.random.default_rng(class_id)
+            self.points[class_id] = rng.uniform(-0.05, 0.05, (800, 3)).astype(np.float32)
+        return self.points[class_id]
+
+    def estimate_frame(self, depth, K, segments, depth_scale=None, rng=None):
+        self.Ks.append(np.array(K))
+        R = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+        est = [PoseEstimate(c, TABLE.names[c], R, np.array([0.01 * i, 0.0, 1.0]), 0.9, 0.9,
+                            0.0, np.eye(3), np.zeros(3), i) for i, (c, _) in enumerate(segments)]
+        return FrameResult(est, [], {'total': 0.0})
+
+
+def _msgs(size=(12, 16), labels=(2, 5)):
+    """(depth, camera_info, mask) of a flat scene 1 m away with one square per label."""
+    header = Header(stamp=Time(sec=7, nanosec=0), frame_id='cam')
+    h, w = size
+    mask = np.zeros((h, w), np.int32)
+    for i, label in enumerate(labels):
+        mask[1:6, 1 + 7 * i:6 + 7 * i] = label
+    K = np.array([[100.0, 0, w / 2], [0, 100.0, h / 2], [0, 0, 1]])
+    return (conv.depth_to_image(np.full((h, w), 1.0, np.float32), header, '16UC1'),
+            conv.matrix_to_camera_info(K, w, h, header),
+            conv.labels_to_image(mask, header, '16UC1'))
+
+
+@pytest.fixture
+def make_node():
+    """Build in-process nodes on a fresh context (each destroyed at the end if still alive)."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=random.randint(201, 230))
+    nodes = []
+
+    def make(factory=_Estimator, **params):
+        node = PoseEstimatorNode(factory, context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in {'min_segment_points': 10, **params}.items()])
+        nodes.append(node)
+        return node
+    yield make
+    for node in nodes:
+        if not getattr(node, '_closed', False):
+            node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def test_rectified_camera_info_gives_p_and_distorted_k_warns(make_node, capfd):
+    node = make_node()
+    depth, info, mask = _msgs()
+    P = np.array([[80.0, 0, 7.0, 0], [0, 82.0, 5.5, 0], [0, 0, 1, 0]])
+    info.p, info.d = P.reshape(12).tolist(), [0.1, 0.0, 0.0, 0.0, 0.0]
+    node.process(depth, info, mask)
+    np.testing.assert_array_equal(node.estimator.Ks[-1], P[:, :3])  # rectified: P
+    assert 'does not undistort' not in capfd.readouterr().err
+    assert node._on_set_parameters([Parameter('camera_matrix', value='K')]).successful
+    node.process(depth, info, mask)
+    np.testing.assert_array_equal(node.estimator.Ks[-1], conv.camera_info_to_matrix(info, 'K'))
+    err = capfd.readouterr().err
+    assert 'camera_info has distortion D = [0.1, 0.0, 0.0, 0.0, 0.0]' in err
+    assert 'does not undistort' in err and node.stats.counts['frames_processed'] == 2
+    assert not node._on_set_parameters([Parameter('camera_matrix', value='R')]).successful

@@ -497,7 +497,7 @@ def test_malformed_messages_survived(ros_env, estimator, listener):
     small_mask = msgs(2)
     small_mask[2] = conv.labels_to_image(np.zeros((10, 10), np.int32), small_mask[2].header)
     zero_k = msgs(3)
-    zero_k[1].k = [0.0] * 9
+    zero_k[1].k, zero_k[1].p = [0.0] * 9, [0.0] * 12  # uncalibrated (REP 104)
     truncated = msgs(4)
     truncated[0].data = bytes(truncated[0].data)[:1000]
     for bad in (bad_encoding, small_mask, zero_k, truncated):

@@ -287,33 +287,98 @@ def image_to_bgr(msg, max_pixels=None):
     return image[:, :, ::-1].copy() if msg.encoding == 'rgb8' else image
 
 
-def camera_info_to_matrix(msg):
-    """Read the intrinsics of a camera info message.
+#: ``camera_matrix`` choices: the CameraInfo matrix whose intrinsics are used
+CAMERA_MATRICES = ('P', 'K')
+
+
+def _checked_matrix(values, size, name):
+    """Return a CameraInfo matrix field as (3, 3) float64 pixels, or None when all zero.
+
+    Args:
+        values: the field (``msg.k`` or ``msg.p``).
+        size: int, its expected number of entries (9 or 12).
+        name: 'K' or 'P', for messages.
+
+    Raises:
+        MessageError: (problem 'intrinsics') wrong size, not finite or not a pinhole matrix.
+
+    """
+    M = np.asarray(values, dtype=np.float64).reshape(-1)
+    if M.size != size:
+        raise MessageError('intrinsics', f'camera_info {name} must have {size} entries, got '
+                           f'{M.size}')
+    if not np.all(np.isfinite(M)):
+        raise MessageError('intrinsics', f'camera_info {name} has NaN or infinite entries')
+    if not np.any(M):
+        return None
+    M = M.reshape(3, -1)[:, :3]  # K, or the left 3x3 of P = [K' | K' t]
+    try:
+        return check_intrinsics(M)
+    except ValueError as exc:
+        raise MessageError('intrinsics', f'camera_info {name} is not a pinhole matrix: {exc}') \
+            from exc
+
+
+def camera_info_to_intrinsics(msg, camera_matrix='P'):
+    """Read the intrinsics of a camera info message and say which matrix gave them.
+
+    REP 104: a rectified image (``image_rect``, distortion removed) is described by the
+    projection matrix P, a raw one (``image_raw``) by K with the distortion D. With
+    ``camera_matrix`` 'P', P[:3, :3] is used when P is set (not all zero), else K; with 'K',
+    always K. P's last column (a stereo baseline, zero for a monocular or left camera) and
+    the rectification rotation R are not applied: poses are in the rectified camera frame.
+    K is checked whenever it is set, so a malformed K refuses the message even when P is
+    used.
 
     Args:
         msg: sensor_msgs/CameraInfo.
+        camera_matrix: 'P' or 'K' (see :data:`CAMERA_MATRICES`).
 
     Returns:
-        (3, 3) float64 K, pixels.
+        (matrix, source): (3, 3) float64 intrinsics, pixels, and 'P' or 'K'.
 
     Raises:
-        MessageError: (problem 'intrinsics') K is all zeros (uncalibrated), not finite or
-            not a pinhole matrix.
+        ValueError: ``camera_matrix`` is not 'P' or 'K'.
+        MessageError: (problem 'intrinsics') the matrix used (or K) is malformed, or K and
+            the matrix asked for are all zero (uncalibrated camera).
 
     """
-    K = np.asarray(msg.k, dtype=np.float64)
-    if K.size != 9:
-        raise MessageError('intrinsics', f'camera_info K must have 9 entries, got {K.size}')
-    K = K.reshape(3, 3)
-    if not np.all(np.isfinite(K)):
-        raise MessageError('intrinsics', 'camera_info K has NaN or infinite entries')
-    if not np.any(K):
-        raise MessageError('intrinsics', 'camera_info K is all zeros (uncalibrated camera)')
-    try:
-        return check_intrinsics(K)
-    except ValueError as exc:
-        raise MessageError('intrinsics', f'camera_info K is not a pinhole matrix: {exc}') \
-            from exc
+    if camera_matrix not in CAMERA_MATRICES:
+        raise ValueError(f'camera_matrix must be one of {", ".join(CAMERA_MATRICES)}, got '
+                         f'{camera_matrix!r}')
+    K = _checked_matrix(msg.k, 9, 'K')
+    if camera_matrix == 'P':
+        P = _checked_matrix(msg.p, 12, 'P')
+        if P is not None:
+            return P, 'P'
+    if K is None:
+        also = ' and so is P' if camera_matrix == 'P' else ''
+        raise MessageError('intrinsics', f'camera_info K is all zeros{also} (uncalibrated '
+                           'camera)')
+    return K, 'K'
+
+
+def camera_info_to_matrix(msg, camera_matrix='P'):
+    """Read the intrinsics of a camera info message (see :func:`camera_info_to_intrinsics`).
+
+    Args:
+        msg: sensor_msgs/CameraInfo.
+        camera_matrix: 'P' (P[:3, :3] when P is set, else K) or 'K'.
+
+    Returns:
+        (3, 3) float64 intrinsics, pixels.
+
+    Raises:
+        MessageError: (problem 'intrinsics') no usable matrix (see
+            :func:`camera_info_to_intrinsics`).
+
+    """
+    return camera_info_to_intrinsics(msg, camera_matrix)[0]
+
+
+def camera_info_is_distorted(msg):
+    """Return True if the camera info has a non-zero distortion coefficient D."""
+    return bool(np.any(np.asarray(msg.d, dtype=np.float64) != 0))  # NaN counts as set
 
 
 def matrix_to_camera_info(K, width, height, header):

@@ -7,7 +7,8 @@ reliability of their publishers (``input_qos`` ``auto``, see :mod:`cloudaae_ros.
 or fixed ``sensor_data`` / ``reliable``):
 
 - ``depth`` (sensor_msgs/Image): '16UC1' millimetres or '32FC1' metres (REP 118).
-- ``camera_info`` (sensor_msgs/CameraInfo): K of the depth image.
+- ``camera_info`` (sensor_msgs/CameraInfo): intrinsics of the depth image, P[:3, :3] (a
+  rectified image, REP 104; K when P is zero) or K (``camera_matrix``).
 - ``mask`` (sensor_msgs/Image, mono8/8UC1/mono16/16UC1/32SC1): label image, 0 =
   background; label L is class L - 1 unless ``label_map`` says otherwise.
 
@@ -233,7 +234,7 @@ class PoseEstimatorNode(Node):
         """
         try:
             if key == 'camera_info':
-                conv.camera_info_to_matrix(msg)
+                conv.camera_info_to_matrix(msg, self.params.camera_matrix)
             else:
                 conv.check_image(msg, conv.DEPTH_ENCODINGS if key == 'depth'
                                  else conv.LABEL_ENCODINGS, 'depth' if key == 'depth'
@@ -348,10 +349,17 @@ class PoseEstimatorNode(Node):
             self._bad(f'depth_{exc.problem}', str(exc))
             return None
         try:
-            K = conv.camera_info_to_matrix(info_msg)
+            K, source = conv.camera_info_to_intrinsics(info_msg, self.params.camera_matrix)
         except conv.MessageError as exc:
             self._bad(f'camera_info_{exc.problem}', str(exc))
             return None
+        if source == 'K' and conv.camera_info_is_distorted(info_msg):
+            self._throttled('distorted').warning(
+                f'camera_info has distortion D = {list(info_msg.d)} and its K is used (P is '
+                f'{"all zero" if self.params.camera_matrix == "P" else "not asked for"}): the '
+                'node does not undistort, so poses are biased towards the image border; feed '
+                'a rectified depth image (camera_matrix P) or one without distortion',
+                throttle_duration_sec=30.0)
         try:
             labels = conv.image_to_labels(mask_msg, max_pixels)
         except conv.MessageError as exc:

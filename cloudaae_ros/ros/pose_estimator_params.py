@@ -9,6 +9,7 @@ from cloudaae_ros.geometry.icp import IcpConfig
 from cloudaae_ros.inference.estimator import EstimatorConfig, REFINEMENTS
 from cloudaae_ros.inference.hypotheses import HypothesisConfig
 from cloudaae_ros.ros import parameters
+from cloudaae_ros.ros.conversions import CAMERA_MATRICES
 from cloudaae_ros.ros.input_qos import INPUT_QOS_CHOICES
 from cloudaae_ros.ros.parameters import param, ParameterError
 
@@ -88,6 +89,12 @@ class PoseEstimatorParams:
                                     'older ones are dropped (sync_dropped_<topic>). Each '
                                     'topic also keeps at most enough messages for this long '
                                     'at 60 Hz.', range=(0.01, 2.0))
+    camera_matrix: str = param('P', "Intrinsics of the depth image from camera_info (REP "
+                               "104): 'P' = P[:3, :3], for a rectified image (image_rect, "
+                               'distortion removed), K when P is all zero; '
+                               "'K' = K, for a raw image (image_raw). The node does not "
+                               'undistort: K with non-zero distortion D logs a warning.',
+                               choices=CAMERA_MATRICES)
     label_map: tuple = param((), "Label image values to class names, entries 'L:class_name'; "
                              'labels not listed are ignored. Empty: label L is class L - 1.')
     split_instances: bool = param(False, 'Split each label into 8-connected components, one '
