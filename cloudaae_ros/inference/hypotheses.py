@@ -298,23 +298,60 @@ class HypothesisSearch:
             (R (S, 3, 3) float64, t (S, 3) float64 metres, score (S,) float64 in [0, 1]).
 
         """
-        with _one_cpu_thread(self.device):
-            return self._search(segments, R_net, t_net, frame)
+        R, t, score = self.search_candidates(segments, R_net, t_net, frame)
+        return R[:, 0], t[:, 0], score[:, 0]
 
-    def _search(self, segments, R_net, t_net, frame):
+    def search_candidates(self, segments, R_net, t_net, frame):
+        """Like :meth:`search`, but return every pose of the last stage, best first.
+
+        Returns:
+            R (S, K, 3, 3) float64, t (S, K, 3) float64 metres, score (S, K) float64,
+            sorted by descending score; K = ``top_k`` (or the survivors without a fine
+            stage).
+
+        """
+        starts = [self.hypotheses(c, np.asarray(o, np.float64), R_net[i], t_net[i])
+                  for i, (c, o) in enumerate(segments)]
+        return self.refine_starts(segments, np.stack([s[0] for s in starts]),
+                                  np.stack([s[1] for s in starts]), frame, select=True)
+
+    def refine_starts(self, segments, R, t, frame, select=False):
+        """Run the search's ICP stages from given starting poses (e.g. a track's).
+
+        Args:
+            segments: list of S (class_id, observed (M, 3) float metres camera frame).
+            R: (S, H, 3, 3) float starting rotations.
+            t: (S, H, 3) float starting translations, metres.
+            frame: verification.FrameTensors (one mask per segment) or None.
+            select: keep ``survivors`` and then ``top_k`` poses between stages (the full
+                search); False refines all H starts through every stage.
+
+        Returns:
+            R (S, K, 3, 3) float64, t (S, K, 3) float64 metres, score (S, K) float64,
+            best first (K = H without ``select``).
+
+        """
+        with _one_cpu_thread(self.device), torch.no_grad():
+            R, t, score = self._stages(segments, R, t, frame, select)
+        order = score.argsort(dim=1, descending=True)  # (S, K)
+        R = torch.gather(R, 1, order[..., None, None].expand(-1, -1, 3, 3))
+        t = torch.gather(t, 1, order[..., None].expand(-1, -1, 3))
+        return (R.double().cpu().numpy(), t.double().cpu().numpy(),
+                torch.gather(score, 1, order).double().cpu().numpy())
+
+    def _stages(self, segments, R, t, frame, select):
         cfg, dev = self.config, self.device
         cms = [self.class_model(c) for c, _o in segments]
         models = _padded([cm.points for cm in cms], dev, repeat=True)[0]
         grids = GridStack.of([cm.grid for cm in cms]) if dev.type == 'cpu' else None
-        starts = [self.hypotheses(c, np.asarray(o, np.float64), R_net[i], t_net[i])
-                  for i, (c, o) in enumerate(segments)]
-        R = torch.from_numpy(np.stack([s[0] for s in starts]).astype(np.float32)).to(dev)
-        t = torch.from_numpy(np.stack([s[1] for s in starts]).astype(np.float32)).to(dev)
+        R = torch.from_numpy(np.asarray(R, np.float32)).to(dev)
+        t = torch.from_numpy(np.asarray(t, np.float32)).to(dev)
         radii = cfg.radii([cm.diameter for cm in cms])
         split = cfg.coarse_iterations // 2 if cfg.survivors else 0
-        stage = [(cfg.coarse_points, radii[:split], None, cfg.survivors),
-                 (cfg.coarse_points, radii[split:], frame, cfg.top_k),
+        stage = [(cfg.coarse_points, radii[:split], None, cfg.survivors if select else 0),
+                 (cfg.coarse_points, radii[split:], frame, cfg.top_k if select else 0),
                  (cfg.fine_points, cfg.radii(), frame, 0)]
+        score = None
         for points, stage_radii, stage_frame, survivors in stage:
             if not stage_radii:
                 continue
@@ -325,10 +362,7 @@ class HypothesisSearch:
                 R = torch.gather(R, 1, keep[..., None, None].expand(-1, -1, 3, 3))
                 t = torch.gather(t, 1, keep[..., None].expand(-1, -1, 3))
                 score = torch.gather(score, 1, keep)
-        best = score.argmax(1)  # (S,)
-        rows = torch.arange(len(segments), device=dev)
-        return (R[rows, best].double().cpu().numpy(), t[rows, best].double().cpu().numpy(),
-                score[rows, best].double().cpu().numpy())
+        return R, t, score
 
     def _stage(self, segments, cms, models, grids, R, t, frame, points, radii):
         """ICP iterations over (S, H) poses on ``points`` segment points; (S, H) scores."""
