@@ -125,6 +125,29 @@ class FrameResult:
     timings: dict
 
 
+@dataclass(frozen=True)
+class PreparedFrame:
+    """A frame's segments after back-projection and cleaning.
+
+    Attributes:
+        segments: list of (class_id, sampled (n, 3) float32, cleaned (M, 3) float32),
+            metres, camera frame, of the usable segments.
+        index: list of int, each usable segment's position in the input list.
+        masks: list of (H, W) bool masks of the usable segments.
+        rejected: list of (input position, SegmentRejected).
+        tensors: verification.FrameTensors (one mask per usable segment) or None.
+        seconds: float, time spent.
+
+    """
+
+    segments: list
+    index: list
+    masks: list
+    rejected: list
+    tensors: object
+    seconds: float
+
+
 class Estimator:
     """Load a checkpoint and estimate poses of segmented objects."""
 
@@ -285,20 +308,39 @@ class Estimator:
         if self.config.refinement == 'hypotheses':
             self._search_isolated(observed, R, t, frame, R_start, t_start, failed)
         clock.append(time.perf_counter())
-        keep = [i for i in range(len(segments)) if i not in failed]
+        out, late = self.finish_poses(observed, R_start, t_start, frame,
+                                      [i for i in range(len(segments)) if i not in failed])
+        failed.update(late)
+        out = [replace(e, R_network=R[e.segment_index], t_network=t[e.segment_index])
+               for e in out]
+        return FrameResult(out, sorted(failed.items()),
+                           {'network': clock[1] - clock[0], 'hypotheses': clock[2] - clock[1],
+                            'icp': time.perf_counter() - clock[2]})
+
+    def finish_poses(self, observed, R0, t0, frame, rows):
+        """The paper's ICP from given poses, then the final verification score.
+
+        Args:
+            observed: list of (class_id, cleaned (M, 3) float metres) per segment.
+            R0: (S, 3, 3) starting rotations; t0: (S, 3) starting translations, metres.
+            frame: verification.FrameTensors with one mask per segment, or None.
+            rows: positions in ``observed`` to refine.
+
+        Returns:
+            (list of PoseEstimate with ``segment_index`` = position, dict position ->
+            SegmentRejected for the rows whose ICP failed).
+
+        """
         refined = self._map(lambda i: _attempt(
-            lambda: self.refine(observed[i][0], observed[i][1], R_start[i], t_start[i], i),
-            'ICP'), keep)
-        out = []
-        for i, est in zip(keep, refined):
+            lambda: self.refine(observed[i][0], observed[i][1], R0[i], t0[i], i), 'ICP'),
+            rows)
+        out, failed = [], {}
+        for i, est in zip(rows, refined):
             if isinstance(est, SegmentRejected):
                 failed[i] = est
             else:
                 out.append(est)
-        out = self._final_scores(observed, out, frame, R, t)
-        return FrameResult(out, sorted(failed.items()),
-                           {'network': clock[1] - clock[0], 'hypotheses': clock[2] - clock[1],
-                            'icp': time.perf_counter() - clock[2]})
+        return self._final_scores(observed, out, frame), failed
 
     def _search_isolated(self, observed, R, t, frame, R_out, t_out, failed):
         """Run the search on all good segments at once; on an error, one segment at a time.
@@ -330,8 +372,8 @@ class Estimator:
                     failed[i] = SegmentRejected('non_finite', len(observed[i][1]),
                                                 'the search returned a non-finite pose')
 
-    def _final_scores(self, observed, estimates, frame, R_net, t_net):
-        """Rescore the final poses against the frame; network poses go into the estimates."""
+    def _final_scores(self, observed, estimates, frame):
+        """Rescore the final poses against the frame."""
         if not estimates:
             return []
         rows = [e.segment_index for e in estimates]
@@ -339,8 +381,7 @@ class Estimator:
                                          np.stack([e.R for e in estimates]),
                                          np.stack([e.t for e in estimates]),
                                          _subset(frame, rows), [e.score for e in estimates])
-        return [replace(e, score=float(sc), R_network=R_net[i], t_network=t_net[i])
-                for e, sc, i in zip(estimates, scores, rows)]
+        return [replace(e, score=float(sc)) for e, sc in zip(estimates, scores)]
 
     def _map(self, fn, items):
         """Ordered map over a thread pool (k-d trees and BLAS release the GIL)."""
@@ -387,6 +428,25 @@ class Estimator:
             (segment index, SegmentRejected).
 
         """
+        prepared = self.prepare_frame(depth, K, segments, depth_scale, rng)
+        t1 = time.perf_counter()
+        result = self.estimate_segments(prepared.segments, prepared.tensors)
+        estimates = [_with_index(e, prepared.index[e.segment_index]) for e in result.estimates]
+        rejected = prepared.rejected + [(prepared.index[k], exc) for k, exc in result.rejected]
+        timings = {'backprojection': prepared.seconds, **result.timings,
+                   'total': prepared.seconds + time.perf_counter() - t1}
+        return FrameResult(estimates, sorted(rejected, key=lambda r: r[0]), timings)
+
+    def prepare_frame(self, depth, K, segments, depth_scale=None, rng=None):
+        """Back-project and clean every segment of a frame (the first step of estimation).
+
+        Args:
+            depth, K, segments, depth_scale, rng: as :meth:`estimate_frame`.
+
+        Returns:
+            PreparedFrame of the usable segments (in input order) and the rejected ones.
+
+        """
         rng = np.random.default_rng(0) if rng is None else rng
         t0 = time.perf_counter()
         cfg = replace(self.config.segment, n=self.num_points)
@@ -409,13 +469,8 @@ class Estimator:
             index.append(i)
             masks.append(np.asarray(segments[i][1]).astype(bool, copy=False))
         tensors = self._frame_tensors(depth, K, masks, depth_scale) if masks else None
-        t1 = time.perf_counter()
-        result = self.estimate_segments(accepted, tensors)
-        estimates = [_with_index(e, index[e.segment_index]) for e in result.estimates]
-        rejected += [(index[k], exc) for k, exc in result.rejected]
-        timings = {'backprojection': t1 - t0, **result.timings,
-                   'total': time.perf_counter() - t0}
-        return FrameResult(estimates, sorted(rejected, key=lambda r: r[0]), timings)
+        return PreparedFrame(accepted, index, masks, rejected, tensors,
+                             time.perf_counter() - t0)
 
     def _frame_tensors(self, depth, K, masks, depth_scale):
         """Return the FrameTensors of a frame (depth metres, 0 outside depth_range; masks; K)."""
