@@ -16,6 +16,7 @@ from pathlib import Path
 import random
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -203,3 +204,50 @@ def test_rectified_camera_info_gives_p_and_distorted_k_warns(make_node, capfd):
     assert 'camera_info has distortion D = [0.1, 0.0, 0.0, 0.0, 0.0]' in err
     assert 'does not undistort' in err and node.stats.counts['frames_processed'] == 2
     assert not node._on_set_parameters([Parameter('camera_matrix', value='R')]).successful
+
+
+class _SlowEstimator(_Estimator):
+    """Takes ``seconds`` per frame; records when frames and close() start and end."""
+
+    seconds = 1.2
+
+    def __init__(self, config):
+        super().__init__(config)
+        self.started, self.events = threading.Event(), []
+
+    def estimate_frame(self, *args, **kwargs):
+        self.events.append('frame_start')
+        self.started.set()
+        time.sleep(self.seconds)
+        result = super().estimate_frame(*args, **kwargs)
+        self.events.append('frame_end')
+        return result
+
+    def close(self):
+        self.events.append('close')
+
+
+def test_destroy_node_waits_for_the_frame_in_flight_and_publishes_nothing(
+        make_node, monkeypatch, capfd):
+    import cloudaae_ros.ros.pose_estimator_node as node_module
+    monkeypatch.setattr(node_module, 'SHUTDOWN_LOG_PERIOD', 0.3)
+    node = make_node(_SlowEstimator)
+    published, destroying = [], threading.Event()
+    for pub in (node.pub_poses, node.pub_markers, node.pub_diag, *node.pub_class.values()):
+        def record(msg, _publish=pub.publish, _topic=pub.topic_name):
+            published.append((_topic, destroying.is_set()))
+            _publish(msg)
+        monkeypatch.setattr(pub, 'publish', record)
+    node._offer(_msgs())
+    assert node.estimator.started.wait(5)
+    destroying.set()
+    node.destroy_node()  # the frame is in flight: it must end before the estimator closes
+    assert node.estimator.events == ['frame_start', 'frame_end', 'close']
+    assert not node._worker.is_alive()
+    assert not [p for p in published if p[1]], published  # nothing after destroy began
+    assert 'waiting for the frame in flight' in capfd.readouterr().err
+    assert node.stats.counts['frames_processed'] == 1 and not node.stats.bad
+    before = len(published)
+    node.publish_diagnostics()  # a late timer tick or a second destroy: no-op, no raise
+    node.destroy_node()
+    assert node.estimator.events.count('close') == 1 and len(published) == before

@@ -85,6 +85,8 @@ BAD_KINDS = tuple(f'{topic}_{problem}' for topic in ('depth', 'mask')
 INPUTS = (('depth', Image), ('camera_info', CameraInfo), ('mask', Image))
 #: seconds between looks at the input topics' publishers (``input_qos`` auto)
 QOS_CHECK_PERIOD = 0.5
+#: seconds between 'waiting for the frame in flight' lines while shutting down
+SHUTDOWN_LOG_PERIOD = 5.0
 
 
 class StartupError(RuntimeError):
@@ -143,6 +145,8 @@ class PoseEstimatorNode(Node):
         self._cv = threading.Condition()
         self._mailbox = None
         self._stop = False
+        self._closed = False  # destroy_node() began: nothing is published any more
+        self._publish_lock = threading.Lock()  # held while publishing and to set _closed
         self._worker = threading.Thread(target=self._run, name='pose_estimator_worker',
                                         daemon=True)
         self._worker.start()
@@ -448,6 +452,12 @@ class PoseEstimatorNode(Node):
                 overlay topic has a subscriber (see :meth:`overlay_image`), or None.
 
         """
+        with self._publish_lock:
+            if not self._closed:  # shutting down: the publishers are (about to be) destroyed
+                self._publish(header, result, markers, overlay)
+
+    def _publish(self, header, result, markers, overlay):
+        """Publish one frame (see :meth:`publish`; call under the publish lock)."""
         poses = [conv.pose_to_msg(e.R, e.t) for e in result.estimates]
         self.pub_poses.publish(PoseArray(header=header, poses=poses))
         for estimate, pose in zip(result.estimates, poses):
@@ -489,16 +499,32 @@ class PoseEstimatorNode(Node):
 
     def publish_diagnostics(self):
         """Publish :meth:`diagnostics` on /diagnostics."""
-        self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(),
-                                               [self.diagnostics()]))
+        with self._publish_lock:
+            if not self._closed:
+                self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(),
+                                                       [self.diagnostics()]))
 
     def destroy_node(self):
-        """Stop the worker thread, then destroy the node."""
+        """Stop the worker, close the estimator, then destroy the node (once).
+
+        From here on nothing is published: a frame in flight is finished by the worker but
+        its poses are discarded. The worker is joined without a deadline (a frame always
+        ends; the wait is logged every :data:`SHUTDOWN_LOG_PERIOD` seconds), so the
+        estimator is never closed under a running frame and no publisher is destroyed
+        while the worker may still use it.
+        """
+        with self._publish_lock:  # a publish in progress ends first
+            if self._closed:
+                return None
+            self._closed = True  # publish() and publish_diagnostics() stop publishing
         with self._cv:
             self._stop = True
             self._cv.notify()
-        if self._worker.is_alive():
-            self._worker.join(timeout=10.0)
+        if self._worker is not threading.current_thread():
+            while self._worker.is_alive():
+                self._worker.join(timeout=SHUTDOWN_LOG_PERIOD)
+                if self._worker.is_alive():
+                    self.get_logger().info('shutting down: waiting for the frame in flight')
         close = getattr(self.estimator, 'close', None)
         if close is not None:
             close()
