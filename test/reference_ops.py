@@ -215,3 +215,31 @@ def motion_compensated_changes_naive(R_est, t_est, R_gt, t_gt, valid):
         rot.append(float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))))
         trans.append(float(np.linalg.norm(t_est[k + 1] - predicted[:3, 3])))
     return np.array(first, dtype=np.int64), np.array(rot), np.array(trans)
+
+
+def grid_nearest_naive(points, origin, voxel, dims, queries):
+    """Loop reference of ``NearestPointGrid`` lookups: the model point nearest each voxel centre.
+
+    Args:
+        points: (M, 3) float model points, metres, object frame.
+        origin: (3,) float, metres, corner of voxel (0, 0, 0).
+        voxel: voxel edge, metres.
+        dims: (3,) int voxels per axis.
+        queries: (Q, 3) float32 or float64 points, metres, object frame; the voxel is
+            found in their dtype, as the lookup does.
+
+    Returns:
+        (Q,) int64 index of the model point nearest to the centre of each query's voxel
+        (the query clamped into the grid), by brute force.
+
+    """
+    points = np.asarray(points, dtype=np.float64)
+    dtype = np.asarray(queries).dtype
+    origin, step = np.asarray(origin).astype(dtype), dtype.type(voxel)
+    out = np.empty(len(queries), dtype=np.int64)
+    for i, q in enumerate(queries):
+        cell = [min(max(int(np.floor((q[k] - origin[k]) / step)), 0), int(dims[k]) - 1)
+                for k in range(3)]
+        centre = origin.astype(np.float64) + (np.array(cell) + 0.5) * voxel
+        out[i] = int(np.argmin(((points - centre) ** 2).sum(1)))
+    return out

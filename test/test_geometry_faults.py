@@ -4,11 +4,14 @@
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 import torch
 
-from cloudaae_ros.geometry.batched_icp import kabsch_batched
+from cloudaae_ros.geometry.batched_icp import (
+    grid_voxel, GridStack, kabsch_batched, MAX_GRID_CELLS, NearestPointGrid)
 from cloudaae_ros.geometry.icp import kabsch
 from cloudaae_ros.geometry.rotations import geodesic_angle, random_rotations
+from reference_ops import grid_nearest_naive
 
 
 def _collinear(rng, n=12, length=0.2):
@@ -58,3 +61,69 @@ def test_kabsch_batched_agrees_with_kabsch_on_degenerate_items(rng):
         Rb, tb = kabsch(src[b], dst[b])
         np.testing.assert_allclose(R[b].numpy(), Rb, atol=1e-9)
         np.testing.assert_allclose(t[b].numpy(), tb, atol=1e-9)
+
+
+def _box(edge, n, rng):
+    """(n, 3) float64 points on the faces of a cube of edge ``edge`` metres."""
+    pts = rng.uniform(-edge / 2, edge / 2, (n, 3))
+    pts[np.arange(n), rng.integers(0, 3, n)] = rng.choice([-edge / 2, edge / 2], n)
+    return pts
+
+
+@pytest.mark.parametrize('dtype', [np.float32, np.float64])
+def test_large_object_grid_is_bounded_and_exact_to_its_voxel_centres(rng, dtype):
+    """0.7 m box, the search's margin: 19.7 M voxels at 4 mm before, x > 0.38 m past 2^24."""
+    pts = _box(0.7, 2048, rng)
+    grid = NearestPointGrid(pts, 0.004, 0.19)
+    assert np.prod(grid.dims) <= MAX_GRID_CELLS and grid.voxel > 0.004
+    queries = np.concatenate([
+        pts[rng.integers(0, len(pts), 300)] + rng.normal(0, 0.01, (300, 3)),  # near surface
+        rng.uniform([0.38, -0.54, -0.54], 0.54, (200, 3)),  # the old flat index > 2^24
+        rng.uniform(-0.7, 0.7, (40, 3)), [[0.7, 0.7, 0.7]]]).astype(dtype)  # some outside
+    local = torch.from_numpy(queries).reshape(1, 1, -1, 3)
+    idx = GridStack.of([grid]).lookup(local).reshape(-1).numpy()
+    np.testing.assert_array_equal(
+        idx, grid_nearest_naive(pts, grid.origin, grid.voxel, grid.dims, queries))
+    d_grid = np.linalg.norm(pts[idx] - queries, axis=1)
+    d_exact = cKDTree(pts).query(queries)[0]
+    inside = np.all(np.abs(queries) < 0.54, axis=1)
+    assert np.all(d_grid >= d_exact - 1e-6)
+    assert np.all(d_grid[inside] <= d_exact[inside] + grid.voxel * 3 ** 0.5 + 1e-6)
+
+
+def test_grid_stack_mixes_voxels_and_does_not_copy_tables(ycbv_points, rng):
+    big, small = NearestPointGrid(_box(0.7, 2048, rng), 0.004, 0.19), \
+        NearestPointGrid(ycbv_points[1], 0.004, 0.03)
+    assert big.voxel > small.voxel == 0.004
+    stack = GridStack.of([big, small, big])
+    assert len(stack.tables) == 2
+    assert np.shares_memory(stack.tables[0].numpy(), big.table)
+    assert np.shares_memory(stack.tables[1].numpy(), small.table)
+    local = torch.from_numpy(rng.normal(0, 0.1, (3, 2, 50, 3)))
+    idx = stack.lookup(local)
+    for s, g in enumerate([big, small, big]):
+        torch.testing.assert_close(idx[s], GridStack.of([g]).lookup(local[s:s + 1])[0])
+
+
+@pytest.mark.parametrize('max_cells', [1, 1000, 2 ** 20])
+def test_grid_voxel_fits_the_cap_and_keeps_a_fine_voxel(rng, max_cells):
+    for extent in rng.uniform(0, 1.5, (20, 3)):
+        voxel, dims = grid_voxel(extent, 0.004, max_cells)
+        assert voxel >= 0.004 and np.all(dims >= 1) and np.prod(dims) <= max_cells
+        assert np.all(dims == np.maximum(np.ceil(extent / voxel), 1))
+        if voxel > 0.004:  # coarsened: the smallest voxel that fits, within 2 %
+            assert np.prod(np.maximum(np.ceil(extent / (voxel / 1.02)), 1)) > max_cells
+
+
+@pytest.mark.parametrize('kwargs, match', [
+    ({'max_cells': 0}, 'max_cells must be an int >= 1'),
+    ({'max_cells': 2.5}, 'max_cells must be an int >= 1'),
+    ({'voxel': -1.0}, 'voxel must be > 0'),
+])
+def test_grid_validation(ycbv_points, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        NearestPointGrid(ycbv_points[1], **kwargs)
+    with pytest.raises(ValueError, match='points must be finite'):
+        NearestPointGrid(np.full((3, 3), np.nan))
+    with pytest.raises(ValueError, match='non-empty list of NearestPointGrid'):
+        GridStack.of([])

@@ -10,7 +10,11 @@ all hypotheses. Nearest neighbours come from:
 * :class:`NearestPointGrid` on the CPU: a voxel grid around the model, built once per
   model with a k-d tree, holding the index of the model point nearest to each voxel
   centre; a query is one gather, and the distance is computed exactly to the returned
-  point (the returned point is within half a voxel diagonal of the true nearest distance);
+  point. The returned point is exactly the model point nearest to the centre of the
+  query's voxel (the query clamped into the grid), so its distance exceeds the true
+  nearest distance by at most one voxel diagonal (``voxel * sqrt(3)``). The grid holds
+  at most ``MAX_GRID_CELLS`` voxels: a large model gets a coarser voxel (and so a
+  larger bound) instead of an unbounded build;
 * dense distances (``torch.cdist``) on CUDA, or on the CPU when asked (exact).
 
 Shapes: S segments, H hypotheses, P observed points per segment (padded, with a validity
@@ -26,89 +30,149 @@ import torch
 from cloudaae_ros.geometry.icp import RANK_TOLERANCE
 
 
+MAX_GRID_CELLS = 2 ** 20
+"""Voxels of one :class:`NearestPointGrid` at most (8 MiB of int64 table, about 1 s of
+k-d tree queries on one core); a model whose box (plus margin) needs more at the asked
+voxel gets the smallest coarser voxel that fits."""
+
+_BUILD_CHUNK = 2 ** 17  # voxel centres queried at a time (bounds the build's memory)
+
+
+def grid_voxel(extent, voxel, max_cells=MAX_GRID_CELLS):
+    """Voxel edge and dims of a grid over a box: the asked voxel, coarsened to fit the cap.
+
+    Args:
+        extent: (3,) float, metres, box edges (>= 0).
+        voxel: asked voxel edge, metres, > 0.
+        max_cells: most voxels, >= 1.
+
+    Returns:
+        (voxel float metres >= the asked one, dims (3,) int64 >= 1 with prod(dims) <=
+        max_cells).
+
+    """
+    extent = np.asarray(extent, dtype=np.float64)
+
+    def dims_of(v):
+        return np.maximum(np.ceil(extent / v).astype(np.int64), 1)
+
+    if np.prod(dims_of(voxel), dtype=np.float64) > max_cells:
+        voxel = max(voxel, float(np.prod(extent) / max_cells) ** (1 / 3))
+        while np.prod(dims_of(voxel), dtype=np.float64) > max_cells:
+            voxel *= 1.01  # ceil() rounding; a few steps at most
+    return float(voxel), dims_of(voxel)
+
+
 class NearestPointGrid:
     """Voxel lookup of the nearest model point, object frame.
 
+    A query gets exactly the model point nearest to the centre of its voxel (queries
+    outside the grid are clamped to its border voxels), so the returned point's distance
+    exceeds the true nearest distance by at most ``voxel * sqrt(3)``.
+
     Attributes:
         origin: (3,) float32, metres, corner of voxel (0, 0, 0).
-        voxel: float, voxel edge, metres.
-        dims: (3,) int64, voxels per axis.
+        voxel: float, voxel edge, metres: the asked one, or coarser where the box needs
+            more than ``max_cells`` voxels.
+        dims: (3,) int64, voxels per axis, prod(dims) <= max_cells.
         table: (dims[0] * dims[1] * dims[2],) int64 index of the model point nearest to
             each voxel centre (row-major x, y, z).
 
     """
 
-    def __init__(self, points, voxel=0.004, margin=0.04):
+    def __init__(self, points, voxel=0.004, margin=0.04, max_cells=MAX_GRID_CELLS):
         """Build the grid.
 
         Args:
             points: (M, 3) float, metres, object frame.
-            voxel: voxel edge, metres, > 0.
+            voxel: voxel edge, metres, > 0 (coarsened to fit ``max_cells``).
             margin: metres the grid extends beyond the model's bounding box, >= 0;
                 queries outside are clamped to the border (their distance is exact, so
                 they simply fail any radius smaller than the margin).
+            max_cells: most voxels, int >= 1 (memory 8 bytes per voxel).
 
         """
         pts = np.asarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
             raise ValueError(f'points must have shape (M, 3) with M > 0, got {pts.shape}')
+        if not np.all(np.isfinite(pts)):
+            raise ValueError('points must be finite')
         if not voxel > 0 or not margin >= 0:
             raise ValueError(f'voxel must be > 0 and margin >= 0, got {voxel}, {margin}')
+        if isinstance(max_cells, bool) or not isinstance(max_cells, (int, np.integer)) \
+                or max_cells < 1:
+            raise ValueError(f'max_cells must be an int >= 1, got {max_cells!r}')
         lo, hi = pts.min(0) - margin, pts.max(0) + margin  # (3,)
-        self.voxel = float(voxel)
-        self.dims = np.maximum(np.ceil((hi - lo) / voxel).astype(np.int64), 1)
+        self.voxel, self.dims = grid_voxel(hi - lo, float(voxel), int(max_cells))
         self.origin = lo.astype(np.float32)
-        axes = [lo[k] + (np.arange(self.dims[k]) + 0.5) * voxel for k in range(3)]
-        centres = np.stack(np.meshgrid(*axes, indexing='ij'), -1).reshape(-1, 3)
-        _d, idx = cKDTree(pts).query(centres)
-        self.table = idx.astype(np.int64)
+        self.table = _nearest_to_centres(cKDTree(pts), self.origin.astype(np.float64),
+                                         self.voxel, self.dims)
+
+
+def _nearest_to_centres(tree, origin, voxel, dims):
+    """(prod(dims),) int64 nearest point of every voxel centre, row-major, in chunks."""
+    table = np.empty(int(np.prod(dims)), dtype=np.int64)
+    yz = int(dims[1] * dims[2])
+    axes = [origin[k] + (np.arange(dims[k]) + 0.5) * voxel for k in (1, 2)]
+    plane = np.stack(np.meshgrid(*axes, indexing='ij'), -1).reshape(-1, 2)  # (yz, 2)
+    step = max(1, _BUILD_CHUNK // yz)
+    for x0 in range(0, int(dims[0]), step):
+        xs = origin[0] + (np.arange(x0, min(x0 + step, int(dims[0]))) + 0.5) * voxel
+        centres = np.concatenate([np.repeat(xs, yz)[:, None], np.tile(plane, (len(xs), 1))],
+                                 1)  # (len(xs) yz, 3)
+        table[x0 * yz:x0 * yz + len(centres)] = tree.query(centres)[1]
+    return table
 
 
 @dataclass(frozen=True)
 class GridStack:
-    """Grids of several models concatenated for one gather.
+    """Grids of several models, one per segment, for one batched lookup.
+
+    The grids' tables are not copied: each distinct grid is gathered from in place, so
+    stacking costs only the (S, 3) per-segment tensors.
 
     Attributes:
-        table: (T,) int64 tensor, model point index (within its own model) per voxel.
+        tables: tuple of (T_g,) int64 tensors, one per distinct grid, model point index
+            (within its own model) per voxel (shared with the grids' ``table`` arrays).
+        segments: tuple of (S_g,) int64 tensors, the segments that use each table.
         origin: (S, 3) float32 tensor, metres, per segment.
         dims: (S, 3) int64 tensor, per segment.
-        offset: (S,) int64 tensor, start of each segment's grid in ``table``.
-        voxel: float, metres (shared by all grids).
+        voxel: (S,) float64 tensor, metres, per segment.
 
     """
 
-    table: torch.Tensor
+    tables: tuple
+    segments: tuple
     origin: torch.Tensor
     dims: torch.Tensor
-    offset: torch.Tensor
-    voxel: float
+    voxel: torch.Tensor
 
     @staticmethod
     def of(grids):
         """Stack a list of :class:`NearestPointGrid` (one per segment, repeats allowed)."""
-        if not grids or len({g.voxel for g in grids}) != 1:
-            raise ValueError('grids must be a non-empty list with one voxel size')
-        unique = {id(g): g for g in grids}
-        starts, tables, at = {}, [], 0
-        for key, g in unique.items():
-            starts[key] = at
-            tables.append(g.table)
-            at += len(g.table)
-        return GridStack(torch.from_numpy(np.concatenate(tables)),
+        if not grids or not all(isinstance(g, NearestPointGrid) for g in grids):
+            raise ValueError('grids must be a non-empty list of NearestPointGrid')
+        unique = {}
+        for s, g in enumerate(grids):
+            unique.setdefault(id(g), (g, []))[1].append(s)
+        return GridStack(tuple(torch.from_numpy(g.table) for g, _s in unique.values()),
+                         tuple(torch.tensor(s, dtype=torch.int64) for _g, s in unique.values()),
                          torch.from_numpy(np.stack([g.origin for g in grids])),
                          torch.from_numpy(np.stack([g.dims for g in grids])),
-                         torch.tensor([starts[id(g)] for g in grids], dtype=torch.int64),
-                         grids[0].voxel)
+                         torch.tensor([g.voxel for g in grids], dtype=torch.float64))
 
     def lookup(self, local):
         """Model point indices for (S, H, P, 3) object-frame points -> (S, H, P) int64."""
-        dims = self.dims.to(local.dtype)  # (S, 3)
-        cell = ((local - self.origin[:, None, None].to(local.dtype)) / self.voxel)
-        cell = torch.minimum(cell.clamp_min_(0), (dims - 1)[:, None, None]).floor_()
-        strides = torch.stack([dims[:, 1] * dims[:, 2], dims[:, 2], torch.ones_like(dims[:, 0])],
-                              1)  # (S, 3), row-major
-        flat = (cell * strides[:, None, None]).sum(-1).long()  # (S, H, P), exact below 2^24
-        return self.table[flat + self.offset[:, None, None]]
+        voxel = self.voxel.to(local.dtype)[:, None, None, None]  # (S, 1, 1, 1)
+        cell = ((local - self.origin[:, None, None].to(local.dtype)) / voxel).floor_().long()
+        cell = torch.minimum(cell.clamp_min_(0), (self.dims - 1)[:, None, None])
+        strides = torch.stack([self.dims[:, 1] * self.dims[:, 2], self.dims[:, 2],
+                               torch.ones_like(self.dims[:, 0])], 1)  # (S, 3) int64
+        flat = (cell * strides[:, None, None]).sum(-1)  # (S, H, P) int64, exact
+        out = torch.empty_like(flat)
+        for table, segments in zip(self.tables, self.segments):
+            out[segments] = table[flat[segments]]
+        return out
 
 
 def kabsch_batched(source, target, weights):
