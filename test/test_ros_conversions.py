@@ -21,6 +21,7 @@ from cloudaae_ros.ros import conversions as conv  # noqa: E402
 from cloudaae_ros.ros import diagnostics  # noqa: E402
 from cloudaae_ros.ros import parameters  # noqa: E402
 from cloudaae_ros.ros.parameters import param, ParameterError  # noqa: E402
+from cloudaae_ros.data.object_models import subsample_evenly  # noqa: E402
 from cloudaae_ros.geometry.rotations import random_rotations  # noqa: E402
 
 K = np.array([[500.0, 0.0, 8.0], [0.0, 510.0, 6.0], [0.0, 0.0, 1.0]])
@@ -231,6 +232,26 @@ def test_markers():
     assert conv.delete_all_marker(HEADER).action == Marker.DELETEALL
     with pytest.raises(ValueError, match=r'\(N, 3\)'):
         conv.model_marker(pts[:, :2], np.eye(3), [0, 0, 1], HEADER, 0)
+
+
+def test_marker_points_are_built_once_and_posed_by_the_marker():
+    rng = np.random.default_rng(1)
+    pts = rng.normal(scale=0.05, size=(2000, 3))
+    cached = conv.points_to_msgs(pts)
+    assert isinstance(cached, tuple) and len(cached) == 500
+    R = random_rotations(1, rng)[0]
+    t = np.array([0.1, -0.2, 0.9])
+    markers = [conv.model_marker(cached, R, t, HEADER, i) for i in range(2)]
+    assert all(m.points is cached for m in markers)  # reused, not rebuilt per estimate
+    # what RViz draws: each point mapped by the marker's pose = the posed, subsampled model
+    R_m, t_m = conv.msg_to_pose(markers[0].pose)
+    drawn = np.array([[p.x, p.y, p.z] for p in markers[0].points]) @ R_m.T + t_m
+    np.testing.assert_allclose(drawn, subsample_evenly(pts, 500) @ R.T + t, atol=1e-9)
+    # an array is converted as before
+    np.testing.assert_allclose([[p.x, p.y, p.z] for p in conv.model_marker(
+        pts, R, t, HEADER, 0).points], subsample_evenly(pts, 500))
+    with pytest.raises(ValueError, match=r'\(N, 3\)'):
+        conv.points_to_msgs(pts[:, :2])
 
 
 def test_frame_to_messages_one_home_for_bop_frames():

@@ -28,7 +28,8 @@ from builtin_interfaces.msg import Time  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
-from cloudaae_ros.data.object_models import default_class_table  # noqa: E402
+from cloudaae_ros.data.object_models import (default_class_table,  # noqa: E402
+                                             subsample_evenly)
 from cloudaae_ros.inference.estimator import FrameResult, PoseEstimate  # noqa: E402
 from cloudaae_ros.resources import default_checkpoint, use_large_image_transport  # noqa: E402
 
@@ -251,3 +252,28 @@ def test_destroy_node_waits_for_the_frame_in_flight_and_publishes_nothing(
     node.publish_diagnostics()  # a late timer tick or a second destroy: no-op, no raise
     node.destroy_node()
     assert node.estimator.events.count('close') == 1 and len(published) == before
+
+
+def test_markers_reuse_class_points_and_show_the_model_at_the_pose(make_node, monkeypatch):
+    node = make_node()
+    built = []
+    to_msgs = conv.points_to_msgs
+    monkeypatch.setattr(conv, 'points_to_msgs', lambda *a, **k: built.append(1) or to_msgs(
+        *a, **k))
+    arrays = []
+    monkeypatch.setattr(node.pub_markers, 'publish', arrays.append)
+    depth, info, mask = _msgs(labels=(2, 5))
+    results = [node.process(depth, info, mask) for _ in range(3)]
+    assert len(arrays) == 3 and len(built) == 2  # one build per class, not per estimate
+    for array, result in zip(arrays, results):
+        models = [m for m in array.markers if m.ns == 'models']
+        assert len(models) == len(result.estimates) == 2
+        for marker, e in zip(models, result.estimates):
+            R, t = conv.msg_to_pose(marker.pose)
+            drawn = np.array([[p.x, p.y, p.z] for p in marker.points]) @ R.T + t
+            model = node.estimator.model_points(e.class_id).astype(np.float64)
+            expected = subsample_evenly(model, 500) @ e.R.T + e.t
+            np.testing.assert_allclose(drawn, expected, atol=1e-9)
+            assert marker.header.stamp == depth.header.stamp
+    for a, b in zip(arrays[0].markers[1::2], arrays[2].markers[1::2]):
+        assert a.points is b.points  # the same Point objects in every frame

@@ -496,29 +496,48 @@ def class_color(class_id, alpha=1.0):
     return ColorRGBA(r=r, g=g, b=b, a=float(alpha))
 
 
+def points_to_msgs(points, max_points=500):
+    """Convert model points to the ``points`` of a marker, once per model (then reused).
+
+    Args:
+        points: (N, 3) float model points, metres, object frame.
+        max_points: int, evenly subsample to at most this many points (0 = all).
+
+    Returns:
+        tuple of geometry_msgs/Point (immutable, so markers can share it).
+
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f'points must have shape (N, 3), got {pts.shape}')
+    return tuple(Point(x=x, y=y, z=z) for x, y, z in subsample_evenly(pts, max_points).tolist())
+
+
 def model_marker(points, R, t, header, marker_id, class_id=0, ns='models', max_points=500,
                  size=0.004):
     """Build a POINTS marker showing an object model at a pose.
 
+    The points stay in the object frame and the marker's pose places them, so one points
+    tuple per model (:func:`points_to_msgs`) serves every estimate of every frame.
+
     Args:
-        points: (N, 3) float model points, metres, object frame.
+        points: (N, 3) float model points, metres, object frame; or the tuple of
+            geometry_msgs/Point from :func:`points_to_msgs` (shared, not copied).
         R: (3, 3) float rotation object -> header frame.
         t: (3,) float translation, metres.
         header: std_msgs/Header (stamp and frame_id of the pose).
         marker_id: int, unique within ``ns`` for this frame.
         class_id: int, picks the colour.
         ns: str, marker namespace.
-        max_points: int, evenly subsample the model to at most this many points.
+        max_points: int, evenly subsample an array of points to at most this many.
         size: float, point size, metres.
 
     Returns:
         visualization_msgs/Marker (points in the object frame, placed by ``pose``).
 
     """
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise ValueError(f'points must have shape (N, 3), got {pts.shape}')
-    pts = subsample_evenly(pts, max_points)
+    if not isinstance(points, tuple):
+        points = points_to_msgs(points, max_points)
     marker = Marker()
     marker.header = header
     marker.ns = ns
@@ -528,7 +547,7 @@ def model_marker(points, R, t, header, marker_id, class_id=0, ns='models', max_p
     marker.pose = pose_to_msg(R, t)
     marker.scale.x = marker.scale.y = float(size)
     marker.color = class_color(class_id)
-    marker.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in pts]
+    marker.points = points
     return marker
 
 

@@ -125,6 +125,7 @@ class PoseEstimatorNode(Node):
             raise StartupError(str(exc)) from None
         self._applied = self.params
         self._kind_loggers = {}
+        self._marker_cache = {}  # class id -> tuple of Point, object frame (see publish)
         self.stats = PipelineStats()
         self.sync = StampSynchronizer(self.params.sync_slop,
                                       max_age_sec=self.params.sync_max_latency)
@@ -177,6 +178,7 @@ class PoseEstimatorNode(Node):
             reconfigure = getattr(self.estimator, 'reconfigure', None)
             self.estimator = reconfigure(params.estimator_config()) if reconfigure \
                 else self._factory(params.estimator_config())
+            self._marker_cache = {}  # another estimator may hold other models
         self._label_ids = self._resolve_labels(params)
 
     # -- input --------------------------------------------------------------------------
@@ -466,13 +468,21 @@ class PoseEstimatorNode(Node):
             array = MarkerArray(markers=[conv.delete_all_marker(header)])
             for i, e in enumerate(result.estimates):
                 array.markers.append(conv.model_marker(
-                    self.estimator.model_points(e.class_id), e.R, e.t, header, i, e.class_id))
+                    self._marker_points(e.class_id), e.R, e.t, header, i, e.class_id))
                 array.markers.append(conv.text_marker(f'{e.name} {e.score:.2f}', e.t, header,
                                                       i, e.class_id))
             self.pub_markers.publish(array)
         if overlay is not None and self.pub_overlay.get_subscription_count() > 0:
             image = self.overlay_image(result, *overlay)
             self.pub_overlay.publish(conv.bgr_to_image(image, header))
+
+    def _marker_points(self, class_id):
+        """Return the cached marker points of a class (object frame, built once per class)."""
+        points = self._marker_cache.get(class_id)
+        if points is None:
+            points = self._marker_cache[class_id] = conv.points_to_msgs(
+                self.estimator.model_points(class_id))
+        return points
 
     def overlay_image(self, result, depth, depth_scale, K):
         """Draw one frame's estimates on its depth colour map.
