@@ -40,6 +40,8 @@ def parse_args(argv=None):
     p.add_argument('--split', default='test', help='split folder name')
     p.add_argument('--objects', type=int, nargs=2, default=(3, 6), metavar=('MIN', 'MAX'),
                    help='objects per scene, inclusive range')
+    p.add_argument('--class-ids', type=int, nargs='+', default=(),
+                   help='draw the objects from these class ids (0..20; default: all)')
     p.add_argument('--intrinsics', type=float, nargs=4, metavar=('FX', 'FY', 'CX', 'CY'),
                    help='override the YCB-V camera intrinsics, px')
     p.add_argument('--size', type=int, nargs=2, metavar=('W', 'H'), help='image size, px')
@@ -63,7 +65,8 @@ def main(argv=None):
     args = parse_args(argv)
     try:
         config = RenderConfig(objects_per_scene=tuple(args.objects), seed=args.seed,
-                              min_visib_fract=args.min_visib_fract)
+                              min_visib_fract=args.min_visib_fract,
+                              class_ids=tuple(args.class_ids))
         if args.size:
             config = replace(config, width=args.size[0], height=args.size[1])
         if args.intrinsics:

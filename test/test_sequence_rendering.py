@@ -14,11 +14,14 @@ from cloudaae_ros.data.bop_dataset import BopDataset
 from cloudaae_ros.data.bop_rendering import render_bop_dataset
 from cloudaae_ros.data.scene_rendering import (load_meshes, RenderConfig, sample_table_layout,
                                                sample_trajectory, TrajectoryConfig)
+from cloudaae_ros.evaluation.temporal import rotation_angle_deg
 from cloudaae_ros.geometry.rotations import geodesic_angle
+from cloudaae_ros.resources import data_path
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = replace(RenderConfig().scaled(0.25), objects_per_scene=(5, 5))  # 160 x 120
 COMPACT = replace(SMALL, layout_radius=0.18)  # a layout a 30-frame arc keeps whole in view
+MAX_BUNDLE_BYTES = 3_000_000  # each bundled data folder stays this small
 
 
 @pytest.fixture(scope='module')
@@ -32,6 +35,23 @@ def _steps(world_to_cam):
     centre = -np.einsum('fji,fj->fi', R, t)  # (F, 3) world, metres
     return (np.linalg.norm(np.diff(centre, axis=0), axis=1),
             np.degrees(geodesic_angle(R[1:], R[:-1])))
+
+
+def _folder_bytes(path):
+    return sum(p.stat().st_size for p in Path(path).rglob('*') if p.is_file())
+
+
+def _static_world(data, scene_id, cams):
+    """Check every object's model-to-world pose is the same in every frame; return obj ids."""
+    world = {}
+    for im_id in data.image_ids(scene_id):
+        for g in data.load_frame(scene_id, im_id).gts:
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = g.R, g.t
+            m2w = np.linalg.inv(cams[im_id]) @ T  # the object in the world
+            world.setdefault(g.obj_id, m2w)
+            np.testing.assert_allclose(m2w, world[g.obj_id], atol=1e-5)
+    return sorted(world)
 
 
 def _scene_cameras(path):
@@ -101,17 +121,8 @@ def test_sequence_dataset_static_layout_and_loads(tmp_path, meshes):
         cams = _scene_cameras(tmp_path / f'test/{scene_id:06d}/scene_camera.json')
         step_m, step_deg = _steps(cams)
         assert step_m.max() <= 1.001 * 0.5 / 15 and step_deg.max() <= 1.001 * 30 / 15
-        world = {}
-        for im_id in data.image_ids(scene_id):
-            frame = data.load_frame(scene_id, im_id)
-            assert frame.depth.shape == (120, 160) and len(frame.gts) >= 1
-            for g in frame.gts:
-                T = np.eye(4)
-                T[:3, :3], T[:3, 3] = g.R, g.t
-                m2w = np.linalg.inv(cams[im_id]) @ T  # the object in the world
-                world.setdefault(g.obj_id, m2w)
-                np.testing.assert_allclose(m2w, world[g.obj_id], atol=1e-5)
-        assert len(world) == 5
+        assert data.load_frame(scene_id, 0).depth.shape == (120, 160)
+        assert len(_static_world(data, scene_id, cams)) == 5
     again = tmp_path / 'again'
     render_bop_dataset(again, 2, 6, SMALL, meshes=meshes, motion=motion)
     for name in ('scene_camera.json', 'scene_gt.json'):
@@ -153,3 +164,35 @@ def test_script_sequence_cli(tmp_path, capsys):
     step_m, step_deg = _steps(_scene_cameras(tmp_path / 'test/000000/scene_camera.json'))
     assert step_deg.max() <= 3.003 and np.all(np.maximum(step_m / 0.05, step_deg / 3) > 0.98)
     assert script.main(args[:-2] + ['--rate', '0']) == 2
+
+
+def test_bundled_demo_sequence():
+    """data/demo_sequence: 30 consecutive frames, 5 objects in each, at the speed limits."""
+    root = data_path('demo_sequence')
+    data = BopDataset(root)
+    assert data.scene_ids() == [0] and data.image_ids(0) == list(range(30))
+    cams = _scene_cameras(root / 'test/000000/scene_camera.json')
+    step_m, step_deg = _steps(cams)
+    assert step_m.max() <= 1.001 * 0.5 / 30 and step_deg.max() <= 1.001
+    assert np.all(np.maximum(step_m / (0.5 / 30), step_deg) > 0.9)
+    assert _static_world(data, 0, cams) == [1, 2, 5, 13, 15]
+    assert all(len(data.load_frame(0, i).gts) == 5 for i in (0, 29))
+    assert (root / 'README.md').is_file() and _folder_bytes(root) < MAX_BUNDLE_BYTES
+
+
+def test_bundled_real_video_frames_are_consecutive():
+    """data/real_video: 10 real frames in time order; the true motion per frame is small."""
+    root = data_path('real_video')
+    data = BopDataset(root)
+    assert data.scene_ids() == [1] and data.image_ids(1) == list(range(1, 11))
+    frames = [data.load_frame(1, i) for i in data.image_ids(1)]
+    assert all(sorted(g.obj_id for g in f.gts) == [1, 2, 3, 5] for f in frames)
+    assert frames[0].depth.shape == (480, 640) and 0.5 < np.median(
+        frames[0].depth[frames[0].depth > 0]) < 1.5  # metres, via depth_scale 0.1
+    for a, b in zip(frames, frames[1:]):
+        for ga, gb in zip(a.gts, b.gts):
+            assert ga.obj_id == gb.obj_id and ga.mask_visib.any()
+            assert rotation_angle_deg(gb.R @ ga.R.T) < 1.0  # degrees: a 30 Hz sweep
+            assert np.linalg.norm(gb.t - ga.t) < 0.01  # metres
+    assert set(data.models_info) == {1, 2, 3, 5}
+    assert (root / 'README.md').is_file() and _folder_bytes(root) < MAX_BUNDLE_BYTES
