@@ -8,9 +8,10 @@ from scipy.spatial import cKDTree
 import torch
 
 from cloudaae_ros.geometry.batched_icp import (
-    grid_voxel, GridStack, kabsch_batched, MAX_GRID_CELLS, NearestPointGrid)
-from cloudaae_ros.geometry.icp import kabsch
-from cloudaae_ros.geometry.rotations import geodesic_angle, random_rotations
+    coarse_icp, grid_voxel, GridStack, kabsch_batched, MAX_GRID_CELLS, NearestPointGrid)
+from cloudaae_ros.geometry.icp import kabsch, refine_pose
+from cloudaae_ros.geometry.rotations import (
+    axis_angle_to_matrix, geodesic_angle, random_rotations)
 from reference_ops import grid_nearest_naive
 
 
@@ -127,3 +128,30 @@ def test_grid_validation(ycbv_points, kwargs, match):
         NearestPointGrid(np.full((3, 3), np.nan))
     with pytest.raises(ValueError, match='non-empty list of NearestPointGrid'):
         GridStack.of([])
+
+
+def _rod_scene(rng):
+    """A 20 cm rod model (object frame), its pose, and the rod seen 1 mm off that pose."""
+    model = np.linspace(-0.1, 0.1, 2001)[:, None] * np.array([1.0, 0.0, 0.0])  # (2001, 3)
+    R0, t0 = random_rotations(1, rng)[0], np.array([0.02, -0.01, 0.7])
+    shift = R0 @ np.array([0.0, 0.001, 0.0])  # 1 mm across the rod, camera frame
+    observed = model[rng.choice(2001, 150, replace=False)] @ R0.T + t0 + shift
+    return model, R0, t0, shift, observed
+
+
+def test_icp_on_a_rod_keeps_the_rotation_and_finds_the_shift(rng):
+    model, R0, t0, shift, observed = _rod_scene(rng)
+    res = refine_pose(model, observed, R0, t0)
+    assert geodesic_angle(res.R, R0) < 1e-6
+    np.testing.assert_allclose(res.t, t0 + shift, atol=1e-4)
+
+
+def test_coarse_icp_on_a_rod_keeps_the_rotations_and_finds_the_shift(rng):
+    model, R0, t0, shift, observed = _rod_scene(rng)
+    R_start = np.stack([R0, R0 @ axis_angle_to_matrix(np.array([0.3, 0.0, 0.0]))])  # turns
+    R, t, _d = coarse_icp(torch.from_numpy(observed[None]), torch.ones(1, 150, dtype=torch.bool),
+                          torch.from_numpy(model[None]), torch.from_numpy(R_start[None]),
+                          torch.from_numpy(np.stack([t0, t0])[None]), [0.01] * 4)
+    for h in range(2):  # about the rod's own axis: no information, so no change
+        assert geodesic_angle(R[0, h].numpy(), R_start[h]) < 1e-6
+        np.testing.assert_allclose(t[0, h].numpy(), t0 + shift, atol=1e-4)

@@ -260,11 +260,14 @@ def coarse_icp(observed, valid, models, R, t, radii, grids=None):
         radius = torch.as_tensor(radius, dtype=dist.dtype, device=dist.device)
         radius = radius.reshape(-1, 1, 1) if radius.ndim else radius
         w = ((dist < radius) & valid[:, None]).to(observed.dtype)  # (S, H, P)
-        R_new, t_new = kabsch_batched(matched.reshape(S * H, -1, 3),
-                                      obs.reshape(S * H, -1, 3), w.reshape(S * H, -1))
+        posed = matched @ R.transpose(-1, -2) + t[:, :, None]  # (S, H, P, 3) camera frame
+        dR, dt = kabsch_batched(posed.reshape(S * H, -1, 3), obs.reshape(S * H, -1, 3),
+                                w.reshape(S * H, -1))  # step; degenerate pairs: R = I
+        R_flat, t_flat = R.reshape(S * H, 3, 3), t.reshape(S * H, 3)
+        R_new, t_new = dR @ R_flat, (dR @ t_flat[..., None])[..., 0] + dt
         keep = (w.sum(-1) < 3).reshape(S * H)
-        R = torch.where(keep[:, None, None], R.reshape(S * H, 3, 3), R_new).reshape(S, H, 3, 3)
-        t = torch.where(keep[:, None], t.reshape(S * H, 3), t_new).reshape(S, H, 3)
+        R = torch.where(keep[:, None, None], R_flat, R_new).reshape(S, H, 3, 3)
+        t = torch.where(keep[:, None], t_flat, t_new).reshape(S, H, 3)
     local = (obs - t[:, :, None]) @ R
     _m, dist = nearest_model_points(local, models, grids)
     return R, t, torch.where(valid[:, None], dist, torch.full_like(dist, float('inf')))
