@@ -161,7 +161,8 @@ def _fill_object_tables(dataset, estimator, obj_ids, tables):
         names[obj_id] = table.names[class_id]
 
 
-def evaluate_dataset(dataset, estimator, max_frames=None, progress=None):
+def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, tracking=None,
+                     frame_rate=30.0):
     """Estimate every ground-truth instance of a BOP split and compute its errors.
 
     Args:
@@ -169,6 +170,10 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None):
         estimator: :class:`cloudaae_ros.inference.estimator.Estimator`.
         max_frames: None (all) or int >= 1, stop after this many images.
         progress: None or callable(done_frames, total_frames), called after each image.
+        tracking: None (frame by frame) or an ``inference.tracker.TrackerConfig``: each
+            scene's images, in ``im_id`` order, go through one tracker as a stream (the
+            node's tracker; stamps ``im_id / frame_rate`` seconds).
+        frame_rate: float > 0, images per second of a scene's stream (tracking only).
 
     Returns:
         :class:`EvaluationResult`.
@@ -183,15 +188,25 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None):
         raise ValueError(f'max_frames must be None or an int >= 1, got {max_frames!r}')
     total = sum(len(dataset.image_ids(s)) for s in dataset.scene_ids())
     total = total if max_frames is None else min(total, int(max_frames))
+    if not frame_rate > 0:
+        raise ValueError(f'frame_rate must be > 0 images per second, got {frame_rate}')
     start = time.perf_counter()
     tables = ObjectTables({}, {}, {}, {})
     records, done = [], 0
+    tracker, scene = None, None
     for frame in dataset.frames():
         _fill_object_tables(dataset, estimator, [g.obj_id for g in frame.gts], tables)
         segments = frame_segments(frame)
+        if tracking is not None and frame.scene_id != scene:
+            from cloudaae_ros.inference.tracker import Tracker
+            tracker, scene = Tracker(estimator, tracking), frame.scene_id  # a new stream
         t0 = time.perf_counter()
-        result = estimator.estimate_frame(frame.depth_raw, frame.K, segments,
-                                          depth_scale=frame.depth_scale)
+        if tracker is None:
+            result = estimator.estimate_frame(frame.depth_raw, frame.K, segments,
+                                              depth_scale=frame.depth_scale)
+        else:
+            result = tracker.update(frame.depth_raw, frame.K, segments,
+                                    frame.im_id / frame_rate, depth_scale=frame.depth_scale)
         seconds = time.perf_counter() - t0
         records += _frame_records(frame, result, seconds, tables.points, tables.symmetric)
         done += 1

@@ -101,6 +101,7 @@ class PoseEstimate:
         R_network: (3, 3) rotation before ICP.
         t_network: (3,) translation before ICP, metres.
         segment_index: index of the input segment this estimate answers.
+        track_id: the tracker's stable id of the object (-1 without tracking).
 
     """
 
@@ -114,6 +115,7 @@ class PoseEstimate:
     R_network: np.ndarray
     t_network: np.ndarray
     segment_index: int = 0
+    track_id: int = -1
 
 
 @dataclass(frozen=True)
@@ -488,10 +490,7 @@ def _with_index(estimate, index):
 
 def _subset(frame, rows):
     """FrameTensors restricted to the masks of ``rows`` (list of int), or None."""
-    rows = list(rows)
-    if frame is None or rows == list(range(len(frame.masks))):
-        return frame
-    return replace(frame, masks=frame.masks[rows])
+    return None if frame is None else frame.subset(rows)
 
 
 def _attempt(fn, stage):

@@ -40,6 +40,13 @@ class FrameTensors:
     masks: torch.Tensor
     K: torch.Tensor
 
+    def subset(self, rows):
+        """Return the FrameTensors of the segments ``rows`` (list of int), in that order."""
+        rows = [int(r) for r in rows]
+        if rows == list(range(len(self.masks))):
+            return self
+        return FrameTensors(self.depth, self.masks[rows], self.K)
+
 
 def _project(points, K):
     """(..., 3) camera-frame metres -> u, v pixels (...,) and z (...,) metres."""
