@@ -243,3 +243,45 @@ def grid_nearest_naive(points, origin, voxel, dims, queries):
         centre = origin.astype(np.float64) + (np.array(cell) + 0.5) * voxel
         out[i] = int(np.argmin(((points - centre) ** 2).sum(1)))
     return out
+
+
+def refine_pose_naive(model_points, observed, R, t, config):
+    """Loop reference of ``icp.refine_pose``: brute-force observed-to-model pairs.
+
+    Args:
+        model_points: (N, 3) float, metres, object frame.
+        observed: (M, 3) float, metres, camera frame.
+        R: (3, 3) initial rotation.
+        t: (3,) initial translation, metres.
+        config: IcpConfig.
+
+    Returns:
+        (R (3, 3), t (3,) metres, fitness, inlier_rmse metres), as ``refine_pose``.
+
+    """
+    from cloudaae_ros.geometry.icp import kabsch
+    model = np.asarray(model_points, dtype=np.float64)
+    obs = np.asarray(observed, dtype=np.float64)
+    R, t = np.array(R, dtype=np.float64), np.array(t, dtype=np.float64).reshape(3)
+    radius = config.max_distance
+
+    def nearest(R, t):
+        dist, idx = np.empty(len(obs)), np.empty(len(obs), dtype=np.int64)
+        for i, x in enumerate(obs):
+            d = np.linalg.norm(model @ R.T + t - x, axis=1)
+            idx[i] = int(np.argmin(d))
+            dist[i] = d[idx[i]]
+        return dist, idx
+
+    for _ in range(config.iterations):
+        dist, idx = nearest(R, t)
+        pair = dist < radius
+        if pair.sum() >= 3:
+            dR, dt = kabsch(model[idx[pair]] @ R.T + t, obs[pair])
+            R, t = dR @ R, dR @ t + dt
+        radius *= config.decay
+    last = radius / config.decay if config.iterations else radius
+    dist, _ = nearest(R, t)
+    inl = dist < last
+    rmse = float(np.sqrt(np.mean(dist[inl] ** 2))) if inl.any() else 0.0
+    return R, t, float(inl.mean()), rmse

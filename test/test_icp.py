@@ -1,12 +1,17 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""ICP: the vectorised loop equals Open3D's, it improves perturbed poses, it validates input."""
+"""ICP: the fast loop equals its reference, it improves perturbed poses, it validates input.
+
+Thin objects: refine_pose (observed-to-model) is unbiased where Open3D's model-to-observed
+loop (the paper's) pulls the model toward the camera.
+"""
 
 import numpy as np
 import pytest
 
 from cloudaae_ros.geometry.icp import IcpConfig, kabsch, refine_pose, refine_pose_open3d
 from cloudaae_ros.geometry.rotations import axis_angle_to_matrix, geodesic_angle
+from reference_ops import refine_pose_naive
 
 
 def _scene(points, rng, noise=0.001, keep=900):
@@ -23,16 +28,66 @@ def _perturb(R, t, rng, angle=0.08, shift=0.006):
 
 @pytest.mark.parametrize('dtype', [np.float32, np.float64])
 @pytest.mark.parametrize('cls', [1, 4, 13])
-def test_fast_icp_matches_open3d(ycbv_points, rng, dtype, cls):
-    pts = ycbv_points[cls].astype(dtype)
-    R, t, obs = _scene(pts, rng)
+def test_fast_icp_matches_the_reference_loop(ycbv_points, rng, dtype, cls):
+    pts = ycbv_points[cls][::4].astype(dtype)  # 512 points: the reference is brute force
+    R, t, obs = _scene(pts, rng, keep=300)
     R0, t0 = _perturb(R, t, rng)
     a = refine_pose(pts, obs.astype(dtype), R0, t0)
-    b = refine_pose_open3d(pts, obs.astype(dtype), R0, t0)
-    np.testing.assert_allclose(a.R, b.R, atol=1e-9)
-    np.testing.assert_allclose(a.t, b.t, atol=1e-9)
-    assert a.fitness == pytest.approx(b.fitness, abs=1e-9)
-    assert a.inlier_rmse == pytest.approx(b.inlier_rmse, abs=1e-9)
+    R_ref, t_ref, fitness, rmse = refine_pose_naive(pts, obs.astype(dtype), R0, t0, IcpConfig())
+    np.testing.assert_allclose(a.R, R_ref, atol=1e-9)
+    np.testing.assert_allclose(a.t, t_ref, atol=1e-9)
+    assert a.fitness == pytest.approx(fitness, abs=1e-9)
+    assert a.inlier_rmse == pytest.approx(rmse, abs=1e-9)
+
+
+@pytest.mark.parametrize('icp', [refine_pose, refine_pose_open3d])
+def test_icp_improves_a_perturbed_pose_both_directions(ycbv_points, rng, icp):
+    pts = ycbv_points[4]
+    R, t, obs = _scene(pts, rng)
+    R0, t0 = _perturb(R, t, rng)
+    res = icp(pts, obs, R0, t0)
+    assert np.linalg.norm(res.t - t) < 0.5 * np.linalg.norm(t0 - t)
+    assert geodesic_angle(res.R, R) < geodesic_angle(R0, R)
+    assert 0.9 < res.fitness <= 1.0
+
+
+def _plate(rng, n, size=0.1, thickness=0.004):
+    """(n, 3) points on all faces of a plate (object frame, z across), area-weighted."""
+    faces = np.array([size * size] * 2 + [size * thickness] * 4)
+    face = rng.choice(6, n, p=faces / faces.sum())
+    half = np.array([size, size, thickness]) / 2
+    pts = rng.uniform(-half, half, (n, 3))
+    axis = np.array([2, 2, 0, 0, 1, 1])[face]
+    pts[np.arange(n), axis] = np.where(face % 2 == 0, -1, 1) * half[axis]
+    return pts
+
+
+@pytest.mark.parametrize('start', ['true', 'offset'])
+def test_thin_plate_from_the_front_is_not_pulled_toward_the_camera(rng, start):
+    """4 mm plate facing the camera: only its front face (z = -2 mm) is observed.
+
+    The bias is the error along the plate's normal; from the offset start the error in
+    the plane (held only by the plate's rim) must shrink; it does not vanish in 10
+    iterations.
+    """
+    model = _plate(rng, 3000)
+    R, t = axis_angle_to_matrix(np.array([0.2, -0.1, 0.0])), np.array([0.03, -0.02, 0.6])
+    front = _plate(rng, 6000)
+    front = front[front[:, 2] == -0.002] @ R.T + t
+    observed = front + rng.normal(0, 0.0005, front.shape)
+    R0, t0 = (R, t) if start == 'true' else (
+        axis_angle_to_matrix(np.array([0.0, 0.03, 0.02])) @ R, t + np.array([2, -3, 1]) * 1e-3)
+    normal = R[:, 2]  # the plate's normal, camera frame
+    res = refine_pose(model, observed, R0, t0)
+    assert abs((res.t - t) @ normal) <= 0.0003
+    assert geodesic_angle(res.R, R) < np.radians(0.5)
+    assert res.fitness > 0.95
+    if start == 'true':  # in the plane: sampling noise only
+        assert np.linalg.norm(res.t - t) <= 0.0005
+    else:
+        assert np.linalg.norm(res.t - t) < np.linalg.norm(t0 - t)
+    paper = refine_pose_open3d(model, observed, R0, t0)
+    assert abs((paper.t - t) @ normal) > 0.001  # the model-to-observed pull, for contrast
 
 
 def test_icp_improves_a_perturbed_pose(ycbv_points, rng):

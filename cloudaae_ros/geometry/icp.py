@@ -2,11 +2,15 @@
 # Licensed under the Apache License, Version 2.0
 """ICP refinement (SPEC section 5): point-to-point with a shrinking correspondence radius.
 
-``refine_pose`` is a vectorised implementation of the same iteration Open3D's
-``registration_icp`` (point-to-point, one iteration per radius) performs: nearest
-observed point for every posed model point, pairs within the radius, Kabsch update. The
-k-d tree of the observed segment is built once instead of once per iteration.
-``refine_pose_open3d`` keeps the Open3D loop as the reference.
+``refine_pose`` pairs each observed point with its nearest model point (found in the
+object frame, with a k-d tree of the model built once per call), keeps the pairs within
+the radius and solves Kabsch for the pose. ``refine_pose_open3d`` is the paper's literal
+loop, Open3D's ``registration_icp`` (point-to-point, one iteration per radius), which
+pairs the other way: every posed model point, back side included, with its nearest
+observed point. Depth sees only the front of an object, so there the back side pulls the
+model toward the camera: a 4 mm plate ends about half its thickness (2 mm) off. Pairing
+observed-to-model has no such pull (the observed front face matches the model's front
+face), so ``refine_pose`` keeps the paper's schedule but not its direction.
 """
 
 from dataclasses import dataclass
@@ -67,7 +71,11 @@ def _cloud(points):
 def refine_pose_open3d(model_points, observed, R, t, config=IcpConfig()):
     """Reference ICP with Open3D's ``registration_icp``, one call per iteration.
 
-    Same arguments and result as :func:`refine_pose`, which it is tested against.
+    Same arguments and result as :func:`refine_pose`, but the paper's literal loop: it
+    pairs every posed model point (back side included) with its nearest observed point,
+    so a thin object seen from the front ends pulled toward the camera by about half its
+    thickness; ``refine_pose`` pairs observed-to-model instead (see the module notes).
+    Its Kabsch has no degenerate (collinear) rule.
     """
     import open3d as o3d
     model_points, observed, pose = _check_inputs(model_points, observed, R, t)
@@ -139,43 +147,40 @@ def kabsch(source, target):
     return R, mu_t - R @ mu_s
 
 
-def _fit(tree, posed, radius):
-    """Fitness and inlier RMSE of observed points against posed model points."""
-    dist, _ = cKDTree(posed).query(tree.data, distance_upper_bound=radius)
-    inl = dist < radius
-    if not inl.any():
-        return 0.0, 0.0
-    return float(inl.mean()), float(np.sqrt(np.mean(dist[inl] ** 2)))
-
-
 def refine_pose(model_points, observed, R, t, config=IcpConfig()):
-    """Align the posed model to the observed segment with point-to-point ICP.
+    """Align the posed model to the observed segment: observed-to-model point-to-point ICP.
+
+    Every iteration pairs each observed point with its nearest model point (object
+    frame), keeps the pairs closer than the radius (``config.max_distance``, times
+    ``config.decay`` after each iteration) and solves :func:`kabsch` for the step from
+    the posed model points to them (collinear pairs: a translation-only step).
 
     Args:
         model_points: (N, 3) float, metres, object frame.
         observed: (M, 3) float, metres, camera frame.
-        R: (3, 3) initial rotation.
+        R: (3, 3) initial rotation, object to camera.
         t: (3,) initial translation, metres.
         config: IcpConfig.
 
     Returns:
         IcpResult; fitness is the fraction of observed points with a posed model point
         within the last radius, inlier_rmse their RMS distance (metres). With fewer than
-        three correspondences the pose stops changing.
+        three pairs in an iteration the pose does not change in it.
 
     """
     model_points, observed, pose = _check_inputs(model_points, observed, R, t)
     R, t = pose[:3, :3], pose[:3, 3]
-    tree = cKDTree(observed)
+    tree = cKDTree(model_points)
     radius = config.max_distance
     for _ in range(config.iterations):
-        posed = model_points @ R.T + t
-        dist, idx = tree.query(posed, distance_upper_bound=radius)
-        pair = dist < radius  # (N,)
-        if pair.sum() >= 3:
-            dR, dt = kabsch(posed[pair], observed[idx[pair]])
+        dist, idx = tree.query((observed - t) @ R, distance_upper_bound=radius)  # R^T (x - t)
+        pair = dist < radius  # (M,)
+        if pair.sum() >= 3:  # step from the posed model (a degenerate one keeps R)
+            dR, dt = kabsch(model_points[idx[pair]] @ R.T + t, observed[pair])
             R, t = dR @ R, dR @ t + dt
         radius *= config.decay
     last = radius / config.decay if config.iterations else radius
-    fitness, rmse = _fit(tree, model_points @ R.T + t, last)
-    return IcpResult(R.copy(), t.copy(), fitness, rmse)
+    dist, _ = tree.query((observed - t) @ R, distance_upper_bound=last)
+    inl = dist < last  # (M,)
+    rmse = float(np.sqrt(np.mean(dist[inl] ** 2))) if inl.any() else 0.0
+    return IcpResult(R.copy(), t.copy(), float(inl.mean()), rmse)
