@@ -18,11 +18,12 @@ from cloudaae_ros.geometry.hpr import (  # noqa: F401
     flip_radius, spherical_flip, hpr_open3d, hpr_with_occluders, REFERENCE_GAMMA)
 
 from cloudaae_ros.geometry.icp import (  # noqa: F401
-    IcpConfig, IcpResult, refine_pose_open3d, kabsch, refine_pose)
+    IcpConfig, IcpResult, refine_pose_open3d, kabsch, refine_pose, RANK_TOLERANCE)
 
 from cloudaae_ros.geometry.rotation_sets import (  # noqa: F401
     super_fibonacci_rotations, covering_radius, principal_axes, half_turns,
     align_principal_axes)
 
 from cloudaae_ros.geometry.batched_icp import (  # noqa: F401
-    NearestPointGrid, GridStack, kabsch_batched, nearest_model_points, coarse_icp)
+    NearestPointGrid, GridStack, kabsch_batched, nearest_model_points, coarse_icp,
+    grid_voxel, MAX_GRID_CELLS)
