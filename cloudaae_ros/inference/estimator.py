@@ -489,7 +489,7 @@ def _with_index(estimate, index):
 
 
 def _subset(frame, rows):
-    """FrameTensors restricted to the masks of ``rows`` (list of int), or None."""
+    """Return the frame tensors restricted to the masks of ``rows`` (list of int), or None."""
     return None if frame is None else frame.subset(rows)
 
 

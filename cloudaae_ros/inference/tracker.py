@@ -65,6 +65,9 @@ class TrackerConfig:
         history: scores kept per track.
         max_tracks: most tracks kept at once (the longest unseen are dropped first).
         velocity: predict with the track's constant velocity (False: its last pose).
+        max_angular_speed: rad/s; a faster apparent turn between two estimates (a jump, not
+            motion) gives no velocity.
+        max_speed: m/s; likewise for the translation.
 
     """
 
@@ -81,6 +84,8 @@ class TrackerConfig:
     history: int = 8
     max_tracks: int = 64
     velocity: bool = True
+    max_angular_speed: float = 3.0
+    max_speed: float = 2.0
 
     def __post_init__(self):
         """Validate ranges."""
@@ -95,7 +100,7 @@ class TrackerConfig:
         for name in ('max_misses', 'research_period'):
             if getattr(self, name) < 0:
                 raise ValueError(f'TrackerConfig.{name} must be >= 0, got {getattr(self, name)}')
-        for name in ('gate_distance', 'max_age', 'reset_gap'):
+        for name in ('gate_distance', 'max_age', 'reset_gap', 'max_angular_speed', 'max_speed'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'TrackerConfig.{name} must be > 0, got {getattr(self, name)}')
         for name in ('min_score', 'score_drop', 'twin_margin'):
@@ -360,11 +365,13 @@ class Tracker:
             R, t = self._twin(estimate, track.predict(stamp, cfg.velocity)[0])
             estimate = replace(estimate, R=R, t=t)
             dt = stamp - track.stamp
+            track.velocity = None
             if dt > 0 and track.misses == 0:
                 w = matrix_to_axis_angle(estimate.R @ track.R.T) / dt
-                track.velocity = (w, (estimate.t - track.t) / dt)
-            else:
-                track.velocity = None
+                v = (estimate.t - track.t) / dt
+                if np.linalg.norm(w) <= cfg.max_angular_speed and \
+                        np.linalg.norm(v) <= cfg.max_speed:
+                    track.velocity = (w, v)
             track.R, track.t, track.stamp = estimate.R, estimate.t, stamp
             track.centre, track.box = centre, box
             track.hits += 1
@@ -413,5 +420,5 @@ def _iou(a, b):
 
 
 def _subset(frame, rows):
-    """FrameTensors restricted to the masks of ``rows``, or None."""
+    """Return the frame tensors restricted to the masks of ``rows``, or None."""
     return None if frame is None else frame.subset(rows)
