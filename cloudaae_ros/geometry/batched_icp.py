@@ -2,10 +2,11 @@
 # Licensed under the Apache License, Version 2.0
 """Batched coarse ICP: every hypothesis of every segment of a frame in one tensor.
 
-The coarse stage runs before the paper's ICP (``icp.refine_pose``) and differs from it on
-purpose: correspondences go from each observed point to its nearest model point, found in
-the object frame (the segment is moved, the model stays), so one model structure serves
-all hypotheses. Nearest neighbours come from:
+The coarse stage runs before the final ICP (``icp.refine_pose``) and pairs the same way:
+from each observed point to its nearest model point, found in the object frame (the
+segment is moved, the model stays), so one model structure serves all hypotheses (the
+paper's ICP, ``icp.refine_pose_open3d``, pairs model-to-observed). Nearest neighbours
+come from:
 
 * :class:`NearestPointGrid` on the CPU: a voxel grid around the model, built once per
   model with a k-d tree, holding the index of the model point nearest to each voxel
