@@ -5,6 +5,9 @@
 Writes ``--output`` (BOP19 CSV), a PNG of accuracy versus threshold (default: the CSV
 path with ``.png``) and a JSON summary (default: the CSV path with ``.json``), and prints
 the per-object table; ``--overlays N`` also draws the first N images (see ``visualize``).
+``--sequence`` runs each scene through the tracker; in both modes the temporal measures of
+consecutive images (``evaluation.temporal``: flips, rotation change, jitter) are printed
+and written under ``temporal`` in the JSON when a scene has consecutive images.
 """
 
 import argparse
@@ -12,6 +15,7 @@ from pathlib import Path
 import sys
 
 from cloudaae_ros.inference.estimator import EstimatorConfig, REFINEMENTS
+from cloudaae_ros.inference.tracker import TrackerConfig
 
 
 def build_parser():
@@ -36,6 +40,11 @@ def build_parser():
     p.add_argument('--overlays', type=int, default=0, metavar='N', help='also write the '
                    'overlay PNGs (estimates on the depth colour map, ground-truth outlines) of '
                    'the first N images to <output without .csv>_overlays/ (default: 0)')
+    p.add_argument('--sequence', action='store_true', help="run each scene's images in im_id "
+                   'order through one tracker, as the node does with tracking on (default: '
+                   'frame by frame)')
+    p.add_argument('--frame-rate', type=float, default=30.0, help='images per second of a '
+                   'scene stream with --sequence (stamps im_id / rate; default: 30)')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     return p
 
@@ -67,7 +76,7 @@ def _meta(args, estimator, result):
     mean_time = sum(times.values()) / len(times) if times else 0.0
     return {'dataset': str(Path(args.dataset).resolve()), 'split': args.split,
             'checkpoint': str(Path(estimator.checkpoint_dir).resolve()),
-            'refine': args.refine,
+            'refine': args.refine, 'sequence': args.sequence,
             'device': str(estimator.device), 'frames': result.frames,
             'seconds': result.seconds, 'seconds_per_image': mean_time,
             'step': estimator.meta.get('step')}
@@ -84,16 +93,25 @@ def main(argv=None):
         raise ValueError(f'--max-frames must be >= 1, got {args.max_frames}')
     if args.overlays < 0:
         raise ValueError(f'--overlays must be >= 0, got {args.overlays}')
+    if args.sequence and args.refine != 'hypotheses':
+        raise ValueError('--sequence needs --refine hypotheses (the tracker uses the search)')
+    if not args.frame_rate > 0:
+        raise ValueError(f'--frame-rate must be > 0, got {args.frame_rate}')
     if args.refine not in REFINEMENTS:
         raise ValueError(f'--refine must be one of {", ".join(REFINEMENTS)}, got '
                          f'{args.refine!r}')
     out, plot, summary = _outputs(args)
     dataset = BopDataset(args.dataset, args.split)
+    tracking = TrackerConfig() if args.sequence else None
     with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
                                    refinement=args.refine)) as estimator:
         result = ev.evaluate_dataset(dataset, estimator, args.max_frames,
-                                     _progress(args.quiet))
+                                     _progress(args.quiet), tracking, args.frame_rate)
     table = result.table()
+    per_object, pooled = ev.summarize_tracks(ev.tracks_from_records(result.records))
+    if pooled.pairs:
+        table['temporal'] = {'pooled': pooled.as_dict(), 'objects': {
+            str(k): v.as_dict() for k, v in per_object.items()}}
     for path in (out, plot, summary):
         path.parent.mkdir(parents=True, exist_ok=True)
     rows = ev.write_bop_csv(out, result.records)
@@ -101,6 +119,10 @@ def main(argv=None):
                    f'refinement {args.refine}')
     ev.write_summary(summary, table, _meta(args, estimator, result))
     print(ev.format_table(table))
+    if pooled.pairs:
+        mode = 'tracking' if args.sequence else 'frame by frame'
+        print(f'temporal measures of consecutive images ({mode}):')
+        print(ev.format_summaries(per_object, pooled, result.names))
     print(f'{result.frames} images, {len(result.records)} instances, {rows} estimates '
           f'({len(result.records) - rows} rejected), {result.seconds:.1f} s')
     print(f'wrote {out}, {plot}, {summary}')
