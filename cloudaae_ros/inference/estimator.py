@@ -277,7 +277,7 @@ class Estimator:
         dist, _ = self._trees[int(class_id)].query(local, distance_upper_bound=1.0)
         return float(np.mean(dist <= self.config.hypotheses.inlier_distance))
 
-    def estimate_segments(self, segments, frame=None):
+    def estimate_segments(self, segments, frame=None, search=None):
         """Estimate poses of already back-projected segments, each segment on its own.
 
         A segment whose network pose, search or ICP fails (an exception, or a pose that is
@@ -288,6 +288,8 @@ class Estimator:
                 the network input and the full cleaned segment used by ICP and score.
             frame: verification.FrameTensors with one mask per segment (the score then
                 includes the consistency with the depth frame), or None.
+            search: HypothesisSearch to use instead of the configured one (e.g. a wider
+                one from :meth:`make_search`), or None.
 
         Returns:
             FrameResult: estimates (``segment_index`` = position in ``segments``),
@@ -308,7 +310,8 @@ class Estimator:
                   if not (np.all(np.isfinite(R[i])) and np.all(np.isfinite(t[i])))}
         R_start, t_start = R.copy(), t.copy()
         if self.config.refinement == 'hypotheses':
-            self._search_isolated(observed, R, t, frame, R_start, t_start, failed)
+            self._search_isolated(search or self.search, observed, R, t, frame, R_start,
+                                  t_start, failed)
         clock.append(time.perf_counter())
         out, late = self.finish_poses(observed, R_start, t_start, frame,
                                       [i for i in range(len(segments)) if i not in failed])
@@ -344,7 +347,14 @@ class Estimator:
                 out.append(est)
         return self._final_scores(observed, out, frame), failed
 
-    def _search_isolated(self, observed, R, t, frame, R_out, t_out, failed):
+    def make_search(self, config):
+        """Return a HypothesisSearch with another HypothesisConfig over this model's classes.
+
+        It shares the nearest-point grids of this estimator (built once per voxel).
+        """
+        return HypothesisSearch(self._models, config, self.device, self._grids)
+
+    def _search_isolated(self, search, observed, R, t, frame, R_out, t_out, failed):
         """Run the search on all good segments at once; on an error, one segment at a time.
 
         Writes the best poses into ``R_out`` (S, 3, 3) and ``t_out`` (S, 3) in place and adds
@@ -355,12 +365,12 @@ class Estimator:
             return
         with torch.no_grad():
             try:
-                groups = [(good, self.search.search(
+                groups = [(good, search.search(
                     [observed[i] for i in good], R[good], t[good], _subset(frame, good)))]
             except Exception:  # noqa: BLE001 (one bad segment must not lose the frame)
                 groups = []
                 for i in good:
-                    res = _attempt(lambda: self.search.search(
+                    res = _attempt(lambda: search.search(
                         [observed[i]], R[[i]], t[[i]], _subset(frame, [i])), 'search')
                     if isinstance(res, SegmentRejected):
                         failed[i] = res

@@ -68,6 +68,9 @@ class TrackerConfig:
         max_angular_speed: rad/s; a faster apparent turn between two estimates (a jump, not
             motion) gives no velocity.
         max_speed: m/s; likewise for the translation.
+        birth_hypotheses: fixed rotations of the search that starts a track (0 = as the
+            estimator's search): a new track can pay for a wider search.
+        birth_survivors: survivors of that search.
 
     """
 
@@ -86,18 +89,20 @@ class TrackerConfig:
     velocity: bool = True
     max_angular_speed: float = 3.0
     max_speed: float = 2.0
+    birth_hypotheses: int = 256
+    birth_survivors: int = 64
 
     def __post_init__(self):
         """Validate ranges."""
         for name in ('confirm_hits', 'max_misses', 'research_period', 'switch_votes',
-                     'history', 'max_tracks'):
+                     'history', 'max_tracks', 'birth_hypotheses', 'birth_survivors'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise TypeError(f'TrackerConfig.{name} must be an int, got {value!r}')
         for name in ('confirm_hits', 'switch_votes', 'history', 'max_tracks'):
             if getattr(self, name) < 1:
                 raise ValueError(f'TrackerConfig.{name} must be >= 1, got {getattr(self, name)}')
-        for name in ('max_misses', 'research_period'):
+        for name in ('max_misses', 'research_period', 'birth_hypotheses', 'birth_survivors'):
             if getattr(self, name) < 0:
                 raise ValueError(f'TrackerConfig.{name} must be >= 0, got {getattr(self, name)}')
         for name in ('gate_distance', 'max_age', 'reset_gap', 'max_angular_speed', 'max_speed'):
@@ -196,6 +201,10 @@ class Tracker:
         self._last_stamp = None
         self._twins = {}
         self._frame = 0
+        base = estimator.search.config
+        self._birth = None if not config.birth_hypotheses else estimator.make_search(
+            replace(base, num_hypotheses=config.birth_hypotheses,
+                    survivors=config.birth_survivors))
 
     def reset(self):
         """Drop every track (ids keep counting up, so no id is reused)."""
@@ -281,12 +290,15 @@ class Tracker:
         search = [k for k in range(len(observed))
                   if k not in pairs or k in due or not self._holds(pairs[k], cheap.get(k))]
         found, rejected = {}, {}
-        if search:
-            sub = [prepared.segments[k] for k in search]
-            result = est.estimate_segments(sub, _subset(prepared.tensors, search))
-            found = {search[e.segment_index]: replace(e, segment_index=search[e.segment_index])
-                     for e in result.estimates}
-            rejected = {search[k]: exc for k, exc in result.rejected}
+        for rows, wide in (([k for k in search if k not in pairs], self._birth),
+                           ([k for k in search if k in pairs], None)):
+            if not rows:
+                continue
+            result = est.estimate_segments([prepared.segments[k] for k in rows],
+                                           _subset(prepared.tensors, rows), wide)
+            found.update({rows[e.segment_index]: replace(e, segment_index=rows[e.segment_index])
+                          for e in result.estimates})
+            rejected.update({rows[k]: exc for k, exc in result.rejected})
         out, hit = [], set()
         for k in range(len(observed)):
             e = self._decide(pairs.get(k), cheap.get(k), found.get(k), k in search)
