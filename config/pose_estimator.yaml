@@ -26,4 +26,23 @@
     publish_markers: true
     publish_overlay: true     # overlay image, drawn only while someone subscribes
     input_qos: auto           # auto (follow the publishers) | sensor_data | reliable
+    # tracking (refinement hypotheses only; otherwise frame by frame, logged once)
+    tracking: true
+    tracking_gate_distance: 0.1       # metres, segment centroid to predicted track centroid
+    tracking_confirm_hits: 2          # hits before a track is confirmed
+    tracking_max_misses: 5            # missed frames before a confirmed track is dropped
+    tracking_max_age: 1.0             # seconds unseen before a track is dropped
+    tracking_reset_gap: 2.0           # seconds; a longer gap or a stamp going back resets
+    tracking_min_score: 0.3           # cheap path accepted from this verification score
+    tracking_score_drop: 0.15         # ... and at most this below the track's median score
+    tracking_research_period: 10      # frames between full searches of a track (0 = on failure)
+    tracking_twin_margin: 0.05        # scores this close are twins: keep the track's rotation
+    tracking_switch_votes: 2          # searches a different pose must win in a row
+    tracking_history: 8               # scores kept per track
+    tracking_max_tracks: 64           # tracks kept at once
+    tracking_velocity: true           # constant-velocity prediction
+    tracking_max_angular_speed: 3.0   # rad/s; faster apparent turns give no velocity
+    tracking_max_speed: 2.0           # m/s; likewise
+    tracking_birth_hypotheses: 256    # rotations of a new track's search (0 = num_hypotheses)
+    tracking_birth_survivors: 64      # survivors of that search (0 = all)
     diagnostics_period: 1.0   # seconds; read-only

@@ -2,12 +2,13 @@
 # Licensed under the Apache License, Version 2.0
 """Parameters of the pose estimator node and the label map they carry."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 from cloudaae_ros.geometry.backprojection import DEPTH_RANGE, SegmentConfig
 from cloudaae_ros.geometry.icp import IcpConfig
 from cloudaae_ros.inference.estimator import EstimatorConfig, REFINEMENTS
 from cloudaae_ros.inference.hypotheses import HypothesisConfig
+from cloudaae_ros.inference.tracker import TrackerConfig
 from cloudaae_ros.ros import parameters
 from cloudaae_ros.ros.conversions import CAMERA_MATRICES
 from cloudaae_ros.ros.input_qos import INPUT_QOS_CHOICES
@@ -18,6 +19,8 @@ from cloudaae_ros.ros.parameters import param, ParameterError
 #: (often nearly collinear, or mostly depth noise) is rejected as too_few_points instead of
 #: giving a degenerate fit. The library's SegmentConfig validates the same floor.
 MIN_SEGMENT_POINTS = 10
+#: prefix of the node parameters that map to TrackerConfig fields (tracking_<field>)
+TRACKING_PREFIX = 'tracking_'
 
 
 def parse_label_map(entries):
@@ -113,6 +116,59 @@ class PoseEstimatorParams:
                            'all are, followed when a publisher with another QoS appears), '
                            'sensor_data = best effort, reliable. Keep-last 5 in every case.',
                            choices=INPUT_QOS_CHOICES)
+    tracking: bool = param(True, 'Track objects across frames (stable ids, steady object '
+                           'frames, a cheap update per tracked object); applies only with '
+                           "refinement 'hypotheses', otherwise every frame is estimated on "
+                           'its own (logged once).')
+    tracking_gate_distance: float = param(TrackerConfig.gate_distance, 'Largest distance of a '
+                                          "segment's centroid from a track's predicted "
+                                          'centroid, m.', range=(0.001, 2.0))
+    tracking_confirm_hits: int = param(TrackerConfig.confirm_hits, 'Hits before a track is '
+                                       'confirmed (an unconfirmed track is dropped at its '
+                                       'first miss).', range=(1, 100))
+    tracking_max_misses: int = param(TrackerConfig.max_misses, 'Consecutive frames without its '
+                                     'object before a confirmed track is dropped.',
+                                     range=(0, 1000))
+    tracking_max_age: float = param(TrackerConfig.max_age, 'Seconds (stamp time) without a '
+                                    'hit before a track is dropped, s.', range=(0.01, 600.0))
+    tracking_reset_gap: float = param(TrackerConfig.reset_gap, 'A longer gap between frame '
+                                      'stamps, or a stamp going back (a bag looped), drops '
+                                      'every track (one log line), s.', range=(0.01, 600.0))
+    tracking_min_score: float = param(TrackerConfig.min_score, "The cheap path's verification "
+                                      'score must reach this, else the full search runs.',
+                                      range=(0.0, 1.0))
+    tracking_score_drop: float = param(TrackerConfig.score_drop, 'And must not fall more than '
+                                       "this below the median of the track's recent scores.",
+                                       range=(0.0, 1.0))
+    tracking_research_period: int = param(TrackerConfig.research_period, 'Frames between full '
+                                          'searches of a track, staggered by id (0 = only '
+                                          'when the cheap path fails).', range=(0, 10000))
+    tracking_twin_margin: float = param(TrackerConfig.twin_margin, 'Candidates scoring within '
+                                        'this of the best are alike (symmetry twins): the one '
+                                        "nearest the track's rotation is kept.",
+                                        range=(0.0, 1.0))
+    tracking_switch_votes: int = param(TrackerConfig.switch_votes, 'Consecutive full searches '
+                                       "a different pose must win to replace the track's.",
+                                       range=(1, 100))
+    tracking_history: int = param(TrackerConfig.history, 'Verification scores kept per track.',
+                                  range=(1, 1000))
+    tracking_max_tracks: int = param(TrackerConfig.max_tracks, 'Most tracks kept at once (the '
+                                     'longest unseen are dropped first).', range=(1, 10000))
+    tracking_velocity: bool = param(TrackerConfig.velocity, "Predict with the track's constant "
+                                    'velocity (false: from its last pose).')
+    tracking_max_angular_speed: float = param(TrackerConfig.max_angular_speed, 'A faster '
+                                              'apparent turn between two estimates (a jump, '
+                                              'not motion) gives no velocity, rad/s.',
+                                              range=(0.01, 100.0))
+    tracking_max_speed: float = param(TrackerConfig.max_speed, 'Likewise for the translation, '
+                                      'm/s.', range=(0.001, 100.0))
+    tracking_birth_hypotheses: int = param(TrackerConfig.birth_hypotheses, 'Fixed rotations of '
+                                           'the search that starts a track (0 = '
+                                           'num_hypotheses): a new track can pay for a wider '
+                                           'search.', range=(0, 1024))
+    tracking_birth_survivors: int = param(TrackerConfig.birth_survivors, 'Hypotheses that '
+                                          'search keeps after half its coarse ICP (0 = all).',
+                                          range=(0, 1024))
     diagnostics_period: float = param(1.0, 'Seconds between /diagnostics reports, s.',
                                       range=(0.1, 60.0), read_only=True)
 
@@ -127,6 +183,15 @@ class PoseEstimatorParams:
         except ValueError as exc:
             raise ParameterError(f"parameter 'device': {exc}") from None
         parse_label_map(self.label_map)
+        try:
+            self.tracker_config()
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f'tracking parameters: {exc}') from None
+
+    def tracker_config(self):
+        """Return the TrackerConfig of the ``tracking_<field>`` parameters (one per field)."""
+        return TrackerConfig(**{f.name: getattr(self, TRACKING_PREFIX + f.name)
+                                for f in fields(TrackerConfig)})
 
     def estimator_config(self):
         """Return the EstimatorConfig of these parameters."""
