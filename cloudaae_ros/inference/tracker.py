@@ -237,7 +237,7 @@ class Tracker:
         prepared = self.estimator.prepare_frame(depth, K, segments, depth_scale, rng)
         t1 = time.perf_counter()
         self._expire(stamp)
-        pairs = self._associate(prepared, stamp)
+        pairs = self.associate(prepared, stamp)
         estimates, rejected, search, t2 = self._estimate(prepared, pairs, stamp)
         self._last_stamp = stamp
         estimates = [replace(e, segment_index=prepared.index[e.segment_index])
@@ -253,8 +253,17 @@ class Tracker:
         cfg = self.config
         self.tracks = [tr for tr in self.tracks if stamp - tr.stamp <= cfg.max_age]
 
-    def _associate(self, prepared, stamp):
-        """Return dict segment position -> Track for the matched segments."""
+    def associate(self, prepared, stamp):
+        """Match the segments of a frame with the live tracks.
+
+        Args:
+            prepared: inference.estimator.PreparedFrame of the frame.
+            stamp: float seconds of the frame.
+
+        Returns:
+            dict position in ``prepared.segments`` -> Track, for the matched segments.
+
+        """
         pairs = {}
         classes = {c for c, _s, _o in prepared.segments}
         for c in classes:
