@@ -551,6 +551,20 @@ def model_marker(points, R, t, header, marker_id, class_id=0, ns='models', max_p
     return marker
 
 
+def estimate_label(estimate):
+    """Return the label of an estimate: 'class #track_id score' ('class score' untracked).
+
+    Args:
+        estimate: inference.estimator.PoseEstimate (``name``, ``score``, ``track_id``).
+
+    Returns:
+        str, e.g. 'mug #3 0.87'.
+
+    """
+    track = f' #{estimate.track_id}' if estimate.track_id >= 0 else ''
+    return f'{estimate.name}{track} {estimate.score:.2f}'
+
+
 def text_marker(text, t, header, marker_id, class_id=0, ns='labels', height=0.02,
                 offset=(0.0, -0.05, 0.0)):
     """Build a TEXT_VIEW_FACING marker near a position.

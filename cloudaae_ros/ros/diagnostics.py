@@ -27,6 +27,10 @@ class PipelineStats:
         latency_last: dict stage -> seconds of the latest frame.
         latency_mean: dict stage -> seconds, exponential moving average (0.9 old).
         last_bad: str 'kind: text' of the latest bad input.
+        tracking: dict of the estimation mode's counters (see :meth:`add_estimation`):
+            tracked_segments, searched_segments, cheap_segments, tracker_resets, tracks,
+            tracks_max, tracked_seconds, search_seconds.
+        tracking_mode: str, 'on' or 'off (<why>)'.
 
     """
 
@@ -41,6 +45,37 @@ class PipelineStats:
         self.latency_mean = {}
         self.reported_bad = 0  # bad inputs counted in the last status
         self.last_bad = ''
+        self.tracking = Counter()
+        self.tracking_mode = 'off'
+
+    def add_estimation(self, searched, tracked=0, cheap=0, search_seconds=0.0,
+                       tracked_seconds=0.0, tracks=None, reset=False):
+        """Record one frame's estimation work (thread-safe).
+
+        Args:
+            searched: segments that took the full search (every estimated segment when
+                frame by frame).
+            tracked: segments answered by the tracker's cheap path alone.
+            cheap: segments that took the cheap path (matched to a track; some were then
+                searched as well).
+            search_seconds: seconds spent in the full search (frame by frame: estimation
+                after back-projection).
+            tracked_seconds: seconds spent on the cheap path (association included).
+            tracks: live track count after the frame, or None without tracking.
+            reset: the tracker reset its tracks on this frame.
+
+        """
+        with self.lock:
+            t = self.tracking
+            t['searched_segments'] += int(searched)
+            t['tracked_segments'] += int(tracked)
+            t['cheap_segments'] += int(cheap)
+            t['search_seconds'] += float(search_seconds)
+            t['tracked_seconds'] += float(tracked_seconds)
+            t['tracker_resets'] += int(bool(reset))
+            if tracks is not None:
+                t['tracks'] = int(tracks)
+                t['tracks_max'] = max(t['tracks_max'], int(tracks))
 
     def add_latency(self, timings):
         """Record one frame's stage timings (dict stage -> seconds)."""
@@ -62,6 +97,18 @@ class PipelineStats:
             values[f'latency_{key}_ms'] = 1000.0 * self.latency_last[key]
             values[f'latency_{key}_mean_ms'] = 1000.0 * self.latency_mean[key]
         values['sync_pending'] = sum(sync.pending().values())
+        t = self.tracking
+        values['tracking'] = self.tracking_mode
+        for key in ('tracks', 'tracks_max', 'tracker_resets', 'tracked_segments',
+                    'searched_segments', 'cheap_segments'):
+            values[key] = t[key]
+        # per object: the cheap path per segment that took it, the search per searched one
+        values['tracked_object_ms'] = 1000.0 * t['tracked_seconds'] / t['cheap_segments'] \
+            if t['cheap_segments'] else float('nan')
+        values['search_object_ms'] = 1000.0 * t['search_seconds'] / t['searched_segments'] \
+            if t['searched_segments'] else float('nan')
+        values['tracked_total_ms'] = 1000.0 * t['tracked_seconds']
+        values['search_total_ms'] = 1000.0 * t['search_seconds']
         return values
 
     def status(self, name, sync, extra, device):

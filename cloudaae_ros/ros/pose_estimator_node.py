@@ -61,6 +61,7 @@ from visualization_msgs.msg import MarkerArray
 
 from cloudaae_ros.evaluation.overlay import draw_overlay, OverlayPose
 from cloudaae_ros.inference.estimator import Estimator
+from cloudaae_ros.inference.tracker import Tracker
 from cloudaae_ros.model.checkpoint import CheckpointError
 from cloudaae_ros.ros import conversions as conv
 from cloudaae_ros.ros import parameters
@@ -127,6 +128,10 @@ class PoseEstimatorNode(Node):
         self._kind_loggers = {}
         self._marker_cache = {}  # class id -> tuple of Point, object frame (see publish)
         self.stats = PipelineStats()
+        self.tracker = None  # Tracker, or None: frame by frame (see _set_tracker)
+        self._tracking_off = None  # why tracking is off, once logged
+        self._track_stamp = None  # seconds, stamp of the tracker's last frame
+        self._set_tracker(self.params)
         self.sync = StampSynchronizer(self.params.sync_slop,
                                       max_age_sec=self.params.sync_max_latency)
         self.pub_poses = self.create_publisher(PoseArray, 'poses', 10)
@@ -172,14 +177,45 @@ class PoseEstimatorNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply_params(self, params):
-        """Bring the estimator and label map in line with ``params`` (worker thread)."""
-        self._applied = params  # once, even if it fails: no reload attempt on every frame
-        if params.estimator_config() != getattr(self.estimator, 'config', None):
+        """Bring the estimator, tracker and label map in line with ``params`` (worker thread)."""
+        old, self._applied = self._applied, params  # once, even if it fails: no reload loop
+        changed = params.estimator_config() != getattr(self.estimator, 'config', None)
+        if changed:
             reconfigure = getattr(self.estimator, 'reconfigure', None)
             self.estimator = reconfigure(params.estimator_config()) if reconfigure \
                 else self._factory(params.estimator_config())
             self._marker_cache = {}  # another estimator may hold other models
+        if changed or (params.tracking, params.tracker_config()) != (
+                old.tracking, old.tracker_config()):
+            self._set_tracker(params)
         self._label_ids = self._resolve_labels(params)
+
+    def _set_tracker(self, params):
+        """(Re)build the tracker for ``params`` and the estimator, or none (frame by frame).
+
+        Tracking needs refinement 'hypotheses' (and an estimator with its steps); otherwise
+        frames are estimated one by one and the reason is logged once. A rebuilt tracker
+        starts without tracks, and its ids continue after the old one's (never reused).
+        """
+        old, self.tracker, self._track_stamp = self.tracker, None, None
+        refinement = getattr(getattr(self.estimator, 'config', None), 'refinement', None)
+        if not params.tracking:
+            why = 'tracking false'
+        elif refinement != 'hypotheses':
+            why = f'refinement {refinement}; tracking applies only with refinement hypotheses'
+        elif not all(hasattr(self.estimator, a) for a in ('prepare_frame', 'search')):
+            why = f'{type(self.estimator).__name__} has no tracking steps'
+        else:
+            why = None
+            self.tracker = Tracker(self.estimator, params.tracker_config())
+            if old is not None:  # no public way yet to start the ids elsewhere
+                self.tracker._next_id = max(self.tracker._next_id, old._next_id)
+        if why is not None and why != self._tracking_off and params.tracking:
+            self.get_logger().info(f'tracking off, every frame estimated on its own: {why}')
+        elif old is not None and self.tracker is not None:
+            self.get_logger().info('tracks reset: tracking or estimator parameters changed')
+        self._tracking_off = why
+        self.stats.tracking_mode = 'on' if why is None else f'off ({why})'
 
     # -- input --------------------------------------------------------------------------
     def follow_publishers(self):
@@ -417,7 +453,7 @@ class PoseEstimatorNode(Node):
                 f'{params.max_segments} rejected (too_many_segments)',
                 throttle_duration_sec=5.0)
         t1 = time.perf_counter()
-        result = estimator.estimate_frame(depth, K, segments, depth_scale=scale)
+        result = self._estimate(depth, scale, K, segments, depth_msg.header.stamp)
         t2 = time.perf_counter()
         self.publish(depth_msg.header, result, params.publish_markers,
                      (depth, scale, K) if params.publish_overlay else None)
@@ -435,6 +471,51 @@ class PoseEstimatorNode(Node):
         self.stats.add_latency(timings)
         return result
 
+    def _estimate(self, depth, scale, K, segments, stamp):
+        """Estimate one frame: through the tracker when tracking, else frame by frame.
+
+        Args:
+            depth: (H, W) uint16 (times ``scale`` metres) or float32 metres.
+            scale: metres per unit, or None.
+            K: (3, 3) float intrinsics, pixels.
+            segments: list of (class_id, (H, W) bool mask).
+            stamp: builtin_interfaces/Time of the depth image.
+
+        Returns:
+            TrackingResult (estimates with track ids) or the estimator's FrameResult.
+
+        """
+        tracker = self.tracker
+        if tracker is None:
+            result = self.estimator.estimate_frame(depth, K, segments, depth_scale=scale)
+            t = result.timings
+            self.stats.add_estimation(len(result.estimates), search_seconds=t.get(
+                'total', 0.0) - t.get('backprojection', 0.0))
+            return result
+        seconds = stamp.sec + 1e-9 * stamp.nanosec
+        known = {tr.track_id for tr in tracker.tracks}
+        result = tracker.update(depth, K, segments, seconds, depth_scale=scale)
+        if result.reset:
+            self._log_reset(seconds)
+        self._track_stamp = seconds
+        cheap = sum(e.track_id in known for e in result.estimates)  # matched old tracks
+        self.stats.add_estimation(
+            result.searched, result.tracked, cheap, result.timings['search'],
+            result.timings['tracked'], len(tracker.tracks), result.reset)
+        return result
+
+    def _log_reset(self, stamp):
+        """Log why the tracker reset its tracks at ``stamp`` seconds (one line per reset)."""
+        last = self._track_stamp
+        if last is None:
+            return
+        if stamp < last:
+            why = f'stamp went back {last - stamp:.1f} s (bag looped?)'
+        else:
+            why = f'gap of {stamp - last:.1f} s (tracking_reset_gap ' \
+                f'{self.tracker.config.reset_gap:g} s)'
+        self.get_logger().info(f'tracks reset: {why}')
+
     # -- output -------------------------------------------------------------------------
     def _class_publisher(self, name):
         pub = self.pub_class.get(name)
@@ -448,8 +529,9 @@ class PoseEstimatorNode(Node):
 
         Args:
             header: std_msgs/Header of the depth image (stamp and frame_id are copied).
-            result: FrameResult of the estimator.
-            markers: also publish the MarkerArray.
+            result: FrameResult of the estimator or TrackingResult of the tracker.
+            markers: also publish the MarkerArray (marker ids: the track ids when tracking,
+                else the estimate's position).
             overlay: (depth, depth_scale, K) of the frame to draw the overlay on while the
                 overlay topic has a subscriber (see :meth:`overlay_image`), or None.
 
@@ -467,10 +549,12 @@ class PoseEstimatorNode(Node):
         if markers:
             array = MarkerArray(markers=[conv.delete_all_marker(header)])
             for i, e in enumerate(result.estimates):
+                # the track id names the object across frames (ns models and labels each)
+                marker_id = e.track_id if e.track_id >= 0 else i
                 array.markers.append(conv.model_marker(
-                    self._marker_points(e.class_id), e.R, e.t, header, i, e.class_id))
-                array.markers.append(conv.text_marker(f'{e.name} {e.score:.2f}', e.t, header,
-                                                      i, e.class_id))
+                    self._marker_points(e.class_id), e.R, e.t, header, marker_id, e.class_id))
+                array.markers.append(conv.text_marker(conv.estimate_label(e), e.t, header,
+                                                      marker_id, e.class_id))
             self.pub_markers.publish(array)
         if overlay is not None and self.pub_overlay.get_subscription_count() > 0:
             image = self.overlay_image(result, *overlay)
@@ -498,7 +582,7 @@ class PoseEstimatorNode(Node):
 
         """
         poses = [OverlayPose(e.class_id, self.estimator.model_points(e.class_id), e.R, e.t,
-                             f'{e.name} {e.score:.2f}') for e in result.estimates]
+                             conv.estimate_label(e)) for e in result.estimates]
         return draw_overlay(depth, K, poses, depth_scale)
 
     def diagnostics(self):
