@@ -21,6 +21,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
+from visualization_msgs.msg import MarkerArray
 
 from cloudaae_ros.data.bop_dataset import BopDataset
 from cloudaae_ros.resources import data_path
@@ -45,6 +46,23 @@ def demo_frames(frame_id='overload_cam', step=1, depth_encoding='16UC1'):
         msgs = conv.frame_to_messages(frame, Header(frame_id=frame_id), depth_encoding, step)
         out.append((*msgs, len(frame.gts)))
     return out
+
+
+def sequence_frames(frame_id='sequence_cam', depth_encoding='16UC1'):
+    """Build the messages of the bundled rendered sequence (data/demo_sequence), in time order.
+
+    Args:
+        frame_id: str, frame_id of the headers.
+        depth_encoding: '16UC1' (millimetres) or '32FC1' (metres).
+
+    Returns:
+        list of (depth, camera_info, mask, number of objects) of its 30 consecutive 320x240
+        frames (one scene, 30 Hz camera motion), headers to re-stamp.
+
+    """
+    dataset = BopDataset(data_path('demo_sequence'), 'test')
+    return [(*conv.frame_to_messages(frame, Header(frame_id=frame_id), depth_encoding),
+             len(frame.gts)) for frame in dataset.frames()]
 
 
 def stamp_ns(header):
@@ -254,3 +272,25 @@ def stop_process(proc, timeout=10.0):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+class MarkerDriver(Driver):
+    """A :class:`Driver` that also records the markers.
+
+    Attributes:
+        markers: dict stamp ns -> list of (ns, id, text) of the frame's ADD markers.
+
+    """
+
+    def __init__(self, name='marker_driver', qos=10):
+        """Create the driver and subscribe to ``markers``."""
+        super().__init__(name, qos)
+        self.markers = {}
+        self.node.create_subscription(MarkerArray, 'markers', self._on_markers, 50)
+
+    def _on_markers(self, msg):
+        added = [m for m in msg.markers if m.action == m.ADD]
+        if msg.markers:
+            with self.lock:
+                self.markers[stamp_ns(msg.markers[0].header)] = [
+                    (m.ns, int(m.id), m.text) for m in added]

@@ -1,0 +1,287 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Tracking in the pose_estimator node: parameters, fallback, track ids on the wire.
+
+The parameter tests check the one mapping of the ``tracking_<field>`` parameters onto
+TrackerConfig (every field, descriptors, ranges, refused values). The in-process tests run
+the node with the real Estimator (bundled model) on the rendered sequence
+``data/demo_sequence`` and with a double that has no tracking steps. The ``ros`` test plays
+consecutive frames of that sequence over Fast DDS through a pose_estimator process and
+checks that each object keeps its marker id across frames, and that a stamp jump back
+(a bag played again) resets the tracks: new ids afterwards (ids are never reused), and one
+log line saying why.
+"""
+
+import dataclasses
+import os
+from pathlib import Path
+import random
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from builtin_interfaces.msg import Time  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+import node_driver  # noqa: E402
+from cloudaae_ros.data.object_models import default_class_table  # noqa: E402
+from cloudaae_ros.inference.estimator import FrameResult, PoseEstimate  # noqa: E402
+from cloudaae_ros.inference.tracker import TrackerConfig  # noqa: E402
+from cloudaae_ros.resources import default_checkpoint  # noqa: E402
+from cloudaae_ros.ros import parameters  # noqa: E402
+from cloudaae_ros.ros.parameters import ParameterError  # noqa: E402
+from cloudaae_ros.ros.pose_estimator_node import (PoseEstimatorNode,  # noqa: E402
+                                                  PoseEstimatorParams)
+from cloudaae_ros.ros.pose_estimator_params import TRACKING_PREFIX  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+BUNDLED = (default_checkpoint() / 'config.json').is_file()
+needs_model = pytest.mark.skipif(not BUNDLED, reason='needs the bundled model')
+TABLE = default_class_table()
+#: frames played through the node over DDS (consecutive, 30 Hz camera motion)
+DDS_FRAMES = 8
+
+
+# -- parameters -------------------------------------------------------------------------------
+def test_every_tracker_field_is_a_parameter_with_its_default():
+    fields = {f.name: f for f in parameters.parameter_fields(PoseEstimatorParams)}
+    tracking = {name[len(TRACKING_PREFIX):] for name in fields
+                if name.startswith(TRACKING_PREFIX)}
+    assert tracking == {f.name for f in dataclasses.fields(TrackerConfig)}
+    assert fields['tracking'].default is True
+    assert PoseEstimatorParams().tracker_config() == TrackerConfig()
+    for name in tracking:
+        f = fields[TRACKING_PREFIX + name]
+        desc = parameters.descriptor(f)
+        assert desc.description and not desc.read_only, name
+        if isinstance(f.default, bool):
+            continue
+        ranges = desc.integer_range if isinstance(f.default, int) else \
+            desc.floating_point_range
+        assert len(ranges) == 1, name
+        assert ranges[0].from_value <= f.default <= ranges[0].to_value, name
+
+
+def test_tracking_parameters_map_once_and_refuse_bad_values():
+    cfg = PoseEstimatorParams(tracking_gate_distance=0.05, tracking_research_period=0,
+                              tracking_velocity=False, tracking_max_tracks=3,
+                              tracking_reset_gap=0.5).tracker_config()
+    assert (cfg.gate_distance, cfg.research_period, cfg.velocity, cfg.max_tracks,
+            cfg.reset_gap) == (0.05, 0, False, 3, 0.5)
+    assert cfg.max_misses == TrackerConfig.max_misses  # the others keep their defaults
+    with pytest.raises(ParameterError, match=r"'tracking_confirm_hits' = 0 is out of range "
+                       r'\[1, '):
+        PoseEstimatorParams(tracking_confirm_hits=0)
+    with pytest.raises(ParameterError, match="'tracking_min_score' = 1.5 is out of range"):
+        PoseEstimatorParams(tracking_min_score=1.5)
+    with pytest.raises(ParameterError, match="'tracking_reset_gap' = 0.0 is out of range"):
+        PoseEstimatorParams(tracking_reset_gap=0.0)
+    with pytest.raises(ParameterError, match="'tracking_velocity' must be of type bool"):
+        PoseEstimatorParams(tracking_velocity=1)
+    with pytest.raises(ParameterError, match="'tracking_max_misses' must be of type int"):
+        PoseEstimatorParams(tracking_max_misses=2.5)
+    new = parameters.apply(PoseEstimatorParams(), [Parameter('tracking_history', value=4)])
+    assert new.tracker_config().history == 4
+    with pytest.raises(ParameterError, match="'tracking_history' = 0 is out of range"):
+        parameters.apply(PoseEstimatorParams(), [Parameter('tracking_history', value=0)])
+
+
+# -- in process ---------------------------------------------------------------------------------
+@pytest.fixture
+def make_node():
+    """Build in-process nodes on a fresh context, workers stopped (the test calls process)."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=random.randint(201, 230))
+    nodes = []
+
+    def make(factory=None, **params):
+        kwargs = {} if factory is None else {'estimator_factory': factory}
+        values = {'device': 'cpu', 'min_segment_points': 20, **params}
+        node = PoseEstimatorNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in values.items()], **kwargs)
+        with node._cv:
+            node._stop = True
+            node._cv.notify()
+        node._worker.join(timeout=5)
+        nodes.append(node)
+        return node
+    yield make
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def _stamped(frame, sec):
+    """Return the three messages of a sequence frame stamped ``sec`` seconds."""
+    msgs = frame[:3]
+    for msg in msgs:
+        msg.header.stamp = Time(sec=int(sec), nanosec=int(round(sec % 1 * 1e9)) % 10**9)
+    return msgs
+
+
+def _labels(array):
+    """Return {class name: marker id} of a MarkerArray's text markers; check the pairing."""
+    models = {m.id for m in array.markers if m.ns == 'models'}
+    labels = {m.text.split(' ')[0]: m.id for m in array.markers if m.ns == 'labels'}
+    assert set(labels.values()) == models  # model points and label share the object's id
+    for m in array.markers:
+        if m.ns == 'labels':
+            assert f' #{m.id} ' in m.text
+    return labels
+
+
+@needs_model
+def test_node_tracks_a_sequence_in_process(make_node, capfd):
+    frames = node_driver.sequence_frames()
+    node = make_node()
+    arrays = []
+    node.pub_markers.publish = arrays.append
+    ids = []
+    for k in range(4):
+        result = node.process(*_stamped(frames[k], 20.0 + k / 30))
+        assert len(result.estimates) == frames[k][3] == 5
+        ids.append(_labels(arrays[-1]))
+    assert ids[0] == ids[1] == ids[2] == ids[3]
+    assert sorted(ids[0].values()) == [e.track_id for e in result.estimates] == [1, 2, 3, 4, 5]
+    assert result.tracked >= 1  # the cheap path answered someone
+    values = {kv.key: kv.value for kv in node.diagnostics().values}
+    assert values['tracking'] == 'on' and values['tracks'] == '5'
+    assert int(values['searched_segments']) + int(values['tracked_segments']) == 20
+    assert float(values['tracked_object_ms']) > 0 and float(values['search_object_ms']) > 0
+    assert 'tracks reset' not in capfd.readouterr().err
+    # a gap longer than tracking_reset_gap: new ids, one line saying why
+    node.process(*_stamped(frames[4], 25.0))
+    after_gap = _labels(arrays[-1])
+    assert set(after_gap) == set(ids[0]) and min(after_gap.values()) > 5
+    err = capfd.readouterr().err
+    assert err.count('tracks reset') == 1 and 'gap of 4.9 s' in err
+    # changing a tracker parameter rebuilds the tracker: its ids continue, never reused
+    assert node._on_set_parameters([Parameter('tracking_research_period', value=0)]).successful
+    node.process(*_stamped(frames[5], 25.1))
+    rebuilt = _labels(arrays[-1])
+    assert min(rebuilt.values()) > max(after_gap.values())
+    assert node.tracker.config.research_period == 0
+    assert values['tracker_resets'] == '0'
+    assert {kv.key: kv.value for kv in node.diagnostics().values}['tracker_resets'] == '1'
+
+
+class _UntrackableEstimator:
+    """A double without the tracker's steps: one pose at 1 m per segment."""
+
+    def __init__(self, config):
+        self.config = config
+        self.class_table = TABLE
+        self.device = 'cpu'
+
+    def model_points(self, class_id):
+        return np.zeros((10, 3), np.float32)
+
+    def estimate_frame(self, depth, K, segments, depth_scale=None, rng=None):
+        est = [PoseEstimate(c, TABLE.names[c], np.eye(3), np.array([0.0, 0.0, 1.0]), 0.9,
+                            0.9, 0.0, np.eye(3), np.zeros(3), i)
+               for i, (c, _) in enumerate(segments)]
+        return FrameResult(est, [], {'backprojection': 0.001, 'total': 0.003})
+
+
+class _IcpOnlyEstimator(_UntrackableEstimator):
+    """As the double, with the tracker's steps present (never called)."""
+
+    search = prepare_frame = None
+
+
+def test_tracking_falls_back_to_frame_by_frame_with_one_line(make_node, capfd):
+    frames = node_driver.sequence_frames()
+    node = make_node(_IcpOnlyEstimator, refinement='icp')
+    assert node.tracker is None
+    arrays = []
+    node.pub_markers.publish = arrays.append
+    for k in range(2):
+        result = node.process(*_stamped(frames[k], 30.0 + k))
+        assert [e.track_id for e in result.estimates] == [-1] * 5
+    labels = [m for m in arrays[-1].markers if m.ns == 'labels']
+    assert [m.id for m in labels] == list(range(5))  # untracked: the estimate's position
+    assert all('#' not in m.text for m in labels)
+    err = capfd.readouterr().err
+    assert err.count('tracking off') == 1
+    assert 'refinement icp; tracking applies only with refinement hypotheses' in err
+    values = {kv.key: kv.value for kv in node.diagnostics().values}
+    assert values['tracking'].startswith('off (refinement icp')
+    assert values['searched_segments'] == '10' and values['tracked_segments'] == '0'
+    assert float(values['search_object_ms']) == pytest.approx(0.4)  # 2 ms per 5 segments
+    # no tracking steps: frame by frame; tracking false: no line at all
+    assert make_node(_UntrackableEstimator).tracker is None
+    assert 'has no tracking steps' in capfd.readouterr().err
+    assert make_node(_IcpOnlyEstimator, refinement='icp', tracking=False).tracker is None
+    assert 'tracking off' not in capfd.readouterr().err
+
+
+# -- over DDS, a separate process -------------------------------------------------------------
+@pytest.fixture(scope='module')
+def dds_node(tmp_path_factory):
+    """A pose_estimator process on a private domain (bundled large-image profile)."""
+    log_path = tmp_path_factory.mktemp('tracking') / 'pose_estimator.log'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)), PYTHONUNBUFFERED='1',
+               OMP_NUM_THREADS='1', RCUTILS_COLORIZED_OUTPUT='0')
+    env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE',
+                   str(REPO / 'config' / 'fastdds_large_images.xml'))
+    with open(log_path, 'w') as log:
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'cloudaae_ros.ros.pose_estimator_node', '--ros-args',
+             '--params-file', str(REPO / 'config' / 'pose_estimator.yaml'),
+             '-p', 'device:=cpu', '-p', 'diagnostics_period:=0.5',
+             '-p', 'min_segment_points:=20', '-p', 'publish_overlay:=false'],
+            env=env, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
+    with pytest.MonkeyPatch.context() as mp:
+        for key in ('ROS_DOMAIN_ID', 'FASTRTPS_DEFAULT_PROFILES_FILE'):
+            mp.setenv(key, env[key])
+        driver = node_driver.MarkerDriver('tracking_driver')
+        try:
+            yield {'proc': proc, 'log': log_path, 'driver': driver}
+        finally:
+            driver.close()
+            node_driver.stop_process(proc)
+    assert 'Traceback' not in log_path.read_text()
+
+
+def _play(driver, frame, stamp, timeout=60.0):
+    """Send one frame stamped ``stamp`` ns (resent if lost); return its {class: marker id}."""
+    for _ in range(3):
+        driver.send(frame, stamp)
+        if driver.wait(lambda: stamp in driver.markers, timeout / 3):
+            break
+    with driver.lock:
+        assert stamp in driver.markers, 'no markers for the frame'
+        return {text.split(' ')[0]: i for ns, i, text in driver.markers[stamp]
+                if ns == 'labels'}
+
+
+@pytest.mark.ros
+@needs_model
+def test_marker_ids_follow_the_objects_over_dds(dds_node):
+    driver = dds_node['driver']
+    assert driver.wait_for_estimator(), dds_node['log'].read_text()
+    frames = node_driver.sequence_frames()
+    base = 1000 * 10**9
+    seen = [_play(driver, frames[k], base + k * 10**9 // 30) for k in range(DDS_FRAMES)]
+    assert len(seen[0]) == 5
+    for k, ids in enumerate(seen):
+        assert ids == seen[0], f'frame {k}: {ids} != {seen[0]}'
+    # the bag plays again from its start: 10 s back in stamps, the same first frame
+    again = _play(driver, frames[0], base - 10 * 10**9)
+    assert set(again) == set(seen[0])
+    assert min(again.values()) > max(seen[0].values())  # new tracks, ids never reused
+    again_next = _play(driver, frames[1], base - 10 * 10**9 + 10**9 // 30)
+    assert again_next == again
+    stamp_back = driver.now_ns()
+    assert driver.wait(lambda: any(arrival > stamp_back for arrival, _ in driver.diagnostics),
+                       10)
+    values = driver.last_diagnostics(stamp_back)
+    assert values['tracking'] == 'on' and values['tracker_resets'] == '1'
+    assert int(values['tracked_segments']) > 0 and int(values['tracks_max']) == 5
+    log = dds_node['log'].read_text()
+    assert log.count('tracks reset') == 1, log
+    assert 'tracks reset: stamp went back 10.2 s (bag looped?)' in log, log
