@@ -34,7 +34,9 @@ from cloudaae_ros.model.device import resolve_device
 from cloudaae_ros.geometry.backprojection import (
     depth_to_metres, prepare_segment, SegmentConfig, SegmentRejected)
 from cloudaae_ros.geometry.icp import IcpConfig, refine_pose
-from cloudaae_ros.inference.hypotheses import HypothesisConfig, HypothesisSearch
+from cloudaae_ros.inference.hypotheses import (
+    HypothesisConfig, HypothesisSearch, segment_start)
+from cloudaae_ros.inference.results import FrameResult, PoseEstimate, PreparedFrame  # noqa: F401
 from cloudaae_ros.inference.verification import FrameTensors
 from cloudaae_ros.model.network import CloudAAE, NetworkConfig
 from cloudaae_ros.data.object_models import ClassTable, load_object_models, subsample_evenly
@@ -57,6 +59,9 @@ class EstimatorConfig:
         icp_model_points: model points ICP aligns (evenly subsampled; 0 = all of them).
         threads: worker threads for per-segment work (0 = one per CPU core, 1 = none).
         segment: SegmentConfig for back-projection and cleaning.
+        network_off: names of network classes posed without the network (as mesh-only
+            objects are: rotations from the search's fixed set and principal axes, the
+            translation from the segment).
 
     """
 
@@ -68,10 +73,16 @@ class EstimatorConfig:
     icp_model_points: int = 0
     threads: int = 0
     segment: SegmentConfig = field(default_factory=SegmentConfig)
+    network_off: tuple = ()
 
     def __post_init__(self):
         """Validate ranges."""
         resolve_device(self.device, check_only=True)
+        if isinstance(self.network_off, str) or not all(
+                isinstance(n, str) for n in self.network_off):
+            raise TypeError(f'network_off must be a tuple of class names, got '
+                            f'{self.network_off!r}')
+        object.__setattr__(self, 'network_off', tuple(self.network_off))
         if self.refinement not in REFINEMENTS:
             raise ValueError(f'refinement must be one of {", ".join(REFINEMENTS)}, got '
                              f'{self.refinement!r}')
@@ -84,70 +95,6 @@ class EstimatorConfig:
             raise ValueError(f'icp_model_points must be >= 0, got {self.icp_model_points}')
         if self.threads < 0:
             raise ValueError(f'threads must be >= 0, got {self.threads}')
-
-
-@dataclass(frozen=True)
-class PoseEstimate:
-    """One object's pose.
-
-    Attributes:
-        class_id: class index.
-        name: class name.
-        R: (3, 3) float64 rotation, object to camera.
-        t: (3,) float64 translation, metres, camera frame.
-        score: confidence in [0, 1] (see module docstring).
-        fitness: ICP fitness (fraction of observed points matched), 0 without ICP.
-        inlier_rmse: ICP inlier RMSE, metres, 0 without ICP.
-        R_network: (3, 3) rotation before ICP.
-        t_network: (3,) translation before ICP, metres.
-        segment_index: index of the input segment this estimate answers.
-        track_id: the tracker's stable id of the object (-1 without tracking).
-
-    """
-
-    class_id: int
-    name: str
-    R: np.ndarray
-    t: np.ndarray
-    score: float
-    fitness: float
-    inlier_rmse: float
-    R_network: np.ndarray
-    t_network: np.ndarray
-    segment_index: int = 0
-    track_id: int = -1
-
-
-@dataclass(frozen=True)
-class FrameResult:
-    """Estimates of one frame, rejected segments and per-stage timings (seconds)."""
-
-    estimates: list
-    rejected: list
-    timings: dict
-
-
-@dataclass(frozen=True)
-class PreparedFrame:
-    """A frame's segments after back-projection and cleaning.
-
-    Attributes:
-        segments: list of (class_id, sampled (n, 3) float32, cleaned (M, 3) float32),
-            metres, camera frame, of the usable segments.
-        index: list of int, each usable segment's position in the input list.
-        masks: list of (H, W) bool masks of the usable segments.
-        rejected: list of (input position, SegmentRejected).
-        tensors: verification.FrameTensors (one mask per usable segment) or None.
-        seconds: float, time spent.
-
-    """
-
-    segments: list
-    index: list
-    masks: list
-    rejected: list
-    tensors: object
-    seconds: float
 
 
 class Estimator:
@@ -177,18 +124,15 @@ class Estimator:
         self.net.to(self.device).eval()
         self.checkpoint_dir = directory
         self.meta = meta
+        self.network_classes = len(self.class_table)  # classes the network was trained on
+        self.mesh_objects = ()
         try:
             self._models = [m.points for m in load_object_models(self.class_table)]
         except (FileNotFoundError, ValueError) as exc:
             raise ckpt.CheckpointError(f'object models of checkpoint {directory}: {exc}') \
                 from exc
-        self._trees = [cKDTree(p) for p in self._models]
-        self._icp_models = [subsample_evenly(p, config.icp_model_points) for p in self._models]
         self._grids = {}  # nearest-point grids, kept across reconfigurations
-        self.search = HypothesisSearch(self._models, config.hypotheses, self.device,
-                                       self._grids)
-        if config.refinement == 'hypotheses':
-            self.search.prepare()  # grids at start-up, not on the first frame
+        self._index_models()
         threads = config.threads or os.cpu_count() or 1
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix='estimator') \
             if threads > 1 else None
@@ -210,6 +154,8 @@ class Estimator:
                 self.config.threads):
             self.close()
             return Estimator(config)
+        for name in config.network_off:
+            self.class_table.id_of(name)  # KeyError naming the known classes
         if config.hypotheses != self.config.hypotheses:
             self.search = HypothesisSearch(self._models, config.hypotheses, self.device,
                                            self._grids)
@@ -217,6 +163,51 @@ class Estimator:
             self.search.prepare()  # builds only grids this configuration has not seen
         self.config = config
         return self
+
+    def _index_models(self):
+        """(Re)build the per-class trees, ICP models and search after the models change."""
+        self._trees = [cKDTree(p) for p in self._models]
+        self._icp_models = [subsample_evenly(p, self.config.icp_model_points)
+                            for p in self._models]
+        self.search = HypothesisSearch(self._models, self.config.hypotheses, self.device,
+                                       self._grids)
+        self.search.prepare()  # grids at start-up (or when an object is added)
+
+    def set_objects(self, objects):
+        """Pose these mesh-only objects (no training) beside the network's classes.
+
+        Replaces the mesh-only objects of an earlier call; every mesh is checked before
+        anything changes, so a bad one leaves the current objects in place.
+
+        Args:
+            objects: sequence of data.mesh_objects.MeshObject; their class ids follow the
+                network's (``network_classes``, ``network_classes + 1``, ...) in order.
+
+        Returns:
+            list of int, the class ids of ``objects``.
+
+        Raises:
+            FileNotFoundError / ValueError: a missing or bad mesh, or a duplicate name.
+
+        """
+        from cloudaae_ros.data.mesh_objects import load_mesh_object
+        objects = tuple(objects)
+        points = [load_mesh_object(o) for o in objects]
+        base = self.network_classes
+        rows = self.class_table.classes[:base] + tuple(
+            o.class_info(base + k) for k, o in enumerate(objects))
+        table = ClassTable(rows, self.class_table.points_file)  # unique, valid names
+        for key in [k for k in self._grids if k[0] >= base]:
+            del self._grids[key]  # grids of replaced objects
+        self.class_table, self.mesh_objects = table, objects
+        self._models = self._models[:base] + points
+        self._index_models()
+        return list(range(base, base + len(objects)))
+
+    def uses_network(self, class_id):
+        """True if the network poses class ``class_id`` (trained on it and not turned off)."""
+        return int(class_id) < self.network_classes and \
+            self.class_table.names[int(class_id)] not in self.config.network_off
 
     def close(self):
         """Stop the worker threads (the estimator still works, single-threaded)."""
@@ -301,7 +292,7 @@ class Estimator:
         if not segments:
             return FrameResult([], [], {'network': 0.0, 'hypotheses': 0.0, 'icp': 0.0})
         clock = [time.perf_counter()]
-        R, t = self.predict(np.stack([s[1] for s in segments]), [s[0] for s in segments])
+        R, t = self._starts(segments)
         clock.append(time.perf_counter())
         observed = [(int(s[0]), s[2]) for s in segments]
         failed = {i: SegmentRejected('non_finite', len(segments[i][2]),
@@ -309,9 +300,11 @@ class Estimator:
                   for i in range(len(segments))
                   if not (np.all(np.isfinite(R[i])) and np.all(np.isfinite(t[i])))}
         R_start, t_start = R.copy(), t.copy()
-        if self.config.refinement == 'hypotheses':
+        searched = [i for i in range(len(segments)) if i not in failed and (
+            self.config.refinement == 'hypotheses' or not self.uses_network(segments[i][0]))]
+        if searched:  # mesh-only objects always: their start is only a guess
             self._search_isolated(search or self.search, observed, R, t, frame, R_start,
-                                  t_start, failed)
+                                  t_start, failed, searched)
         clock.append(time.perf_counter())
         out, late = self.finish_poses(observed, R_start, t_start, frame,
                                       [i for i in range(len(segments)) if i not in failed])
@@ -347,6 +340,23 @@ class Estimator:
                 out.append(est)
         return self._final_scores(observed, out, frame), failed
 
+    def _starts(self, segments):
+        """Network poses where the network poses the class, else a start from the segment.
+
+        Returns:
+            R (S, 3, 3) float64 and t (S, 3) float64 metres.
+
+        """
+        net = [i for i, s in enumerate(segments) if self.uses_network(s[0])]
+        R = np.zeros((len(segments), 3, 3))
+        t = np.zeros((len(segments), 3))
+        if net:
+            R[net], t[net] = self.predict(np.stack([segments[i][1] for i in net]),
+                                          [segments[i][0] for i in net])
+        for i in sorted(set(range(len(segments))) - set(net)):
+            R[i], t[i] = segment_start(self.search.class_model(segments[i][0]), segments[i][2])
+        return R, t
+
     def make_search(self, config):
         """Return a HypothesisSearch with another HypothesisConfig over this model's classes.
 
@@ -354,15 +364,12 @@ class Estimator:
         """
         return HypothesisSearch(self._models, config, self.device, self._grids)
 
-    def _search_isolated(self, search, observed, R, t, frame, R_out, t_out, failed):
-        """Run the search on all good segments at once; on an error, one segment at a time.
+    def _search_isolated(self, search, observed, R, t, frame, R_out, t_out, failed, good):
+        """Search the segments ``good`` at once; on an error, one segment at a time.
 
         Writes the best poses into ``R_out`` (S, 3, 3) and ``t_out`` (S, 3) in place and adds
         the segments that fail alone to ``failed`` (dict position -> SegmentRejected).
         """
-        good = [i for i in range(len(observed)) if i not in failed]
-        if not good:
-            return
         with torch.no_grad():
             try:
                 groups = [(good, search.search(

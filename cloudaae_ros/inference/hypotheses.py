@@ -211,6 +211,25 @@ def centre_estimate(R_net, t_net, centroid, segment, diameter):
     return seg_c + 0.25 * diameter * seg_c / np.linalg.norm(seg_c)
 
 
+def segment_start(cm, segment):
+    """A starting pose from the segment alone (an object the network does not pose).
+
+    Args:
+        cm: the class's constants (``HypothesisSearch.class_model``).
+        segment: (P, 3) float, metres, camera frame, P >= 3.
+
+    Returns:
+        (R (3, 3) float64: the model's principal axes on the segment's, t (3,) float64
+        metres: the model's centroid a quarter diameter behind the segment's centroid
+        along the viewing ray).
+
+    """
+    seg_c, seg_axes = principal_axes(segment)
+    R = align_principal_axes(cm.axes, seg_axes)[0]
+    centre = seg_c + 0.25 * cm.diameter * seg_c / np.linalg.norm(seg_c)
+    return R, centre - R @ cm.centroid
+
+
 class HypothesisSearch:
     """The coarse search over all segments of a frame (models cached per class)."""
 

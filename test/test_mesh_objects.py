@@ -1,0 +1,106 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Mesh-only objects: checked meshes, posed without training, beside the network's classes."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cloudaae_ros.data.bop_dataset import BopDataset, frame_segments
+from cloudaae_ros.data.mesh_objects import bop_mesh_objects, load_mesh_object, MeshObject
+from cloudaae_ros.evaluation.metrics import adds
+from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
+from cloudaae_ros.resources import data_path
+
+DRILL = str(data_path('ycbv', 'meshes', '035_power_drill.ply'))
+
+
+def _write_mesh(path, vertices, triangles):
+    import open3d as o3d
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.asarray(vertices, float)),
+                                     o3d.utility.Vector3iVector(np.asarray(triangles)))
+    o3d.io.write_triangle_mesh(str(path), mesh)
+    return str(path)
+
+
+def test_load_mesh_object_checks_the_mesh(tmp_path):
+    pts = load_mesh_object(MeshObject('drill', DRILL, 'm'))
+    assert pts.shape == (2048, 3) and pts.dtype == np.float32
+    with pytest.raises(FileNotFoundError, match='mesh file not found'):
+        load_mesh_object(MeshObject('gone', str(tmp_path / 'gone.ply')))
+    junk = tmp_path / 'junk.ply'
+    junk.write_bytes(b'not a mesh at all')
+    with pytest.raises(ValueError, match='unreadable or has no triangles'):
+        load_mesh_object(MeshObject('junk', str(junk)))
+    flat = _write_mesh(tmp_path / 'flat.ply', [[0, 0, 0], [100, 0, 0], [0, 100, 0]],
+                       [[0, 1, 2]])
+    with pytest.raises(ValueError, match='flat or degenerate'):
+        load_mesh_object(MeshObject('flat', flat))
+    with pytest.raises(ValueError, match='outside 0.01..3.0 m: wrong unit'):
+        load_mesh_object(MeshObject('drill_mm', DRILL, 'mm'))  # a metre mesh read as mm
+    with pytest.raises(ValueError, match='unit must be one of'):
+        MeshObject('x', DRILL, 'inch')
+    with pytest.raises(ValueError, match='mesh must be one of'):
+        MeshObject('x', 'model.fbx')
+
+
+def test_bop_mesh_objects_keep_symmetries():
+    objects = bop_mesh_objects(data_path('real_video', 'models'))
+    assert sorted(objects) == [1, 2, 3, 5]
+    assert objects[1].name == 'obj_000001' and objects[1].unit == 'mm'
+    assert all(o.symmetric is False for o in objects.values())  # models_info lists none
+
+
+@pytest.fixture(scope='module')
+def mesh_estimator():
+    """The bundled model plus the drill's mesh as a mesh-only object."""
+    with Estimator(EstimatorConfig(device='cpu', threads=1)) as est:
+        est.set_objects([MeshObject('my_drill', DRILL, 'm')])
+        yield est
+
+
+def test_a_mesh_only_object_is_posed_without_the_network(mesh_estimator):
+    est = mesh_estimator
+    frame = next(iter(BopDataset(data_path('demo_sequence'), 'test').frames()))
+    drill_class = est.class_table.id_of('power_drill')
+    mine = est.class_table.id_of('my_drill')
+    assert mine == est.network_classes == 21 and not est.uses_network(mine)
+    (k,) = [i for i, (c, _m) in enumerate(frame_segments(frame)) if c == drill_class]
+    gt = frame.gts[k]
+    res = est.estimate_frame(frame.depth_raw, frame.K, [(mine, gt.mask_visib)],
+                             depth_scale=frame.depth_scale)
+    (e,) = res.estimates
+    assert e.name == 'my_drill' and e.class_id == mine
+    assert adds(e.R, e.t, gt.R, gt.t, est.model_points(mine)) < 0.01
+
+
+def test_network_off_poses_a_class_from_its_mesh(mesh_estimator, frame):
+    est = mesh_estimator
+    segments = frame_segments(frame)
+    off = est.reconfigure(replace(est.config, network_off=tuple(est.class_table.names[:21])))
+    try:
+        calls = []
+        predict = off.predict
+        off.predict = lambda *a: calls.append(1) or predict(*a)
+        res = off.estimate_frame(frame.depth_raw, frame.K, segments,
+                                 depth_scale=frame.depth_scale)
+        assert not calls and len(res.estimates) == len(segments)
+        errors = [adds(e.R, e.t, frame.gts[e.segment_index].R, frame.gts[e.segment_index].t,
+                       off.model_points(e.class_id)) for e in res.estimates]
+        assert np.median(errors) < 0.01
+    finally:
+        del off.predict
+        off.reconfigure(replace(off.config, network_off=()))
+    with pytest.raises(KeyError, match='unknown class'):
+        est.reconfigure(replace(est.config, network_off=('no_such_class',)))
+
+
+def test_a_bad_mesh_leaves_the_objects_in_place(mesh_estimator, tmp_path):
+    est = mesh_estimator
+    before = (est.class_table, est.mesh_objects)
+    with pytest.raises(FileNotFoundError):
+        est.set_objects([MeshObject('other', str(tmp_path / 'missing.obj'))])
+    with pytest.raises(ValueError, match='unique'):
+        est.set_objects([MeshObject('power_drill', DRILL, 'm')])  # a network class's name
+    assert (est.class_table, est.mesh_objects) == before
