@@ -45,6 +45,13 @@ def build_parser():
                    'frame by frame)')
     p.add_argument('--frame-rate', type=float, default=30.0, help='images per second of a '
                    'scene stream with --sequence (stamps im_id / rate; default: 30)')
+    p.add_argument('--objects', default=None, metavar='DIR', help='a BOP models folder '
+                   '(obj_XXXXXX.ply in mm, models_info.json with its symmetries): its objects '
+                   'are posed from their meshes, without training; obj_ids that are network '
+                   'classes (obj_id - 1 < 21 for the bundled model) keep the network unless '
+                   '--no-network')
+    p.add_argument('--no-network', action='store_true', help='pose every object from its '
+                   'mesh, the network classes too (to compare with the network)')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     return p
 
@@ -77,6 +84,7 @@ def _meta(args, estimator, result):
     return {'dataset': str(Path(args.dataset).resolve()), 'split': args.split,
             'checkpoint': str(Path(estimator.checkpoint_dir).resolve()),
             'refine': args.refine, 'sequence': args.sequence,
+            'objects': args.objects, 'no_network': args.no_network,
             'device': str(estimator.device), 'frames': result.frames,
             'seconds': result.seconds, 'seconds_per_image': mean_time,
             'step': estimator.meta.get('step')}
@@ -105,8 +113,9 @@ def main(argv=None):
     tracking = TrackerConfig() if args.sequence else None
     with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
                                    refinement=args.refine)) as estimator:
+        classes = _objects(estimator, args)
         result = ev.evaluate_dataset(dataset, estimator, args.max_frames,
-                                     _progress(args.quiet), tracking, args.frame_rate)
+                                     _progress(args.quiet), tracking, args.frame_rate, classes)
     table = result.table()
     per_object, pooled = ev.summarize_tracks(ev.tracks_from_records(result.records))
     if pooled.pairs:
@@ -132,6 +141,25 @@ def main(argv=None):
                                estimator.class_table.names)
         print(f'wrote {len(paths)} overlays to {folder}')
     return 0
+
+
+def _objects(estimator, args):
+    """Add the mesh-only objects of --objects / --no-network; return obj_id -> class or None."""
+    from dataclasses import replace
+    from cloudaae_ros.data.mesh_objects import bop_mesh_objects
+    if args.no_network:
+        estimator.reconfigure(replace(estimator.config, network_off=tuple(
+            estimator.class_table.names[:estimator.network_classes])))
+    if not args.objects:
+        return None
+    objects = bop_mesh_objects(args.objects)
+    keep = {} if args.no_network else {k: k - 1 for k in objects
+                                       if k - 1 < estimator.network_classes}
+    mesh = {k: o for k, o in objects.items() if k not in keep}
+    ids = estimator.set_objects(list(mesh.values()))
+    print(f'{len(mesh)} mesh-only objects from {args.objects}, {len(keep)} network classes',
+          file=sys.stderr)
+    return {**keep, **dict(zip(mesh, ids))}
 
 
 def _frames(records):

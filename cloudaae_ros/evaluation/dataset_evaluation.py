@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cloudaae_ros.data.bop_dataset import frame_segments, obj_id_to_class_id
+from cloudaae_ros.data.bop_dataset import obj_id_to_class_id
 from cloudaae_ros.evaluation.metrics import accuracy_curve, add, adds, auc, is_correct
 
 BOP_HEADER = ('scene_id', 'im_id', 'obj_id', 'score', 'R', 't', 'time')
@@ -108,7 +108,7 @@ class EvaluationResult:
         return score_records(self.records, self.diameters, self.symmetric, self.names)
 
 
-def _frame_records(frame, result, seconds, points, symmetric):
+def _frame_records(frame, result, seconds, points, symmetric, class_of):
     """Return the records of one frame (estimates matched to gts by segment index)."""
     by_index = {e.segment_index: e for e in result.estimates}
     out = []
@@ -121,7 +121,7 @@ def _frame_records(frame, result, seconds, points, symmetric):
             score = float(est.score)
             e_add, e_adds = add(R, t, gt.R, gt.t, pts), adds(R, t, gt.R, gt.t, pts)
         out.append(EvalRecord(frame.scene_id, frame.im_id, gt.obj_id,
-                              obj_id_to_class_id(gt.obj_id), R, t,
+                              class_of(gt.obj_id), R, t,
                               gt.R, gt.t, score, seconds, e_add, e_adds,
                               symmetric[gt.obj_id], gt.gt_index))
     return out
@@ -144,7 +144,7 @@ class ObjectTables(NamedTuple):
     names: dict
 
 
-def _fill_object_tables(dataset, estimator, obj_ids, tables):
+def _fill_object_tables(dataset, estimator, obj_ids, tables, class_of):
     """Add the entries of new ``obj_ids`` to ``tables`` (an :class:`ObjectTables`)."""
     points, diameters, symmetric, names = tables
     info = dataset.models_info
@@ -152,7 +152,10 @@ def _fill_object_tables(dataset, estimator, obj_ids, tables):
     for obj_id in obj_ids:
         if obj_id in points:
             continue
-        class_id = obj_id_to_class_id(obj_id, len(table))
+        class_id = class_of(obj_id)
+        if not 0 <= class_id < len(table):
+            raise ValueError(f'BOP obj_id {obj_id} maps to class {class_id}, but the model has '
+                             f'classes 0..{len(table) - 1}')
         if obj_id not in info:
             raise ValueError(f'obj_id {obj_id} is not in {dataset.root}/models/models_info.json')
         points[obj_id] = dataset.model_points(obj_id)  # (N, 3) metres
@@ -162,7 +165,7 @@ def _fill_object_tables(dataset, estimator, obj_ids, tables):
 
 
 def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, tracking=None,
-                     frame_rate=30.0):
+                     frame_rate=30.0, classes=None):
     """Estimate every ground-truth instance of a BOP split and compute its errors.
 
     Args:
@@ -174,6 +177,8 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
             scene's images, in ``im_id`` order, go through one tracker as a stream (the
             node's tracker; stamps ``im_id / frame_rate`` seconds).
         frame_rate: float > 0, images per second of a scene's stream (tracking only).
+        classes: dict obj_id -> estimator class id (e.g. mesh-only objects added with
+            ``Estimator.set_objects``), or None: obj_id k is class k - 1.
 
     Returns:
         :class:`EvaluationResult`.
@@ -190,13 +195,15 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
     total = total if max_frames is None else min(total, int(max_frames))
     if not frame_rate > 0:
         raise ValueError(f'frame_rate must be > 0 images per second, got {frame_rate}')
+    class_of = obj_id_to_class_id if classes is None else _class_lookup(classes)
     start = time.perf_counter()
     tables = ObjectTables({}, {}, {}, {})
     records, done = [], 0
     tracker, scene = None, None
     for frame in dataset.frames():
-        _fill_object_tables(dataset, estimator, [g.obj_id for g in frame.gts], tables)
-        segments = frame_segments(frame)
+        _fill_object_tables(dataset, estimator, [g.obj_id for g in frame.gts], tables,
+                            class_of)
+        segments = [(class_of(g.obj_id), g.mask_visib) for g in frame.gts]
         if tracking is not None and frame.scene_id != scene:
             from cloudaae_ros.inference.tracker import Tracker
             tracker, scene = Tracker(estimator, tracking), frame.scene_id  # a new stream
@@ -208,7 +215,8 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
             result = tracker.update(frame.depth_raw, frame.K, segments,
                                     frame.im_id / frame_rate, depth_scale=frame.depth_scale)
         seconds = time.perf_counter() - t0
-        records += _frame_records(frame, result, seconds, tables.points, tables.symmetric)
+        records += _frame_records(frame, result, seconds, tables.points, tables.symmetric,
+                                  class_of)
         done += 1
         if progress is not None:
             progress(done, total)
@@ -216,6 +224,16 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
             break
     return EvaluationResult(records, done, tables.diameters, tables.symmetric, tables.names,
                             time.perf_counter() - start)
+
+
+def _class_lookup(classes):
+    """Return obj_id -> class id from a dict, with a clear error for an unmapped obj_id."""
+    def class_of(obj_id):
+        if obj_id not in classes:
+            raise ValueError(f'BOP obj_id {obj_id} has no object (known obj_ids: '
+                             f'{sorted(classes)})')
+        return classes[obj_id]
+    return class_of
 
 
 def _row(name, obj_id, recs, diameter, symmetric):
