@@ -224,7 +224,7 @@ def test_callbacks_never_raise(node, real_estimator, monkeypatch, capfd):
     assert node.stats.bad['callback_error'] == 3
     assert 'callback failed: AttributeError' in capfd.readouterr().err
     # a frame the estimator fails on is counted; the worker thread lives on
-    monkeypatch.setattr(real_estimator, 'estimate_frame',
+    monkeypatch.setattr(real_estimator, 'prepare_frame',
                         lambda *a, **k: (_ for _ in ()).throw(RuntimeError('boom')))
     node._stop = False
     node._worker = threading.Thread(target=node._run, daemon=True)

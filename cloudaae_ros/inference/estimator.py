@@ -315,7 +315,7 @@ class Estimator:
                            {'network': clock[1] - clock[0], 'hypotheses': clock[2] - clock[1],
                             'icp': time.perf_counter() - clock[2]})
 
-    def finish_poses(self, observed, R0, t0, frame, rows):
+    def finish_poses(self, observed, R0, t0, frame, rows, icp=None):
         """The paper's ICP from given poses, then the final verification score.
 
         Args:
@@ -323,6 +323,7 @@ class Estimator:
             R0: (S, 3, 3) starting rotations; t0: (S, 3) starting translations, metres.
             frame: verification.FrameTensors with one mask per segment, or None.
             rows: positions in ``observed`` to refine.
+            icp: IcpConfig instead of the configured one (e.g. fewer iterations), or None.
 
         Returns:
             (list of PoseEstimate with ``segment_index`` = position, dict position ->
@@ -330,7 +331,7 @@ class Estimator:
 
         """
         refined = self._map(lambda i: _attempt(
-            lambda: self.refine(observed[i][0], observed[i][1], R0[i], t0[i], i), 'ICP'),
+            lambda: self.refine(observed[i][0], observed[i][1], R0[i], t0[i], i, icp), 'ICP'),
             rows)
         out, failed = [], {}
         for i, est in zip(rows, refined):
@@ -409,7 +410,7 @@ class Estimator:
             return [fn(x) for x in items]
         return list(self._pool.map(fn, items))
 
-    def refine(self, class_id, observed, R0, t0, index=0):
+    def refine(self, class_id, observed, R0, t0, index=0, icp=None):
         """Refine a pose with the paper's ICP (unless refinement is 'none') and score it.
 
         Args:
@@ -418,15 +419,17 @@ class Estimator:
             R0: (3, 3) initial rotation.
             t0: (3,) initial translation, metres.
             index: segment index stored in the estimate.
+            icp: IcpConfig instead of the configured one, or None.
 
         Returns:
             PoseEstimate; its score is the explained fraction (see :meth:`score`).
 
         """
         self._check_class(class_id)
+        icp = self.config.icp if icp is None else icp
         R, t, fitness, rmse = R0, t0, 0.0, 0.0
-        if self.config.refinement != 'none' and self.config.icp.iterations > 0:
-            res = refine_pose(self._icp_models[class_id], observed, R0, t0, self.config.icp)
+        if self.config.refinement != 'none' and icp.iterations > 0:
+            res = refine_pose(self._icp_models[class_id], observed, R0, t0, icp)
             R, t, fitness, rmse = res.R, res.t, res.fitness, res.inlier_rmse
         return PoseEstimate(class_id, self.class_table.names[class_id], R, t,
                             self.score(class_id, observed, R, t), fitness, rmse, R0, t0,

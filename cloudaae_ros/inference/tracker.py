@@ -71,6 +71,8 @@ class TrackerConfig:
         birth_hypotheses: fixed rotations of the search that starts a track (0 = as the
             estimator's search): a new track can pay for a wider search.
         birth_survivors: survivors of that search.
+        track_icp_iterations: iterations of the paper's ICP on the cheap path (its start
+            is already aligned by the search's ICP stages; 0 = none).
 
     """
 
@@ -91,18 +93,21 @@ class TrackerConfig:
     max_speed: float = 2.0
     birth_hypotheses: int = 256
     birth_survivors: int = 64
+    track_icp_iterations: int = 3
 
     def __post_init__(self):
         """Validate ranges."""
         for name in ('confirm_hits', 'max_misses', 'research_period', 'switch_votes',
-                     'history', 'max_tracks', 'birth_hypotheses', 'birth_survivors'):
+                     'history', 'max_tracks', 'birth_hypotheses', 'birth_survivors',
+                     'track_icp_iterations'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise TypeError(f'TrackerConfig.{name} must be an int, got {value!r}')
         for name in ('confirm_hits', 'switch_votes', 'history', 'max_tracks'):
             if getattr(self, name) < 1:
                 raise ValueError(f'TrackerConfig.{name} must be >= 1, got {getattr(self, name)}')
-        for name in ('max_misses', 'research_period', 'birth_hypotheses', 'birth_survivors'):
+        for name in ('max_misses', 'research_period', 'birth_hypotheses', 'birth_survivors',
+                     'track_icp_iterations'):
             if getattr(self, name) < 0:
                 raise ValueError(f'TrackerConfig.{name} must be >= 0, got {getattr(self, name)}')
         for name in ('gate_distance', 'max_age', 'reset_gap', 'max_angular_speed', 'max_speed'):
@@ -345,7 +350,8 @@ class Tracker:
         sub = [observed[k] for k in rows]
         frame_sub = _subset(frame, rows)
         R, t, _score = est.search.refine_starts(sub, R0, t0, frame_sub)
-        out, _failed = est.finish_poses(sub, R[:, 0], t[:, 0], frame_sub, range(len(rows)))
+        icp = replace(est.config.icp, iterations=self.config.track_icp_iterations)
+        out, _failed = est.finish_poses(sub, R[:, 0], t[:, 0], frame_sub, range(len(rows)), icp)
         return {rows[e.segment_index]: replace(e, segment_index=rows[e.segment_index])
                 for e in out}
 
