@@ -45,4 +45,5 @@
     tracking_max_speed: 2.0           # m/s; likewise
     tracking_birth_hypotheses: 256    # rotations of a new track's search (0 = num_hypotheses)
     tracking_birth_survivors: 64      # survivors of that search (0 = all)
+    tracking_track_icp_iterations: 3  # paper's ICP iterations on the cheap path, 0 .. 100
     diagnostics_period: 1.0   # seconds; read-only

@@ -169,6 +169,9 @@ class PoseEstimatorParams:
     tracking_birth_survivors: int = param(TrackerConfig.birth_survivors, 'Hypotheses that '
                                           'search keeps after half its coarse ICP (0 = all).',
                                           range=(0, 1024))
+    tracking_track_icp_iterations: int = param(TrackerConfig.track_icp_iterations, 'Iterations '
+                                               "of the paper's ICP on the cheap path, after the "
+                                               "search's ICP stages (0 = none).", range=(0, 100))
     diagnostics_period: float = param(1.0, 'Seconds between /diagnostics reports, s.',
                                       range=(0.1, 60.0), read_only=True)
 
