@@ -190,19 +190,24 @@ class TrackingResult:
 class Tracker:
     """Track the objects of a stream with an :class:`~cloudaae_ros.inference.Estimator`."""
 
-    def __init__(self, estimator, config=TrackerConfig()):
+    def __init__(self, estimator, config=TrackerConfig(), first_id=1):
         """Keep the estimator (it must use refinement 'hypotheses').
 
         Args:
             estimator: inference.estimator.Estimator.
             config: TrackerConfig.
+            first_id: int >= 1, the first track id (e.g. another tracker's ``next_id``, so
+                a rebuilt tracker never reuses an id).
 
         """
+        if isinstance(first_id, bool) or not isinstance(first_id, (int, np.integer)) or \
+                first_id < 1:
+            raise ValueError(f'first_id must be an int >= 1, got {first_id!r}')
         if not isinstance(config, TrackerConfig):
             raise TypeError(f'config must be a TrackerConfig, got {type(config).__name__}')
         self.estimator, self.config = estimator, config
         self.tracks = []
-        self._next_id = 1
+        self._next_id = int(first_id)
         self._last_stamp = None
         self._twins = {}
         self._frame = 0
@@ -210,6 +215,11 @@ class Tracker:
         self._birth = None if not config.birth_hypotheses else estimator.make_search(
             replace(base, num_hypotheses=config.birth_hypotheses,
                     survivors=config.birth_survivors))
+
+    @property
+    def next_id(self):
+        """The id the next new track gets."""
+        return self._next_id
 
     def reset(self):
         """Drop every track (ids keep counting up, so no id is reused)."""

@@ -207,9 +207,8 @@ class PoseEstimatorNode(Node):
             why = f'{type(self.estimator).__name__} has no tracking steps'
         else:
             why = None
-            self.tracker = Tracker(self.estimator, params.tracker_config())
-            if old is not None:  # no public way yet to start the ids elsewhere
-                self.tracker._next_id = max(self.tracker._next_id, old._next_id)
+            self.tracker = Tracker(self.estimator, params.tracker_config(),
+                                   first_id=1 if old is None else old.next_id)
         if why is not None and why != self._tracking_off and params.tracking:
             self.get_logger().info(f'tracking off, every frame estimated on its own: {why}')
         elif old is not None and self.tracker is not None:
