@@ -5,6 +5,10 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 APT_STAMP := $(VENV)/.apt
+VISION_STAMP := $(VENV)/.vision_msgs
+VISION_SRC := interfaces/vision_msgs
+VISION_MARK := $(VENV)/share/vision_msgs/built_by_cloudaae_ros
+VISION_BUILD := $(VENV)/build/vision_msgs
 
 .PHONY: all setup test demo benchmarks clean
 
@@ -16,6 +20,10 @@ $(APT_STAMP):
 	  echo "installing libusb-1.0-0 (needed by Open3D)"; \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0; \
 	fi
+	@if ! command -v cmake >/dev/null || ! command -v g++ >/dev/null || ! command -v make >/dev/null; then \
+	  echo "installing cmake, g++ and make (needed to build the vision_msgs interfaces)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq cmake g++ make; \
+	fi
 	@touch $@
 
 $(STAMP): requirements.txt $(APT_STAMP)
@@ -26,15 +34,37 @@ $(STAMP): requirements.txt $(APT_STAMP)
 	$(PY) -c "import sysconfig, pathlib; pathlib.Path(sysconfig.get_paths()['purelib'], 'cloudaae_ros_src.pth').write_text('$(CURDIR)\\n')"
 	@touch $@
 
-setup: $(STAMP)
+# vision_msgs (Jazzy 4.x interfaces): a ROS install's package is used as it is; where
+# `import vision_msgs.msg` fails, interfaces/vision_msgs is built with the rosidl generators from
+# PyPI and installed into the venv's prefix (rebuilt when its sources change).
+$(VISION_STAMP): $(STAMP) $(VISION_SRC)/CMakeLists.txt $(VISION_SRC)/package.xml \
+		$(VISION_SRC)/requirements-build.txt $(wildcard $(VISION_SRC)/msg/*.msg)
+	@if [ ! -f $(VISION_MARK) ] && $(PY) -c "import vision_msgs.msg" 2>/dev/null; then \
+	  echo "vision_msgs: using the installed package"; \
+	else \
+	  echo "vision_msgs: building $(VISION_SRC) into $(VENV)" && \
+	  $(PY) -m pip install -q -r $(VISION_SRC)/requirements-build.txt && \
+	  rm -rf $(VISION_BUILD) && \
+	  cmake -S $(VISION_SRC) -B $(VISION_BUILD) -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF \
+	    -DCMAKE_INSTALL_PREFIX=$(abspath $(VENV)) -DCMAKE_PREFIX_PATH=$(abspath $(VENV)) \
+	    -DPython3_EXECUTABLE=$(abspath $(PY)) > $(VENV)/vision_msgs_cmake.log && \
+	  cmake --build $(VISION_BUILD) -j$$(nproc) > $(VENV)/vision_msgs_build.log && \
+	  cmake --install $(VISION_BUILD) > $(VENV)/vision_msgs_install.log && \
+	  touch $(VISION_MARK) && \
+	  $(PY) -c "import vision_msgs.msg; vision_msgs.msg.Detection3DArray()" || \
+	  { echo "vision_msgs build failed: see $(VENV)/vision_msgs_*.log"; exit 1; }; \
+	fi
+	@touch $@
 
-test: $(STAMP)
+setup: $(STAMP) $(VISION_STAMP)
+
+test: setup
 	$(PY) -m pytest -q test
 
-demo: $(STAMP)
+demo: setup
 	$(PY) -m cloudaae_ros demo
 
-benchmarks: $(STAMP)
+benchmarks: setup
 	for b in synthesis training inference node_latency overlay; do $(PY) -m benchmarks.$$b || exit 1; done
 
 clean:

@@ -1,0 +1,3 @@
+# The 3D detections of one input.
+std_msgs/Header header
+Detection3D[] detections

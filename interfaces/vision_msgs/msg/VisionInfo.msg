@@ -1,0 +1,5 @@
+# Meta-information about a vision pipeline (latched, like CameraInfo).
+std_msgs/Header header
+string method
+string database_location
+int32 database_version
