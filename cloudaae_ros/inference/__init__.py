@@ -18,3 +18,6 @@ from cloudaae_ros.inference.hypotheses import (  # noqa: F401
 
 from cloudaae_ros.inference.estimator import (  # noqa: F401
     EstimatorConfig, PoseEstimate, FrameResult, Estimator, REFINEMENTS)
+
+from cloudaae_ros.inference.covariance import (  # noqa: F401
+    CovarianceConfig, pose_covariance)
