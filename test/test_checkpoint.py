@@ -189,3 +189,16 @@ def test_list_and_prune_keep_the_last_k(tmp_path):
     assert [p.name for p in ckpt.list_checkpoints(run)] == ['ckpt-3', 'ckpt-11']
     with pytest.raises(ValueError, match='keep must be >= 1, got 0'):
         ckpt.prune_checkpoints(run, 0)
+
+
+def test_export_keeps_the_model_card(tmp_path):
+    from cloudaae_ros.commands.export import export_checkpoint
+    from cloudaae_ros.resources import default_checkpoint
+    out = tmp_path / 'model'
+    out.mkdir()
+    (out / 'README.md').write_text('# model card\n')
+    (out / 'stale.txt').write_text('from an older export\n')
+    export_checkpoint(default_checkpoint(), out, {'note': 'test'})
+    assert (out / 'README.md').read_text() == '# model card\n'
+    assert not (out / 'stale.txt').exists()
+    assert (out / 'model.safetensors').is_file() and (out / 'config.json').is_file()

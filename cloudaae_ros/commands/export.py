@@ -28,6 +28,8 @@ def build_parser():
 def export_checkpoint(checkpoint, output, notes=None):
     """Copy weights and config of ``checkpoint`` into ``output`` atomically.
 
+    A ``README.md`` (the model card) already in ``output`` is kept.
+
     Returns:
         Path of the written model directory.
 
@@ -43,6 +45,8 @@ def export_checkpoint(checkpoint, output, notes=None):
     tmp = Path(tempfile.mkdtemp(dir=output.parent, prefix=f'.{output.name}.'))
     shutil.copy2(source / ckpt.WEIGHTS, tmp / ckpt.WEIGHTS)
     (tmp / ckpt.CONFIG).write_text(json.dumps(config, indent=1))
+    if (output / 'README.md').is_file():
+        shutil.copy2(output / 'README.md', tmp / 'README.md')  # the model card stays
     old = None
     if output.exists():
         old = output.with_name(f'.{output.name}.old')
