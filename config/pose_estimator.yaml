@@ -20,6 +20,11 @@
     sync_max_latency: 1.0     # seconds a message waits for its partners (late masks); 0.01 .. 2
     camera_matrix: P          # P (rectified depth, REP 104; K when P is zero) | K (raw depth)
     # label_map: ['1:master_chef_can', '5:mustard_bottle']   # default: label L = class L - 1
+    # mesh-only objects, posed from their meshes without training (changeable at run time):
+    objects_dir: ''           # BOP models folder (obj_XXXXXX.ply in mm, models_info.json);
+                              # object obj_XXXXXX answers to label obj_id above the network's
+    # objects: ['bracket:/data/bracket.stl:mm']         # name:path:unit (m | cm | mm)
+    # network_off: ['power_drill']                      # network classes posed from meshes
     split_instances: false
     max_segments: 32          # segments estimated per frame; the rest: too_many_segments
     max_pixels: 8388608       # width * height; larger images are refused before decoding

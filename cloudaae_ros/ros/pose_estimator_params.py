@@ -12,6 +12,7 @@ from cloudaae_ros.inference.tracker import TrackerConfig
 from cloudaae_ros.ros import parameters
 from cloudaae_ros.ros.conversions import CAMERA_MATRICES
 from cloudaae_ros.ros.input_qos import INPUT_QOS_CHOICES
+from cloudaae_ros.ros.object_params import parse_network_off, parse_object_entries
 from cloudaae_ros.ros.parameters import param, ParameterError
 
 #: floor of ``min_segment_points``: the principal axes (a 3x3 covariance) and the Kabsch fit
@@ -99,7 +100,20 @@ class PoseEstimatorParams:
                                'undistort: K with non-zero distortion D logs a warning.',
                                choices=CAMERA_MATRICES)
     label_map: tuple = param((), "Label image values to class names, entries 'L:class_name'; "
-                             'labels not listed are ignored. Empty: label L is class L - 1.')
+                             'labels not listed are ignored (an objects_dir object still '
+                             'answers to its obj_id above the network labels). Empty: label L '
+                             'is class L - 1 for the network classes.')
+    objects_dir: str = param('', 'BOP models folder (obj_XXXXXX.ply in mm + models_info.json '
+                             'with its symmetries) whose objects are posed from their meshes, '
+                             'named obj_XXXXXX, label = obj_id when above the network labels '
+                             "and not in label_map; '' = none. Changeable at run time.")
+    objects: tuple = param((), "Mesh-only objects, entries 'name:path:unit' (PLY, OBJ or STL; "
+                           'unit m, cm or mm), e.g. bracket:/data/bracket.stl:mm; labelled by '
+                           'label_map. Changeable at run time (add, replace, remove); a bad '
+                           'mesh is refused and the current objects stay.')
+    network_off: tuple = param((), 'Network class names posed from their meshes without the '
+                               'network (rotations from the fixed set and principal axes, the '
+                               'translation from the segment).')
     split_instances: bool = param(False, 'Split each label into 8-connected components, one '
                                   'pose per component.')
     max_segments: int = param(32, 'Segments estimated per frame at most (label order); the '
@@ -186,6 +200,8 @@ class PoseEstimatorParams:
         except ValueError as exc:
             raise ParameterError(f"parameter 'device': {exc}") from None
         parse_label_map(self.label_map)
+        parse_object_entries(self.objects)
+        parse_network_off(self.network_off)
         try:
             self.tracker_config()
         except (TypeError, ValueError) as exc:
@@ -205,7 +221,8 @@ class PoseEstimatorParams:
                                         inlier_distance=self.inlier_distance,
                                         depth_tolerance=self.depth_tolerance),
             segment=SegmentConfig(min_points=self.min_segment_points,
-                                  depth_range=(self.depth_min, self.depth_max)))
+                                  depth_range=(self.depth_min, self.depth_max)),
+            network_off=parse_network_off(self.network_off))
 
 
 def resolve_label_map(label_map, class_table):

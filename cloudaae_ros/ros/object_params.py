@@ -1,0 +1,236 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Mesh-only objects of the pose estimator node: parameters to MeshObjects, labels to ids.
+
+Parameters ``objects_dir`` (a BOP models folder), ``objects`` (``name:path:unit`` entries)
+and ``network_off`` (network class names posed from their meshes) give the objects the
+node poses beside the network's classes. Their class ids follow the network's: first the
+folder's objects by obj_id (named ``obj_XXXXXX``), then the entries in order.
+
+Labels of the mask image (:func:`resolve_labels`): without ``label_map`` label L is network
+class L - 1 (L = 1 .. the network's classes). An ``objects_dir`` object answers to the label
+equal to its BOP obj_id when that label is above the network's labels and ``label_map``
+does not list it; an obj_id that collides with a network label leaves that label to the
+network class (name the object in ``label_map`` to take it, e.g. '15:obj_000015'). An
+``objects`` entry answers only to the labels ``label_map`` gives it.
+
+Nothing here imports rclpy; every refusal is a ParameterError naming the parameter.
+"""
+
+from pathlib import Path
+import re
+
+from cloudaae_ros.data.mesh_objects import bop_mesh_objects, load_mesh_object, MeshObject, UNITS
+from cloudaae_ros.ros.parameters import ParameterError
+
+#: object names are ROS topic tokens (their poses go to ``pose/<name>``)
+NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
+
+
+def parse_object_entries(entries):
+    """Parse ``objects`` entries 'name:path:unit' (no file is read).
+
+    Args:
+        entries: iterable of str, e.g. ('bracket:/data/bracket.stl:mm',); the path may hold
+            ':' (the name ends at the first, the unit follows the last).
+
+    Returns:
+        tuple of MeshObject (no symmetries listed: scored as asymmetric).
+
+    Raises:
+        ParameterError: an entry is not 'name:path:unit', a bad name, unit or file type,
+            or a name repeats.
+
+    """
+    out, seen = [], set()
+    for entry in entries:
+        name, _, rest = str(entry).partition(':')
+        path, sep, unit = rest.rpartition(':')
+        name, path, unit = name.strip(), path.strip(), unit.strip()
+        if not sep or not name or not path:
+            raise ParameterError(f"parameter 'objects' entry {entry!r} must be "
+                                 "'name:path:unit', e.g. 'bracket:/data/bracket.stl:mm'")
+        if not NAME_RE.match(name):
+            raise ParameterError(f"parameter 'objects' entry {entry!r}: name {name!r} must be "
+                                 'letters, digits and underscores, starting with a letter')
+        if unit not in UNITS:
+            raise ParameterError(f"parameter 'objects' entry {entry!r}: unit must be one of "
+                                 f'{", ".join(UNITS)}, got {unit!r}')
+        if name in seen:
+            raise ParameterError(f"parameter 'objects' names {name!r} twice")
+        seen.add(name)
+        try:
+            out.append(MeshObject(name, path, unit))
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'objects' entry {entry!r}: {exc}") from None
+    return tuple(out)
+
+
+def parse_network_off(entries):
+    """Check ``network_off`` entries (class names; which ones exist is checked later).
+
+    Returns:
+        tuple of str, stripped.
+
+    Raises:
+        ParameterError: an empty or repeated name.
+
+    """
+    names = tuple(str(e).strip() for e in entries)
+    for name in names:
+        if not NAME_RE.match(name):
+            raise ParameterError(f"parameter 'network_off' entry {name!r} is not a class name")
+    if len(set(names)) != len(names):
+        raise ParameterError("parameter 'network_off' lists a class twice")
+    return names
+
+
+def mesh_objects(objects_dir, entries):
+    """Return the node's mesh-only objects (reads ``models_info.json``, no mesh yet).
+
+    Args:
+        objects_dir: str, a BOP models folder ('' = none).
+        entries: ``objects`` entries 'name:path:unit'.
+
+    Returns:
+        (objects, bop_ids): tuple of MeshObject (the folder's by obj_id, then the
+        entries), and dict object name -> BOP obj_id for the folder's objects.
+
+    Raises:
+        ParameterError: a missing folder or models_info.json, a bad entry, or a name used
+            twice.
+
+    """
+    folder = {}
+    if objects_dir:
+        if not Path(objects_dir).is_dir():
+            raise ParameterError(f"parameter 'objects_dir': {objects_dir} is not a folder")
+        try:
+            folder = bop_mesh_objects(objects_dir)
+        except (FileNotFoundError, ValueError) as exc:
+            raise ParameterError(f"parameter 'objects_dir': {exc}") from None
+    listed = parse_object_entries(entries)
+    clash = sorted({o.name for o in folder.values()} & {o.name for o in listed})
+    if clash:
+        raise ParameterError(f"parameter 'objects' names {', '.join(clash)}, an object of "
+                             'objects_dir already')
+    objects = tuple(folder.values()) + listed
+    return objects, {o.name: obj_id for obj_id, o in folder.items()}
+
+
+def check_objects(objects, network_names, known=(), bop_ids=None):
+    """Read and check every mesh not in ``known`` (as the estimator will).
+
+    Args:
+        objects: tuple of MeshObject.
+        network_names: sequence of str, the network's class names (class ids 0..C-1).
+        known: MeshObjects already checked (and posed): not read again.
+        bop_ids: dict name -> obj_id of the objects_dir objects (their errors name that
+            parameter), or None.
+
+    Raises:
+        ParameterError: a name taken by a network class, or a missing, unreadable, empty,
+            flat or wrongly scaled mesh (the message names the parameter and the object).
+
+    """
+    bop_ids = bop_ids or {}
+    network = set(network_names)
+    for obj in objects:
+        where = 'objects_dir' if obj.name in bop_ids else 'objects'
+        if obj.name in network:
+            raise ParameterError(f"parameter {where!r}: object {obj.name!r} has the name of a "
+                                 'network class')
+        if obj in known:
+            continue
+        try:
+            load_mesh_object(obj)
+        except (FileNotFoundError, ValueError) as exc:
+            raise ParameterError(f'parameter {where!r}: {exc}') from None
+
+
+def check_network_off(names, network_names, objects=()):
+    """Check that every ``network_off`` name is a network class.
+
+    Args:
+        names: tuple of str (from :func:`parse_network_off`).
+        network_names: sequence of str, the network's class names.
+        objects: the mesh-only objects (named in the message when listed by mistake).
+
+    Raises:
+        ParameterError: a name that is not a network class.
+
+    """
+    mesh = {o.name for o in objects}
+    for name in names:
+        if name in mesh:
+            raise ParameterError(f"parameter 'network_off': {name!r} is a mesh-only object; "
+                                 'it is posed without the network already')
+        if name not in network_names:
+            raise ParameterError(f"parameter 'network_off': {name!r} is not a network class; "
+                                 f'known: {", ".join(network_names)}')
+
+
+def resolve_labels(label_map, class_names, network_classes, bop_ids=None):
+    """Map label values to class ids (see the module docstring for the rules).
+
+    Args:
+        label_map: dict label -> class name (``label_map`` parsed).
+        class_names: sequence of str, every class in class id order (network, then mesh).
+        network_classes: int, the network's classes (ids 0 .. network_classes - 1).
+        bop_ids: dict object name -> BOP obj_id of the objects_dir objects, or None.
+
+    Returns:
+        dict label -> class id; or None when there is neither a label map nor a mesh-only
+        object (label L is class L - 1).
+
+    Raises:
+        ParameterError: ``label_map`` names an unknown class.
+
+    """
+    names = list(class_names)
+    if not label_map and len(names) == network_classes:
+        return None
+    ids = {name: i for i, name in enumerate(names)}
+    out = {} if label_map else {label: label - 1 for label in range(1, network_classes + 1)}
+    for name, obj_id in (bop_ids or {}).items():
+        if name in ids and obj_id > network_classes and obj_id not in (label_map or {}):
+            out[obj_id] = ids[name]
+    for label, name in (label_map or {}).items():
+        if name not in ids:
+            raise ParameterError(f"parameter 'label_map': unknown class {name!r}; known: "
+                                 f'{", ".join(names)}')
+        out[label] = ids[name]
+    return out
+
+
+def unlabelled(labels, class_names, network_classes):
+    """Return the names of mesh-only objects no label maps to (never posed)."""
+    taken = set((labels or {}).values())
+    return [name for i, name in enumerate(class_names)
+            if i >= network_classes and i not in taken]
+
+
+def describe(class_names, network_classes, network_off, labels):
+    """Return the one log line listing the objects posed now.
+
+    Args:
+        class_names: sequence of str, class id order.
+        network_classes: int.
+        network_off: tuple of str.
+        labels: dict label -> class id, or None (label L is class L - 1).
+
+    Returns:
+        str.
+
+    """
+    names = list(class_names)
+    by_id = {}
+    for label, class_id in sorted((labels or {}).items()):
+        by_id.setdefault(class_id, []).append(str(label))
+    mesh = [f'{name} (label {"/".join(by_id[i])})' if i in by_id else
+            f"{name} (no label: add 'L:{name}' to label_map)"
+            for i, name in enumerate(names) if i >= network_classes]
+    text = f'objects posed: {network_classes - len(network_off)} network classes'
+    if network_off:
+        text += f', from their meshes: {", ".join(network_off)}'
+    return text + (f'; mesh only: {", ".join(mesh)}' if mesh else '; no mesh-only objects')
