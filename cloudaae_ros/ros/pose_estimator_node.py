@@ -10,7 +10,16 @@ or fixed ``sensor_data`` / ``reliable``):
 - ``camera_info`` (sensor_msgs/CameraInfo): intrinsics of the depth image, P[:3, :3] (a
   rectified image, REP 104; K when P is zero) or K (``camera_matrix``).
 - ``mask`` (sensor_msgs/Image, mono8/8UC1/mono16/16UC1/32SC1): label image, 0 =
-  background; label L is class L - 1 unless ``label_map`` says otherwise.
+  background; label L is network class L - 1 unless ``label_map`` says otherwise; an
+  ``objects_dir`` object answers to its BOP obj_id above the network's labels (see
+  :mod:`cloudaae_ros.ros.object_params`).
+
+Objects: the network's classes plus mesh-only objects from ``objects_dir`` (a BOP models
+folder) and ``objects`` ('name:path:unit' entries), posed from their meshes without
+training; ``network_off`` poses network classes from their meshes too. A change of these
+parameters on a running node is checked at once (every new mesh is read; a bad one refuses
+the change with the reason and the node keeps its objects) and applied by the worker before
+the next frame (one 'objects posed:' line; the tracker restarts, ids continue).
 
 Each message is checked in its callback before it is kept (size limit ``max_pixels`` first,
 then encoding, ``step`` and data length for images, K for camera_info); the three are then
@@ -30,7 +39,8 @@ Publications (every header copies the depth image's stamp and frame_id):
   (published for every processed frame, empty when nothing was found).
 - ``pose/<class_name>`` (geometry_msgs/PoseStamped): one message per estimate of that class;
   a publisher per class of the class table is created at start-up (subscribers discover
-  it before the first estimate).
+  it before the first estimate); a mesh-only object added later gets its publisher when the
+  change is accepted, and loses it when the object is removed.
 - ``markers`` (visualization_msgs/MarkerArray): the model points at each pose plus a text
   label 'class score' (when ``publish_markers``).
 - ``overlay`` (sensor_msgs/Image, ``bgr8``, sensor-data QoS): the depth image as a colour
@@ -64,14 +74,14 @@ from cloudaae_ros.inference.estimator import Estimator
 from cloudaae_ros.inference.tracker import Tracker
 from cloudaae_ros.model.checkpoint import CheckpointError
 from cloudaae_ros.ros import conversions as conv
-from cloudaae_ros.ros import parameters
+from cloudaae_ros.ros import object_params, parameters
 from cloudaae_ros.ros.diagnostics import diagnostic_array, PipelineStats
 from cloudaae_ros.ros.input_qos import (input_profile, LARGE_IMAGE_BYTES, profile_hint,
                                         use_node_transport, wanted_reliability)
 from cloudaae_ros.ros.parameters import ParameterError
 from cloudaae_ros.ros.runtime import run_node
 from cloudaae_ros.ros.pose_estimator_params import (parse_label_map,  # noqa: F401 - re-exported
-                                                    PoseEstimatorParams, resolve_label_map)
+                                                    PoseEstimatorParams)
 from cloudaae_ros.inference.segmentation import any_depth_in_range, labels_to_segments
 from cloudaae_ros.ros.sync import StampSynchronizer
 
@@ -106,8 +116,9 @@ class PoseEstimatorNode(Node):
             **kwargs: passed to rclpy.node.Node (e.g. parameter_overrides).
 
         Raises:
-            StartupError: a parameter is refused, the checkpoint is missing or bad, or the
-                label map names an unknown class.
+            StartupError: a parameter is refused, the checkpoint is missing or bad, a mesh
+                of ``objects_dir`` / ``objects`` is bad, ``network_off`` names an unknown
+                class, or the label map names an unknown class.
 
         """
         super().__init__('pose_estimator', **kwargs)
@@ -120,9 +131,13 @@ class PoseEstimatorNode(Node):
             self.estimator = estimator_factory(self.params.estimator_config())
         except (FileNotFoundError, CheckpointError) as exc:
             raise StartupError(f'cannot load checkpoint: {exc}') from None
+        self._bop_ids = {}  # objects_dir object name -> BOP obj_id
         try:
+            objects, self._bop_ids = self._wanted_objects(self.params)
+            if objects:
+                self.estimator.set_objects(objects)
             self._label_ids = self._resolve_labels(self.params)
-        except ParameterError as exc:
+        except (ParameterError, FileNotFoundError) as exc:
             raise StartupError(str(exc)) from None
         self._applied = self.params
         self._kind_loggers = {}
@@ -141,6 +156,8 @@ class PoseEstimatorNode(Node):
         # discovery
         self.pub_class = {name: self.create_publisher(PoseStamped, f'pose/{name}', 10)
                           for name in self.estimator.class_table.names}
+        self._publish_lock = threading.Lock()  # held while publishing and to set _closed
+        self._closed = False  # destroy_node() began: nothing is published any more
         self.pub_overlay = self.create_publisher(Image, 'overlay', qos_profile_sensor_data)
         self._inputs = {}  # key -> (subscription, 'reliable' | 'best_effort')
         self._hinted = False
@@ -151,44 +168,148 @@ class PoseEstimatorNode(Node):
         self._cv = threading.Condition()
         self._mailbox = None
         self._stop = False
-        self._closed = False  # destroy_node() began: nothing is published any more
-        self._publish_lock = threading.Lock()  # held while publishing and to set _closed
         self._worker = threading.Thread(target=self._run, name='pose_estimator_worker',
                                         daemon=True)
         self._worker.start()
         self.get_logger().info(
             f'ready: checkpoint {getattr(self.estimator, "checkpoint_dir", "?")}, device '
             f'{self.estimator.device}, {len(self.estimator.class_table)} classes')
+        if objects or self.params.network_off:
+            self._log_objects(self.params)
 
     # -- parameters ---------------------------------------------------------------------
-    def _resolve_labels(self, params):
-        label_map = parse_label_map(params.label_map)
-        return resolve_label_map(label_map, self.estimator.class_table) if label_map else None
+    def _network_names(self):
+        """Return the network's class names (class ids 0 .. network_classes - 1)."""
+        table = self.estimator.class_table
+        return table.names[:getattr(self.estimator, 'network_classes', len(table))]
+
+    def _wanted_objects(self, params, check=True):
+        """Return the mesh-only objects ``params`` ask for, checked.
+
+        Args:
+            params: PoseEstimatorParams.
+            check: read every mesh not posed yet (as the estimator will).
+
+        Returns:
+            (objects, bop_ids): tuple of MeshObject, dict name -> BOP obj_id.
+
+        Raises:
+            ParameterError: a bad folder, entry or mesh, a network_off name that is not a
+                network class, or an estimator that cannot pose mesh-only objects.
+
+        """
+        objects, bop_ids = object_params.mesh_objects(params.objects_dir, params.objects)
+        network = self._network_names()
+        object_params.check_network_off(params.network_off, network, objects)
+        if objects and not hasattr(self.estimator, 'set_objects'):
+            raise ParameterError(f"parameters 'objects_dir' / 'objects': "
+                                 f'{type(self.estimator).__name__} cannot pose mesh-only '
+                                 'objects')
+        if check:
+            object_params.check_objects(objects, network,
+                                        getattr(self.estimator, 'mesh_objects', ()), bop_ids)
+        return objects, bop_ids
+
+    def _resolve_labels(self, params, objects=None, bop_ids=None):
+        """Return label -> class id for ``params`` (None: label L is class L - 1).
+
+        ``objects`` / ``bop_ids``: the mesh-only objects to resolve against (default: the
+        estimator's now).
+        """
+        names = list(self.estimator.class_table.names) if objects is None else \
+            list(self._network_names()) + [o.name for o in objects]
+        network = getattr(self.estimator, 'network_classes', len(self.estimator.class_table))
+        return object_params.resolve_labels(parse_label_map(params.label_map), names, network,
+                                            self._bop_ids if bop_ids is None else bop_ids)
 
     def _on_set_parameters(self, params):
         try:
             new = parameters.apply(self.params, params)
-            self._resolve_labels(new)
+            objects, bop_ids = self._wanted_objects(new)
+            self._resolve_labels(new, objects, bop_ids)
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        self._add_publishers(o.name for o in objects)  # discovered before their first pose
         self.params = new
         self.sync.slop_sec = new.sync_slop
         self.sync.max_age_sec = new.sync_max_latency
         return SetParametersResult(successful=True)
 
     def _apply_params(self, params):
-        """Bring the estimator, tracker and label map in line with ``params`` (worker thread)."""
+        """Bring the estimator, objects, tracker and labels in line with ``params`` (worker)."""
         old, self._applied = self._applied, params  # once, even if it fails: no reload loop
+        before = self.estimator
         changed = params.estimator_config() != getattr(self.estimator, 'config', None)
         if changed:
             reconfigure = getattr(self.estimator, 'reconfigure', None)
             self.estimator = reconfigure(params.estimator_config()) if reconfigure \
                 else self._factory(params.estimator_config())
             self._marker_cache = {}  # another estimator may hold other models
-        if changed or (params.tracking, params.tracker_config()) != (
+        objects_changed = self._apply_objects(params)
+        if changed or objects_changed or (params.tracking, params.tracker_config()) != (
                 old.tracking, old.tracker_config()):
             self._set_tracker(params)
-        self._label_ids = self._resolve_labels(params)
+        try:
+            self._label_ids = self._resolve_labels(params)
+        except ParameterError as exc:  # the objects could not change: labels stay as they are
+            self.get_logger().error(f'label_map not applied: {exc}')
+        if objects_changed or self.estimator is not before or (
+                params.network_off, params.label_map) != (old.network_off, old.label_map):
+            self._log_objects(params)
+
+    def _apply_objects(self, params):
+        """Give the estimator the mesh-only objects of ``params`` (worker thread).
+
+        Returns:
+            True if the objects changed (class ids of mesh-only objects may have moved).
+
+        """
+        try:
+            objects, bop_ids = self._wanted_objects(params, check=False)
+        except ParameterError as exc:  # the folder changed since the parameter was accepted
+            self.get_logger().error(f'objects not changed: {exc}')
+            return False
+        if objects == tuple(getattr(self.estimator, 'mesh_objects', ())):
+            self._bop_ids = bop_ids
+            return False
+        try:
+            self.estimator.set_objects(objects)  # checks every mesh before changing anything
+        except (FileNotFoundError, ValueError) as exc:
+            self.get_logger().error(f'objects not changed: {exc}')
+            return False
+        self._bop_ids = bop_ids
+        self._marker_cache = {}  # class ids of mesh-only objects may have moved
+        self._sync_publishers()
+        return True
+
+    def _log_objects(self, params):
+        """Log the one line listing the objects posed now."""
+        table = self.estimator.class_table
+        labels = self._label_ids if self._label_ids is not None else {
+            label: label - 1 for label in range(1, len(table) + 1)}
+        self.get_logger().info(object_params.describe(
+            table.names, getattr(self.estimator, 'network_classes', len(table)),
+            params.network_off, labels))
+
+    def _add_publishers(self, names):
+        """Create the ``pose/<name>`` publishers that do not exist yet."""
+        with self._publish_lock:
+            if self._closed:
+                return
+            for name in names:
+                if name not in self.pub_class:
+                    self.pub_class[name] = self.create_publisher(PoseStamped, f'pose/{name}',
+                                                                 10)
+
+    def _sync_publishers(self):
+        """One ``pose/<name>`` publisher per class of the class table, none for others."""
+        names = set(self.estimator.class_table.names)
+        self._add_publishers(sorted(names))
+        with self._publish_lock:
+            if self._closed:
+                return
+            for name in sorted(set(self.pub_class) - names):
+                self.destroy_publisher(self.pub_class.pop(name))
 
     def _set_tracker(self, params):
         """(Re)build the tracker for ``params`` and the estimator, or none (frame by frame).
