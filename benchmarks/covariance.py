@@ -46,7 +46,7 @@ def collect(dataset, estimator, max_frames=None):
             rows.append(dict(
                 model=estimator.model_points(e.class_id),
                 observed=prepared.segments[e.segment_index][2], R=e.R, t=e.t, sym=sym,
-                radius=radius, name=e.name, e_t=t_gt - e.t,
+                radius=radius, name=e.name, e_t=t_gt - e.t, cov=e.covariance,
                 e_w=Rotation.from_matrix(R_gt @ e.R.T).as_rotvec()))
         frames += 1
         if max_frames and frames >= max_frames:
@@ -65,6 +65,15 @@ def mahalanobis(rows, config):
         if r['sym'].trivial:
             d_w.append(r['e_w'] @ np.linalg.solve(cov[3:, 3:], r['e_w']))
     return np.array(d_t), np.array(d_w)
+
+
+def estimator_shares(rows):
+    """Shares inside the 95 % regions of the estimator's own covariance (with alternatives)."""
+    d_t = [r['e_t'] @ np.linalg.solve(r['cov'][:3, :3], r['e_t']) for r in rows]
+    d_w = [r['e_w'] @ np.linalg.solve(r['cov'][3:, 3:], r['e_w']) for r in rows
+           if r['sym'].trivial]
+    return float(np.mean(np.array(d_t) <= CHI2_3_95)), \
+        float(np.mean(np.array(d_w) <= CHI2_3_95)) if d_w else 0.0
 
 
 def calibrate(rows, config, target=0.95):
@@ -115,7 +124,9 @@ def main():
                       min_rotation_std=config.min_rotation_std,
                       translation_inside_95=float(np.mean(d_t <= CHI2_3_95)),
                       rotation_inside_95=float(np.mean(d_w <= CHI2_3_95)) if len(d_w) else 0.0,
-                      rotation_instances=len(d_w)))
+                      rotation_instances=len(d_w),
+                      **dict(zip(('estimator_translation_inside_95',
+                                  'estimator_rotation_inside_95'), estimator_shares(rows)))))
 
 
 if __name__ == '__main__':

@@ -181,3 +181,23 @@ def test_grids_built_at_start_up_and_kept_across_reconfiguration():
         est.reconfigure(cfg)
         assert est.search.class_model(0).grid is not grids[0]
         assert est.search.class_model(0).grid.voxel == pytest.approx(0.005)
+
+
+def test_estimates_carry_a_pose_covariance(estimator, frame):
+    res = estimator.estimate_frame(frame.depth_raw, frame.K, frame_segments(frame),
+                                   depth_scale=frame.depth_scale)
+    names = estimator.class_table.names
+    assert any(estimator.twins(e.class_id).axis is not None for e in res.estimates)
+    for e in res.estimates:
+        cov = e.covariance
+        assert cov.shape == (6, 6) and np.allclose(cov, cov.T)
+        assert np.linalg.eigvalsh(cov).min() > 0
+        twins = estimator.twins(e.class_id)
+        if twins.axis is not None:  # a can: its turn about the axis is unknown
+            axis = e.R @ twins.axis  # camera frame
+            assert axis @ cov[3:, 3:] @ axis > 1.0, names[e.class_id]
+    off = Estimator(replace(estimator.config, covariance=False, threads=1))
+    with off:
+        seg = frame_segments(frame)[:1]
+        assert off.estimate_frame(frame.depth_raw, frame.K, seg,
+                                  depth_scale=frame.depth_scale).estimates[0].covariance is None

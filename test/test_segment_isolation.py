@@ -55,7 +55,7 @@ def test_a_failing_search_loses_only_its_segment(estimator, frame, monkeypatch):
     good = frame_segments(frame)
     bad_class = good[1][0]
     assert [c for c, _m in good].count(bad_class) == 1
-    search = estimator.search.search
+    search = estimator.search.search_candidates
     calls = []
 
     def flaky(segments, R, t, frame_tensors):
@@ -63,7 +63,7 @@ def test_a_failing_search_loses_only_its_segment(estimator, frame, monkeypatch):
         if any(c == bad_class for c, _o in segments):
             raise IndexError('index 123456789 is out of bounds')
         return search(segments, R, t, frame_tensors)
-    monkeypatch.setattr(estimator.search, 'search', flaky)
+    monkeypatch.setattr(estimator.search, 'search_candidates', flaky)
     res = _estimate(estimator, frame, good)
     assert [(i, exc.reason) for i, exc in res.rejected] == [(1, 'estimation_failed')]
     assert 'IndexError' in str(res.rejected[0][1])

@@ -34,6 +34,9 @@ from cloudaae_ros.model.device import resolve_device
 from cloudaae_ros.geometry.backprojection import (
     depth_to_metres, prepare_segment, SegmentConfig, SegmentRejected)
 from cloudaae_ros.geometry.icp import IcpConfig, refine_pose
+from cloudaae_ros.geometry.rotations import geodesic_angle
+from cloudaae_ros.inference.covariance import pose_covariance
+from cloudaae_ros.inference.symmetry import SymmetryTwins
 from cloudaae_ros.inference.hypotheses import (
     HypothesisConfig, HypothesisSearch, segment_start)
 from cloudaae_ros.inference.results import FrameResult, PoseEstimate, PreparedFrame  # noqa: F401
@@ -44,6 +47,8 @@ from cloudaae_ros.resources import default_checkpoint
 from cloudaae_ros.data.synthesis import encode_segments
 
 REFINEMENTS = ('none', 'icp', 'hypotheses')
+ALTERNATIVE_MARGIN = 0.05  # a searched pose this near the best score is an alternative
+SAME_POSE = np.radians(15.0)  # ... unless it is this near the best (or a listed twin of it)
 
 
 @dataclass(frozen=True)
@@ -62,6 +67,9 @@ class EstimatorConfig:
         network_off: names of network classes posed without the network (as mesh-only
             objects are: rotations from the search's fixed set and principal axes, the
             translation from the segment).
+        covariance: give each estimate its 6x6 pose covariance
+            (``inference.covariance``: the final ICP's fit, the class's symmetries, and the
+            search's poses within ``ALTERNATIVE_MARGIN`` of the best score).
 
     """
 
@@ -74,6 +82,7 @@ class EstimatorConfig:
     threads: int = 0
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     network_off: tuple = ()
+    covariance: bool = True
 
     def __post_init__(self):
         """Validate ranges."""
@@ -132,6 +141,7 @@ class Estimator:
             raise ckpt.CheckpointError(f'object models of checkpoint {directory}: {exc}') \
                 from exc
         self._grids = {}  # nearest-point grids, kept across reconfigurations
+        self._twins = {}
         self._index_models()
         threads = config.threads or os.cpu_count() or 1
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix='estimator') \
@@ -302,12 +312,14 @@ class Estimator:
         R_start, t_start = R.copy(), t.copy()
         searched = [i for i in range(len(segments)) if i not in failed and (
             self.config.refinement == 'hypotheses' or not self.uses_network(segments[i][0]))]
+        alternatives = {}
         if searched:  # mesh-only objects always: their start is only a guess
-            self._search_isolated(search or self.search, observed, R, t, frame, R_start,
-                                  t_start, failed, searched)
+            alternatives = self._search_isolated(search or self.search, observed, R, t, frame,
+                                                 R_start, t_start, failed, searched)
         clock.append(time.perf_counter())
         out, late = self.finish_poses(observed, R_start, t_start, frame,
-                                      [i for i in range(len(segments)) if i not in failed])
+                                      [i for i in range(len(segments)) if i not in failed],
+                                      alternatives=alternatives)
         failed.update(late)
         out = [replace(e, R_network=R[e.segment_index], t_network=t[e.segment_index])
                for e in out]
@@ -315,7 +327,7 @@ class Estimator:
                            {'network': clock[1] - clock[0], 'hypotheses': clock[2] - clock[1],
                             'icp': time.perf_counter() - clock[2]})
 
-    def finish_poses(self, observed, R0, t0, frame, rows, icp=None):
+    def finish_poses(self, observed, R0, t0, frame, rows, icp=None, alternatives=None):
         """The paper's ICP from given poses, then the final verification score.
 
         Args:
@@ -324,6 +336,8 @@ class Estimator:
             frame: verification.FrameTensors with one mask per segment, or None.
             rows: positions in ``observed`` to refine.
             icp: IcpConfig instead of the configured one (e.g. fewer iterations), or None.
+            alternatives: dict position -> list of (R (3, 3), t (3,) metres) poses the
+                verification could not separate from the best (for the covariance).
 
         Returns:
             (list of PoseEstimate with ``segment_index`` = position, dict position ->
@@ -339,7 +353,31 @@ class Estimator:
                 failed[i] = est
             else:
                 out.append(est)
-        return self._final_scores(observed, out, frame), failed
+        out = self._final_scores(observed, out, frame)
+        if self.config.covariance:
+            icp = self.config.icp if icp is None else icp
+            out = self._map(lambda e: self._with_covariance(
+                e, observed[e.segment_index][1], icp, (alternatives or {}).get(
+                    e.segment_index, ())), out)
+        return out, failed
+
+    def _with_covariance(self, estimate, observed, icp, alternatives):
+        """Return the estimate with its (6, 6) covariance (unchanged if it cannot be had)."""
+        radius = icp.max_distance * icp.decay ** max(icp.iterations - 1, 0)
+        try:
+            cov = pose_covariance(self._icp_models[estimate.class_id], observed, estimate.R,
+                                  estimate.t, radius, self.twins(estimate.class_id),
+                                  alternatives)
+        except ValueError:
+            return estimate
+        return replace(estimate, covariance=cov)
+
+    def twins(self, class_id):
+        """Return the class's SymmetryTwins (cached per class table)."""
+        key = (int(class_id), self.class_table.names[int(class_id)])
+        if key not in self._twins:
+            self._twins[key] = SymmetryTwins.of_class(self.class_table.classes[int(class_id)])
+        return self._twins[key]
 
     def _starts(self, segments):
         """Network poses where the network poses the class, else a start from the segment.
@@ -370,27 +408,46 @@ class Estimator:
 
         Writes the best poses into ``R_out`` (S, 3, 3) and ``t_out`` (S, 3) in place and adds
         the segments that fail alone to ``failed`` (dict position -> SegmentRejected).
+
+        Returns:
+            dict position -> list of (R, t) alternatives (see :meth:`finish_poses`).
+
         """
         with torch.no_grad():
             try:
-                groups = [(good, search.search(
+                groups = [(good, search.search_candidates(
                     [observed[i] for i in good], R[good], t[good], _subset(frame, good)))]
             except Exception:  # noqa: BLE001 (one bad segment must not lose the frame)
                 groups = []
                 for i in good:
-                    res = _attempt(lambda: search.search(
+                    res = _attempt(lambda: search.search_candidates(
                         [observed[i]], R[[i]], t[[i]], _subset(frame, [i])), 'search')
                     if isinstance(res, SegmentRejected):
                         failed[i] = res
                     else:
                         groups.append(([i], res))
-        for rows, (R_best, t_best, _score) in groups:
+        alternatives = {}
+        for rows, (R_c, t_c, score) in groups:  # (S, K, 3, 3), (S, K, 3), (S, K)
             for k, i in enumerate(rows):
-                if np.all(np.isfinite(R_best[k])) and np.all(np.isfinite(t_best[k])):
-                    R_out[i], t_out[i] = R_best[k], t_best[k]
+                if np.all(np.isfinite(R_c[k, 0])) and np.all(np.isfinite(t_c[k, 0])):
+                    R_out[i], t_out[i] = R_c[k, 0], t_c[k, 0]
+                    alternatives[i] = self._alternatives(observed[i][0], R_c[k], t_c[k],
+                                                         score[k])
                 else:
                     failed[i] = SegmentRejected('non_finite', len(observed[i][1]),
                                                 'the search returned a non-finite pose')
+        return alternatives
+
+    def _alternatives(self, class_id, R, t, score):
+        """Candidates (K, ...) near the best's score but not its pose nor a listed twin."""
+        twins, out = self.twins(class_id), []
+        for R_k, t_k, s_k in zip(R[1:], t[1:], score[1:]):
+            if s_k < score[0] - ALTERNATIVE_MARGIN or not np.all(np.isfinite(R_k)):
+                continue
+            near = R_k if twins.trivial else twins.nearest(R_k, t_k, R[0])[0]
+            if geodesic_angle(near, R[0]) > SAME_POSE:
+                out.append((R_k, t_k))
+        return out
 
     def _final_scores(self, observed, estimates, frame):
         """Rescore the final poses against the frame."""

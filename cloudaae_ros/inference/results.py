@@ -23,6 +23,9 @@ class PoseEstimate:
         t_network: (3,) translation before ICP, metres.
         segment_index: index of the input segment this estimate answers.
         track_id: the tracker's stable id of the object (-1 without tracking).
+        covariance: (6, 6) float64 pose covariance, ROS order (x, y, z, rotation about x,
+            y, z), m^2 and rad^2, camera frame, rotation on the left; None if not computed
+            (``inference.covariance``).
 
     """
 
@@ -37,6 +40,7 @@ class PoseEstimate:
     t_network: np.ndarray
     segment_index: int = 0
     track_id: int = -1
+    covariance: np.ndarray = None
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,6 @@ from scipy.optimize import linear_sum_assignment
 
 from cloudaae_ros.geometry.rotations import (axis_angle_to_matrix, geodesic_angle,
                                              matrix_to_axis_angle)
-from cloudaae_ros.inference.symmetry import SymmetryTwins
 
 _NO_MATCH = 1e9  # cost of a gated-out pair
 SAME_POSE = np.radians(15.0)  # a searched pose this near the track's is the track's pose
@@ -209,7 +208,6 @@ class Tracker:
         self.tracks = []
         self._next_id = int(first_id)
         self._last_stamp = None
-        self._twins = {}
         self._frame = 0
         base = estimator.search.config
         self._birth = None if not config.birth_hypotheses else estimator.make_search(
@@ -384,10 +382,7 @@ class Tracker:
         return cheap
 
     def _twin(self, estimate, R_ref):
-        cid = estimate.class_id
-        if cid not in self._twins:
-            self._twins[cid] = SymmetryTwins.of_class(self.estimator.class_table.classes[cid])
-        twins = self._twins[cid]
+        twins = self.estimator.twins(estimate.class_id)
         return (estimate.R, estimate.t) if twins.trivial else \
             twins.nearest(estimate.R, estimate.t, R_ref)
 
