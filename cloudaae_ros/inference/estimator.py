@@ -34,11 +34,12 @@ from cloudaae_ros.model.device import resolve_device
 from cloudaae_ros.geometry.backprojection import (
     depth_to_metres, prepare_segment, SegmentConfig, SegmentRejected)
 from cloudaae_ros.geometry.icp import IcpConfig, refine_pose
-from cloudaae_ros.geometry.rotations import geodesic_angle
 from cloudaae_ros.inference.covariance import pose_covariance
 from cloudaae_ros.inference.symmetry import SymmetryTwins
 from cloudaae_ros.inference.hypotheses import (
     HypothesisConfig, HypothesisSearch, segment_start)
+from cloudaae_ros.inference.segment_search import alternative_poses, attempt as _attempt, \
+    search_isolated
 from cloudaae_ros.inference.results import FrameResult, PoseEstimate, PreparedFrame  # noqa: F401
 from cloudaae_ros.inference.verification import FrameTensors
 from cloudaae_ros.model.network import CloudAAE, NetworkConfig
@@ -48,7 +49,7 @@ from cloudaae_ros.data.synthesis import encode_segments
 
 REFINEMENTS = ('none', 'icp', 'hypotheses')
 ALTERNATIVE_MARGIN = 0.05  # a searched pose this near the best score is an alternative
-SAME_POSE = np.radians(15.0)  # ... unless it is this near the best (or a listed twin of it)
+SAME_POSE = float(np.radians(15.0))  # ... unless this near the best (or a listed twin of it)
 
 
 @dataclass(frozen=True)
@@ -403,51 +404,11 @@ class Estimator:
         """
         return HypothesisSearch(self._models, config, self.device, self._grids)
 
-    def _search_isolated(self, search, observed, R, t, frame, R_out, t_out, failed, good):
-        """Search the segments ``good`` at once; on an error, one segment at a time.
-
-        Writes the best poses into ``R_out`` (S, 3, 3) and ``t_out`` (S, 3) in place and adds
-        the segments that fail alone to ``failed`` (dict position -> SegmentRejected).
-
-        Returns:
-            dict position -> list of (R, t) alternatives (see :meth:`finish_poses`).
-
-        """
-        with torch.no_grad():
-            try:
-                groups = [(good, search.search_candidates(
-                    [observed[i] for i in good], R[good], t[good], _subset(frame, good)))]
-            except Exception:  # noqa: BLE001 (one bad segment must not lose the frame)
-                groups = []
-                for i in good:
-                    res = _attempt(lambda: search.search_candidates(
-                        [observed[i]], R[[i]], t[[i]], _subset(frame, [i])), 'search')
-                    if isinstance(res, SegmentRejected):
-                        failed[i] = res
-                    else:
-                        groups.append(([i], res))
-        alternatives = {}
-        for rows, (R_c, t_c, score) in groups:  # (S, K, 3, 3), (S, K, 3), (S, K)
-            for k, i in enumerate(rows):
-                if np.all(np.isfinite(R_c[k, 0])) and np.all(np.isfinite(t_c[k, 0])):
-                    R_out[i], t_out[i] = R_c[k, 0], t_c[k, 0]
-                    alternatives[i] = self._alternatives(observed[i][0], R_c[k], t_c[k],
-                                                         score[k])
-                else:
-                    failed[i] = SegmentRejected('non_finite', len(observed[i][1]),
-                                                'the search returned a non-finite pose')
-        return alternatives
-
-    def _alternatives(self, class_id, R, t, score):
-        """Candidates (K, ...) near the best's score but not its pose nor a listed twin."""
-        twins, out = self.twins(class_id), []
-        for R_k, t_k, s_k in zip(R[1:], t[1:], score[1:]):
-            if s_k < score[0] - ALTERNATIVE_MARGIN or not np.all(np.isfinite(R_k)):
-                continue
-            near = R_k if twins.trivial else twins.nearest(R_k, t_k, R[0])[0]
-            if geodesic_angle(near, R[0]) > SAME_POSE:
-                out.append((R_k, t_k))
-        return out
+    def _search_isolated(self, search, observed, R, t, frame, R_out, t_out, failed, rows):
+        """See :func:`inference.segment_search.search_isolated` (alternatives per row)."""
+        return search_isolated(search, observed, R, t, frame, R_out, t_out, failed, rows,
+                               lambda c, Rc, tc, sc: alternative_poses(
+                                   self.twins(c), Rc, tc, sc, ALTERNATIVE_MARGIN, SAME_POSE))
 
     def _final_scores(self, observed, estimates, frame):
         """Rescore the final poses against the frame."""
@@ -568,16 +529,3 @@ def _with_index(estimate, index):
 def _subset(frame, rows):
     """Return the frame tensors restricted to the masks of ``rows`` (list of int), or None."""
     return None if frame is None else frame.subset(rows)
-
-
-def _attempt(fn, stage):
-    """Return fn() or, if it raises or returns a non-finite pose, a SegmentRejected."""
-    try:
-        out = fn()
-    except Exception as exc:  # noqa: BLE001 (isolate one segment's failure)
-        return SegmentRejected('estimation_failed', 0,
-                               f'{stage} failed: {type(exc).__name__}: {exc}')
-    if isinstance(out, PoseEstimate) and not (np.all(np.isfinite(out.R))
-                                              and np.all(np.isfinite(out.t))):
-        return SegmentRejected('non_finite', 0, f'{stage} returned a non-finite pose')
-    return out
