@@ -1,0 +1,336 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Mesh-only objects in the pose_estimator node: parameters, labels, live changes.
+
+The parameter tests check ``objects`` / ``objects_dir`` / ``network_off`` parsing, the mesh
+checks and the label rules of :mod:`cloudaae_ros.ros.object_params`. The in-process tests run
+the node with the real Estimator (bundled model) on frame 20 of data/demo_sequence (its
+label image gives the drill its whole visible mask; in frame 0 another object's label covers
+236 of its pixels):
+the power drill (obj 15) relabelled to a value no network class has is posed as 'my_drill'
+(its YCB-V mesh, subdivided to over 50k triangles) once a parameter change adds it; a bad
+mesh is refused and the objects stay; removal takes the object and its publisher away. A
+BOP models folder at start-up labels its objects by obj_id above the network's labels.
+"""
+
+import json
+import os
+from pathlib import Path
+import random
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from builtin_interfaces.msg import Time  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
+
+from cloudaae_ros.data.bop_dataset import BopDataset  # noqa: E402
+from cloudaae_ros.data.mesh_objects import MeshObject  # noqa: E402
+from cloudaae_ros.evaluation.metrics import adds  # noqa: E402
+from cloudaae_ros.resources import data_path, default_checkpoint  # noqa: E402
+from cloudaae_ros.ros import conversions as conv  # noqa: E402
+from cloudaae_ros.ros import object_params as op  # noqa: E402
+from cloudaae_ros.ros.parameters import ParameterError  # noqa: E402
+from cloudaae_ros.ros.pose_estimator_node import (PoseEstimatorNode,  # noqa: E402
+                                                  PoseEstimatorParams, StartupError)
+
+REPO = Path(__file__).resolve().parents[1]
+BUNDLED = (default_checkpoint() / 'config.json').is_file()
+needs_model = pytest.mark.skipif(not BUNDLED, reason='needs the bundled model')
+DRILL = str(data_path('ycbv', 'meshes', '035_power_drill.ply'))
+MODELS = data_path('demo_sequence', 'models')
+NETWORK = tuple(f'class_{i}' for i in range(21))
+#: the drill's label in the relabelled mask: no network class has it
+MY_LABEL = 40
+
+
+# -- parameters -------------------------------------------------------------------------------
+def test_object_entries_parse_and_refuse():
+    objects = op.parse_object_entries(['bracket:/data/bracket.stl:mm',
+                                       ' part : /mnt/c:/x/part.OBJ : cm '])
+    assert objects == (MeshObject('bracket', '/data/bracket.stl', 'mm'),
+                       MeshObject('part', '/mnt/c:/x/part.OBJ', 'cm'))
+    for bad in ('bracket', 'bracket:/a.stl', ':/a.stl:mm', 'b::mm'):
+        with pytest.raises(ParameterError, match="'objects' entry .* must be 'name:path:unit'"):
+            op.parse_object_entries([bad])
+    with pytest.raises(ParameterError, match="name 'my part' must be letters"):
+        op.parse_object_entries(['my part:/a.stl:mm'])
+    with pytest.raises(ParameterError, match="unit must be one of m, cm, mm, got 'inch'"):
+        op.parse_object_entries(['b:/a.stl:inch'])
+    with pytest.raises(ParameterError, match='mesh must be one of .ply, .obj, .stl'):
+        op.parse_object_entries(['b:/a.fbx:mm'])
+    with pytest.raises(ParameterError, match="'objects' names 'b' twice"):
+        op.parse_object_entries(['b:/a.stl:mm', 'b:/c.stl:mm'])
+    with pytest.raises(ParameterError, match="'objects' entry 'nope'"):
+        PoseEstimatorParams(objects=('nope',))
+    with pytest.raises(ParameterError, match="'network_off' lists a class twice"):
+        PoseEstimatorParams(network_off=('power_drill', 'power_drill'))
+    with pytest.raises(ParameterError, match="'network_off' entry '' is not a class name"):
+        PoseEstimatorParams(network_off=('',))
+    params = PoseEstimatorParams(network_off=(' power_drill',))
+    assert params.estimator_config().network_off == ('power_drill',)
+
+
+def test_objects_dir_and_entries_give_the_object_set(tmp_path):
+    objects, bop_ids = op.mesh_objects(str(MODELS), [f'my_drill:{DRILL}:m'])
+    assert [o.name for o in objects] == ['obj_000001', 'obj_000002', 'obj_000005',
+                                         'obj_000013', 'obj_000015', 'my_drill']
+    assert bop_ids == {'obj_000001': 1, 'obj_000002': 2, 'obj_000005': 5, 'obj_000013': 13,
+                       'obj_000015': 15}
+    assert objects[0].unit == 'mm' and objects[-1].unit == 'm'
+    with pytest.raises(ParameterError, match="'objects_dir': .* is not a folder"):
+        op.mesh_objects(str(tmp_path / 'gone'), [])
+    with pytest.raises(ParameterError, match="'objects_dir': models_info.json not found"):
+        op.mesh_objects(str(tmp_path), [])
+    with pytest.raises(ParameterError, match="'objects' names obj_000015, an object of "
+                       'objects_dir'):
+        op.mesh_objects(str(MODELS), [f'obj_000015:{DRILL}:m'])
+    assert op.mesh_objects('', []) == ((), {})
+
+
+def test_bad_meshes_are_refused_naming_the_parameter(tmp_path):
+    junk = tmp_path / 'junk.ply'
+    junk.write_bytes(b'not a mesh')
+    cases = [
+        (MeshObject('gone', str(tmp_path / 'gone.stl')), "'objects': object gone: mesh file "
+         'not found'),
+        (MeshObject('junk', str(junk)), 'unreadable or has no triangles'),
+        (MeshObject('drill_mm', DRILL, 'mm'), 'outside 0.01..3.0 m: wrong unit'),
+        (MeshObject('class_3', DRILL, 'm'), "object 'class_3' has the name of a network class"),
+    ]
+    for obj, match in cases:
+        with pytest.raises(ParameterError, match=match):
+            op.check_objects((obj,), NETWORK)
+    missing = MeshObject('obj_000007', str(tmp_path / 'obj_000007.ply'))
+    with pytest.raises(ParameterError, match="'objects_dir': object obj_000007"):
+        op.check_objects((missing,), NETWORK, bop_ids={'obj_000007': 7})
+    op.check_objects((missing,), NETWORK, known=(missing,))  # posed already: not read again
+    op.check_objects((MeshObject('my_drill', DRILL, 'm'),), NETWORK)
+    with pytest.raises(ParameterError, match="'network_off': 'nope' is not a network class"):
+        op.check_network_off(('nope',), NETWORK)
+    with pytest.raises(ParameterError, match="'my_drill' is a mesh-only object"):
+        op.check_network_off(('my_drill',), NETWORK, (MeshObject('my_drill', DRILL, 'm'),))
+    op.check_network_off(('class_0',), NETWORK)
+
+
+def test_labels_network_first_then_obj_id_then_label_map():
+    names = NETWORK + ('obj_000015', 'obj_000040', 'bracket')
+    bop = {'obj_000015': 15, 'obj_000040': 40}
+    assert op.resolve_labels({}, NETWORK, 21) is None  # today's default: label L = class L-1
+    labels = op.resolve_labels({}, names, 21, bop)
+    # network labels 1..21 stay; obj 15 collides (the network wins), obj 40 by its obj_id;
+    # 'bracket' has no label until label_map gives it one
+    assert labels == {**{k: k - 1 for k in range(1, 22)}, 40: 22}
+    assert op.unlabelled(labels, names, 21) == ['obj_000015', 'bracket']
+    labels = op.resolve_labels({15: 'obj_000015', 50: 'bracket', 40: 'class_0'}, names, 21,
+                               bop)
+    assert labels == {15: 21, 50: 23, 40: 0}  # label_map wins; unlisted network labels go
+    assert op.resolve_labels({7: 'bracket'}, names, 21, {}) == {7: 23}
+    with pytest.raises(ParameterError, match="'label_map': unknown class 'nope'"):
+        op.resolve_labels({1: 'nope'}, names, 21, bop)
+    line = op.describe(names, 21, ('class_2',), labels)
+    assert line == ('objects posed: 20 network classes, from their meshes: class_2; mesh only: '
+                    'obj_000015 (label 15), obj_000040 (no label: add '
+                    "'L:obj_000040' to label_map), bracket (label 50)")
+
+
+# -- in process ---------------------------------------------------------------------------------
+@pytest.fixture
+def make_node():
+    """Build in-process nodes on a fresh context, workers stopped (the test calls process)."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=random.randint(201, 230))
+    nodes = []
+
+    def make(**params):
+        values = {'device': 'cpu', 'min_segment_points': 20, **params}
+        node = PoseEstimatorNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in values.items()])
+        with node._cv:
+            node._stop = True
+            node._cv.notify()
+        node._worker.join(timeout=5)
+        nodes.append(node)
+        return node
+    yield make
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture(scope='module')
+def drill_frame():
+    """(frame, drill gt): frame 20 of data/demo_sequence and the drill's (obj 15)."""
+    frame = list(BopDataset(data_path('demo_sequence'), 'test').frames())[20]
+    (gt,) = [g for g in frame.gts if g.obj_id == 15]
+    return frame, gt
+
+
+@pytest.fixture(scope='module')
+def dense_drill(tmp_path_factory):
+    """The drill's mesh subdivided to over 50k triangles (metres), as a PLY path."""
+    import open3d as o3d
+    mesh = o3d.io.read_triangle_mesh(DRILL).subdivide_midpoint(number_of_iterations=2)
+    mesh.compute_triangle_normals()
+    assert len(mesh.triangles) >= 50000
+    path = tmp_path_factory.mktemp('mesh') / 'dense_drill.ply'
+    o3d.io.write_triangle_mesh(str(path), mesh)
+    return str(path)
+
+
+def _messages(frame, sec, relabel=None):
+    """Return the frame's three messages stamped ``sec`` s, mask labels mapped by relabel."""
+    header = Header(frame_id='cam', stamp=Time(sec=int(sec),
+                                               nanosec=int(round(sec % 1 * 1e9)) % 10**9))
+    depth, info, mask = conv.frame_to_messages(frame, header)
+    labels = conv.image_to_labels(mask)
+    out = labels.copy()
+    for old, new in (relabel or {}).items():
+        out[labels == old] = new
+    return depth, info, conv.labels_to_image(out.astype(np.uint16), header, '16UC1')
+
+
+def _set(node, **values):
+    """Call the node's parameter callback with ``values`` set at once; return the result."""
+    return node._on_set_parameters([
+        Parameter(k, Parameter.Type.STRING_ARRAY, v) if isinstance(v, list) and not v
+        else Parameter(k, value=v) for k, v in values.items()])
+
+
+@needs_model
+def test_live_add_replace_refuse_and_remove(make_node, drill_frame, dense_drill, tmp_path,
+                                            capfd):
+    frame, gt = drill_frame
+    node = make_node()
+    relabel = {15: MY_LABEL}
+    result = node.process(*_messages(frame, 10.0, relabel))
+    assert len(result.estimates) == 4  # label 40 is nobody's yet
+    assert 'my_drill' not in node.pub_class and len(node.estimator.class_table) == 21
+    tracker = node.tracker
+    # add: the change is checked at once, the publisher exists before the first pose
+    res = _set(node, objects=[f'my_drill:{dense_drill}:m'], label_map=[f'{MY_LABEL}:my_drill'])
+    assert res.successful, res.reason
+    assert '/pose/my_drill' in {p.topic_name for p in node.publishers}
+    result = node.process(*_messages(frame, 10.1, relabel))
+    (e,) = result.estimates
+    assert e.name == 'my_drill' and e.class_id == 21
+    assert not node.estimator.uses_network(e.class_id)
+    assert adds(e.R, e.t, gt.R, gt.t, node.estimator.model_points(21)) < 0.01
+    assert node.tracker is not tracker and e.track_id > max(
+        t.track_id for t in tracker.tracks)  # rebuilt, ids continue
+    err = capfd.readouterr().err
+    assert err.count('objects posed:') == 1
+    assert 'objects posed: 21 network classes; mesh only: my_drill (label 40)' in err
+    # bad meshes are refused with the reason; the node keeps its objects
+    junk = tmp_path / 'junk.stl'
+    junk.write_bytes(b'solid nothing\nendsolid nothing\n')
+    posed = node.estimator.mesh_objects
+    for entry, reason in ((f'my_drill:{tmp_path / "gone.ply"}:m', 'mesh file not found'),
+                          (f'my_drill:{junk}:mm', 'unreadable or has no triangles'),
+                          (f'my_drill:{DRILL}:mm', 'wrong unit'),
+                          (f'power_drill:{DRILL}:m', 'has the name of a network class')):
+        res = _set(node, objects=[entry])
+        assert not res.successful and reason in res.reason, (entry, res.reason)
+    res = _set(node, objects=[f'my_drill:{dense_drill}:m', f'junk:{junk}:mm'])
+    assert not res.successful and 'object junk' in res.reason
+    res = _set(node, objects=[])  # label_map still names it: set both at once
+    assert not res.successful and "unknown class 'my_drill'" in res.reason
+    assert node.params.objects == (f'my_drill:{dense_drill}:m',)
+    (e,) = node.process(*_messages(frame, 10.2, relabel)).estimates
+    assert e.name == 'my_drill' and node.estimator.mesh_objects is posed
+    # replace: same name, another mesh file
+    assert _set(node, objects=[f'my_drill:{DRILL}:m']).successful
+    (e,) = node.process(*_messages(frame, 10.3, relabel)).estimates
+    assert node.estimator.mesh_objects == (MeshObject('my_drill', DRILL, 'm'),)
+    assert adds(e.R, e.t, gt.R, gt.t, node.estimator.model_points(21)) < 0.01
+    # remove: the object and its publisher go, the labels are the network's again
+    assert _set(node, objects=[], label_map=[]).successful
+    result = node.process(*_messages(frame, 10.4, relabel))
+    assert len(result.estimates) == 4 and 'my_drill' not in node.estimator.class_table.names
+    assert 'my_drill' not in node.pub_class
+    assert '/pose/my_drill' not in {p.topic_name for p in node.publishers}
+    assert 'mesh only' not in capfd.readouterr().err.splitlines()[-1]
+
+
+@needs_model
+def test_network_off_live(make_node, drill_frame, capfd):
+    frame, gt = drill_frame
+    node = make_node(label_map=['15:power_drill'])
+    res = _set(node, network_off=['nope'])
+    assert not res.successful and "'network_off': 'nope' is not a network class" in res.reason
+    assert _set(node, network_off=['power_drill']).successful
+    calls = []
+    predict = node.estimator.predict
+    node.estimator.predict = lambda *a: calls.append(1) or predict(*a)
+    (e,) = node.process(*_messages(frame, 3.0)).estimates
+    assert not calls and node.estimator.config.network_off == ('power_drill',)
+    assert e.name == 'power_drill'
+    assert adds(e.R, e.t, gt.R, gt.t, node.estimator.model_points(e.class_id)) < 0.01
+    assert 'from their meshes: power_drill' in capfd.readouterr().err
+
+
+@pytest.fixture
+def drill_as_obj_40(tmp_path):
+    """A BOP models folder: the drill as obj 40 (above the network labels), obj 5 (not)."""
+    models = tmp_path / 'models'
+    models.mkdir()
+    info = json.loads((MODELS / 'models_info.json').read_text())
+    (models / 'models_info.json').write_text(json.dumps({'40': info['15'], '5': info['5']}))
+    shutil.copy(MODELS / 'obj_000015.ply', models / 'obj_000040.ply')
+    shutil.copy(MODELS / 'obj_000005.ply', models / 'obj_000005.ply')
+    return str(models)
+
+
+@needs_model
+def test_objects_dir_labels_by_obj_id_at_start_up(make_node, drill_frame, drill_as_obj_40):
+    frame, gt = drill_frame
+    node = make_node(objects_dir=drill_as_obj_40)
+    assert list(node.estimator.class_table.names[21:]) == ['obj_000005', 'obj_000040']
+    assert {'obj_000005', 'obj_000040'} <= set(node.pub_class)
+    # network labels 1..21 stay the network's (obj 5 collides: mustard_bottle keeps label 5)
+    assert node._label_ids == {**{k: k - 1 for k in range(1, 22)}, 40: 22}
+    only_drill = {g.obj_id: 0 for g in frame.gts if g.obj_id != 15}
+    (e,) = node.process(*_messages(frame, 5.0, {**only_drill, 15: 40})).estimates
+    assert e.name == 'obj_000040'
+    assert adds(e.R, e.t, gt.R, gt.t, node.estimator.model_points(e.class_id)) < 0.01
+
+
+@needs_model
+@pytest.mark.xfail(strict=True, raises=ValueError, reason='library: Estimator.predict encodes '
+                   'the one-hot with len(class_table), not network_classes (25 != 24 inputs)')
+def test_network_classes_posed_beside_mesh_objects(make_node, drill_frame, drill_as_obj_40):
+    frame, _gt = drill_frame
+    node = make_node(objects_dir=drill_as_obj_40)
+    node._bad = lambda kind, text: (_ for _ in ()).throw(ValueError(text))  # fail loudly
+    result = node.process(*_messages(frame, 5.0, {15: 40}))
+    network = node.estimator.class_table.names
+    assert sorted(e.name for e in result.estimates) == sorted(
+        ['obj_000040'] + [network[g.obj_id - 1] for g in frame.gts if g.obj_id != 15])
+
+
+def test_a_bad_mesh_stops_start_up(make_node, tmp_path):
+    with pytest.raises(StartupError, match="'objects': object gone: mesh file not found"):
+        make_node(objects=[f'gone:{tmp_path / "gone.ply"}:mm'])
+    with pytest.raises(StartupError, match="'network_off': 'nope' is not a network class"):
+        make_node(network_off=['nope'])
+    with pytest.raises(StartupError, match="'objects_dir': .* is not a folder"):
+        make_node(objects_dir=str(tmp_path / 'none'))
+
+
+def test_a_bad_mesh_at_start_up_exits_1_with_one_line(tmp_path):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)),
+               RCUTILS_COLORIZED_OUTPUT='0', OMP_NUM_THREADS='1')
+    proc = subprocess.run(
+        [sys.executable, '-m', 'cloudaae_ros.ros.pose_estimator_node', '--ros-args', '-p',
+         'device:=cpu', '-p', f"objects:=['my_drill:{DRILL}:mm']"], cwd=REPO, env=env,
+        capture_output=True, text=True, timeout=120)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 1 and 'Traceback' not in text, text
+    lines = [line for line in text.splitlines() if 'cannot start:' in line]
+    assert len(lines) == 1 and 'my_drill' in lines[0] and 'wrong unit' in lines[0], text
