@@ -7,13 +7,20 @@ then times the network at batch 1, ICP per object, the whole frame (back-project
 one batched forward pass, refinement) and the ``hypotheses`` refinement per object
 (hypotheses, batched coarse ICP, verification, final ICP and score: everything after the
 network). Baselines in the same process: Open3D's ICP loop, the gather-based EdgeConv and
-the plain ``icp`` refinement (paper's ICP and score). Last line: ``forward_ms_per_object=...
-icp_ms_per_object=... frame6_ms=... verify_ms_per_object=... verify_vs_icp_path=...``.
+the plain ``icp`` refinement (paper's ICP and score). The same frame is then estimated with
+every class posed from its mesh (``EstimatorConfig.network_off`` = all the network's
+classes: the start from the segment, the search, ICP and score), and ``Estimator.set_objects``
+is timed for one mesh-only object of 50k+ triangles and for the six composite test shapes.
+Last line: ``forward_ms_per_object=... icp_ms_per_object=... frame6_ms=...
+verify_ms_per_object=... verify_vs_icp_path=... mesh_only_ms_per_object=...
+mesh_only_vs_network=... set_objects_50k_s=... set_objects_shapes_s=...``.
 """
 
 from dataclasses import replace
+from pathlib import Path
 import sys
 import tempfile
+import time
 
 import numpy as np
 import torch
@@ -25,6 +32,8 @@ from cloudaae_ros.data.bop_dataset import BopDataset, frame_segments
 from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
 from cloudaae_ros.geometry.icp import refine_pose, refine_pose_open3d
 from cloudaae_ros.data.bop_rendering import render_bop_dataset
+from cloudaae_ros.data.composite_shapes import shape_mesh, SHAPES
+from cloudaae_ros.data.mesh_objects import MeshObject
 from cloudaae_ros.data.scene_rendering import RenderConfig
 
 
@@ -63,6 +72,48 @@ def refinement_costs(est, frame, segs, prepared, repeats):
     return out
 
 
+def mesh_only_cost(est, frame, segs, repeats):
+    """Seconds per object of the whole frame: network classes, then all from their meshes."""
+    def run():
+        est.estimate_frame(frame.depth_raw, frame.K, segs, depth_scale=frame.depth_scale)
+    network = timed(run, repeats) / len(segs)
+    names = tuple(est.class_table.names[:est.network_classes])
+    est.reconfigure(replace(est.config, network_off=names))
+    mesh = timed(run, repeats) / len(segs)
+    est.reconfigure(replace(est.config, network_off=()))
+    return network, mesh
+
+
+def _write_ply(path, vertices, triangles):
+    """Write a mesh, vertices (V, 3) metres, to a PLY in millimetres; return the path."""
+    import open3d as o3d
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices * 1000.0),
+                                     o3d.utility.Vector3iVector(triangles.astype(np.int32)))
+    o3d.io.write_triangle_mesh(str(path), mesh)
+    return str(path)
+
+
+def set_objects_cost(est, folder):
+    """Seconds of ``set_objects``: one 50k+ triangle mesh, then the six composite shapes.
+
+    Returns:
+        (seconds one big mesh, its triangle count, seconds all shapes). The estimator keeps
+        no mesh-only object afterwards.
+
+    """
+    verts, tris = shape_mesh('hook', cell=0.0014)
+    big = MeshObject('hook_fine', _write_ply(Path(folder) / 'hook_fine.ply', verts, tris))
+    shapes = [MeshObject(n, _write_ply(Path(folder) / f'{n}.ply', *shape_mesh(n)))
+              for n in SHAPES]
+    out = []
+    for objects in ([big], shapes):
+        t0 = time.perf_counter()
+        est.set_objects(objects)
+        out.append(time.perf_counter() - t0)
+        est.set_objects([])
+    return out[0], len(tris), out[1]
+
+
 def main(argv=None):
     """Run the benchmark and print the result line."""
     p = parser(__doc__)
@@ -96,16 +147,26 @@ def main(argv=None):
     icp_o3d = timed(lambda: icp(refine_pose_open3d), 1) / len(prepared)
     frame_s = timed(lambda: est.estimate_frame(frame.depth_raw, frame.K, segs,
                                                depth_scale=frame.depth_scale), args.repeats)
+    network_obj, mesh_obj = mesh_only_cost(est, frame, segs, args.repeats)
+    with tempfile.TemporaryDirectory() as tmp:
+        add_big, big_tris, add_shapes = set_objects_cost(est, tmp)
     print(f'machine: {machine(args.device)}; device {est.device}; {len(segs)} objects')
     print(f'forward batch 1: {forward * 1e3:.2f} ms (gather-based EdgeConv: '
           f'{naive * 1e3:.2f} ms)')
     print(f'ICP per object: {icp_fast * 1e3:.2f} ms (Open3D loop: {icp_o3d * 1e3:.2f} ms)')
     print(f'frame of {len(segs)}: {frame_s * 1e3:.1f} ms')
     print(f'refinement per object: hypotheses {verify * 1e3:.1f} ms, icp {icp_path * 1e3:.1f} ms')
+    print(f'frame per object: network classes {network_obj * 1e3:.1f} ms, posed from their '
+          f'meshes (network_off) {mesh_obj * 1e3:.1f} ms')
+    print(f'set_objects: one mesh of {big_tris} triangles {add_big:.2f} s, the {len(SHAPES)} '
+          f'composite shapes {add_shapes:.2f} s')
     print(result_line(forward_ms_per_object=forward * 1e3, icp_ms_per_object=icp_fast * 1e3,
                       frame6_ms=frame_s * 1e3, forward_speedup_vs_naive=naive / forward,
                       icp_speedup_vs_open3d=icp_o3d / icp_fast,
-                      verify_ms_per_object=verify * 1e3, verify_vs_icp_path=verify / icp_path))
+                      verify_ms_per_object=verify * 1e3, verify_vs_icp_path=verify / icp_path,
+                      mesh_only_ms_per_object=mesh_obj * 1e3,
+                      mesh_only_vs_network=mesh_obj / network_obj,
+                      set_objects_50k_s=add_big, set_objects_shapes_s=add_shapes))
     return 0
 
 
