@@ -75,6 +75,15 @@ def test_a_mesh_only_object_is_posed_without_the_network(mesh_estimator):
     assert adds(e.R, e.t, gt.R, gt.t, est.model_points(mine)) < 0.01
 
 
+def test_network_classes_still_use_the_network_beside_mesh_objects(mesh_estimator, frame):
+    est = mesh_estimator
+    res = est.estimate_frame(frame.depth_raw, frame.K, frame_segments(frame),
+                             depth_scale=frame.depth_scale)
+    assert len(res.estimates) == len(frame.gts)
+    with pytest.raises(ValueError, match='is a mesh-only object'):
+        est.predict(np.zeros((1, 256, 3)) + [0, 0, 0.8], [est.class_table.id_of('my_drill')])
+
+
 def test_network_off_poses_a_class_from_its_mesh(mesh_estimator, frame):
     est = mesh_estimator
     segments = frame_segments(frame)

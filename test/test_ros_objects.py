@@ -302,8 +302,6 @@ def test_objects_dir_labels_by_obj_id_at_start_up(make_node, drill_frame, drill_
 
 
 @needs_model
-@pytest.mark.xfail(strict=True, raises=ValueError, reason='library: Estimator.predict encodes '
-                   'the one-hot with len(class_table), not network_classes (25 != 24 inputs)')
 def test_network_classes_posed_beside_mesh_objects(make_node, drill_frame, drill_as_obj_40):
     frame, _gt = drill_frame
     node = make_node(objects_dir=drill_as_obj_40)

@@ -266,7 +266,11 @@ class Estimator:
                              f'{points.shape} and {class_ids.shape}')
         for c in class_ids:
             self._check_class(c)
-        inputs, mean = encode_segments(points, class_ids, len(self.class_table))
+            if c >= self.network_classes:
+                raise ValueError(f'class {c} ({self.class_table.names[c]}) is a mesh-only '
+                                 f'object: the network poses classes 0..'
+                                 f'{self.network_classes - 1}')
+        inputs, mean = encode_segments(points, class_ids, self.network_classes)
         x = torch.from_numpy(inputs).to(self.device)
         rotation, translation = self.net.predict_pose_matrix(x)
         R = rotation.double().cpu().numpy()
