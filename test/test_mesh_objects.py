@@ -113,3 +113,24 @@ def test_a_bad_mesh_leaves_the_objects_in_place(mesh_estimator, tmp_path):
     with pytest.raises(ValueError, match='unique'):
         est.set_objects([MeshObject('power_drill', DRILL, 'm')])  # a network class's name
     assert (est.class_table, est.mesh_objects) == before
+
+
+def test_an_unchanged_mesh_is_read_once(tmp_path, monkeypatch):
+    import shutil
+    import cloudaae_ros.data.mesh_objects as mo
+    path = tmp_path / 'drill.ply'
+    shutil.copy(DRILL, path)
+    reads = []
+    read = mo._read_and_check
+    monkeypatch.setattr(mo, '_read_and_check', lambda *a: reads.append(1) or read(*a))
+    first = load_mesh_object(MeshObject('a', str(path), 'm'))
+    again = load_mesh_object(MeshObject('b', str(path), 'm'))
+    np.testing.assert_array_equal(first, again)
+    assert len(reads) == 1
+    again[0] = 0.0  # a copy: the cache is not changed through it
+    assert np.array_equal(load_mesh_object(MeshObject('c', str(path), 'm')), first)
+    path.write_bytes(path.read_bytes())  # touched: read again
+    import os
+    os.utime(path, ns=(1, 1))
+    load_mesh_object(MeshObject('d', str(path), 'm'))
+    assert len(reads) == 2

@@ -61,13 +61,19 @@ class MeshObject:
                          tuple(self.symmetries_continuous), tuple(self.symmetries_discrete))
 
 
+_CACHE_SIZE = 64  # meshes whose sampled points are kept (24 KB each at 2048 points)
+_cache = {}
+
+
 def load_mesh_object(obj, count=2048, rng=None):
     """Read and check a mesh; sample its surface.
 
     Args:
         obj: MeshObject.
         count: points to sample.
-        rng: numpy.random.Generator (default seeded with 0: the same points every time).
+        rng: numpy.random.Generator (default seeded with 0: the same points every time,
+            kept in a small cache keyed by the file's path, size and modification time, so
+            checking a mesh and then posing it reads it once).
 
     Returns:
         (count, 3) float32 surface points, metres, object frame.
@@ -83,6 +89,20 @@ def load_mesh_object(obj, count=2048, rng=None):
     path = Path(obj.path)
     if not path.is_file():
         raise FileNotFoundError(f'object {obj.name}: mesh file not found: {path}')
+    stat = path.stat()
+    key = (str(path.resolve()), obj.unit, stat.st_mtime_ns, stat.st_size, int(count))
+    if rng is None and key in _cache:  # the same file, unchanged: the same points
+        return _cache[key].copy()
+    points = _read_and_check(obj, path, count, rng)
+    if rng is None:
+        if len(_cache) >= _CACHE_SIZE:
+            del _cache[next(iter(_cache))]  # the oldest entry
+        _cache[key] = points.copy()
+    return points
+
+
+def _read_and_check(obj, path, count, rng):
+    """Read the mesh at ``path``, sample it and check it (see :func:`load_mesh_object`)."""
     import open3d as o3d
     mesh = o3d.io.read_triangle_mesh(str(path))
     vertices = np.asarray(mesh.vertices, dtype=np.float64) * UNITS[obj.unit]  # (V, 3) m

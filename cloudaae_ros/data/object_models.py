@@ -244,8 +244,12 @@ def model_diameter(points):
             points = points[ConvexHull(points).vertices]
         except Exception:  # noqa: BLE001 - degenerate (flat) sets: use all points
             pass
-    d2 = ((points[:, None, :] - points[None, :, :]) ** 2).sum(-1)  # (V, V)
-    return float(np.sqrt(d2.max()))
+    best = 0.0
+    for start in range(0, len(points), 256):  # (256, V) blocks: bounded memory
+        block = points[start:start + 256]
+        d2 = ((block[:, None, :] - points[None, :, :]) ** 2).sum(-1)  # (b, V)
+        best = max(best, float(d2.max()))
+    return float(np.sqrt(best))
 
 
 def sample_mesh_surface(vertices, triangles, count, rng):
