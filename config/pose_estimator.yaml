@@ -51,4 +51,7 @@
     tracking_birth_hypotheses: 256    # rotations of a new track's search (0 = num_hypotheses)
     tracking_birth_survivors: 64      # survivors of that search (0 = all)
     tracking_track_icp_iterations: 3  # paper's ICP iterations on the cheap path, 0 .. 100
+    min_score: 0.0            # estimates scoring below are dropped from every output; 0 .. 1
+    autostart: true           # configure + activate at start-up; false: wait unconfigured
+                              # for a lifecycle manager (read-only)
     diagnostics_period: 1.0   # seconds; read-only

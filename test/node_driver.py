@@ -294,3 +294,83 @@ class MarkerDriver(Driver):
             with self.lock:
                 self.markers[stamp_ns(msg.markers[0].header)] = [
                     (m.ns, int(m.id), m.text) for m in added]
+
+
+class DetectionDriver(Driver):
+    """A :class:`Driver` that also records ``detections`` and calls node services.
+
+    Attributes:
+        detections: dict stamp ns -> vision_msgs/Detection3DArray.
+
+    """
+
+    def __init__(self, name='detection_driver', qos=10):
+        """Create the driver and subscribe to ``detections``."""
+        from vision_msgs.msg import Detection3DArray
+        super().__init__(name, qos)
+        self.detections = {}
+        self.node.create_subscription(Detection3DArray, 'detections', self._on_detections, 50)
+
+    def _on_detections(self, msg):
+        with self.lock:
+            self.detections[stamp_ns(msg.header)] = msg
+
+    def latched(self, msg_type, topic, timeout=10.0):
+        """Subscribe now (transient local, reliable, depth 1) and return the first message.
+
+        Returns:
+            the message, or None when none came within ``timeout`` seconds.
+
+        """
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        got = []
+        sub = self.node.create_subscription(msg_type, topic, got.append, qos)
+        try:
+            self.wait(lambda: bool(got), timeout)
+            return got[0] if got else None
+        finally:
+            self.node.destroy_subscription(sub)
+
+    def call(self, srv_type, name, request, timeout=30.0):
+        """Call a service of another node; return the response (None on timeout)."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                return None
+            future = client.call_async(request)
+            done = threading.Event()
+            future.add_done_callback(lambda _f: done.set())
+            done.wait(timeout)
+            return future.result() if future.done() else None
+        finally:
+            self.node.destroy_client(client)
+
+    def set_parameters(self, node_name, **values):
+        """Set parameters of another node; return the list of SetParametersResult."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        request = SetParameters.Request(parameters=[
+            Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        response = self.call(SetParameters, f'/{node_name}/set_parameters', request)
+        return None if response is None else list(response.results)
+
+    def change_state(self, node_name, transition_id):
+        """Ask a lifecycle node for a transition (lifecycle_msgs/Transition id).
+
+        Returns:
+            True / False as the node answered, None on timeout.
+
+        """
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+        response = self.call(ChangeState, f'/{node_name}/change_state', ChangeState.Request(
+            transition=Transition(id=transition_id)), timeout=60.0)
+        return None if response is None else bool(response.success)
+
+    def get_state(self, node_name):
+        """Return the label of a lifecycle node's state ('unconfigured', ...), None on timeout."""
+        from lifecycle_msgs.srv import GetState
+        response = self.call(GetState, f'/{node_name}/get_state', GetState.Request())
+        return None if response is None else response.current_state.label

@@ -234,3 +234,65 @@ def describe(class_names, network_classes, network_off, labels):
     if network_off:
         text += f', from their meshes: {", ".join(network_off)}'
     return text + (f'; mesh only: {", ".join(mesh)}' if mesh else '; no mesh-only objects')
+
+
+# -- the node's estimator and these parameters --------------------------------------------
+def network_names(estimator):
+    """Return the network's class names of an estimator (class ids 0 .. network - 1)."""
+    table = estimator.class_table
+    return table.names[:getattr(estimator, 'network_classes', len(table))]
+
+
+def wanted_objects(estimator, params, check=True):
+    """Return the mesh-only objects ``params`` ask of ``estimator``, checked.
+
+    Args:
+        estimator: the node's estimator (its network classes and mesh objects now).
+        params: PoseEstimatorParams (objects_dir, objects, network_off).
+        check: read every mesh the estimator does not pose yet (as it will).
+
+    Returns:
+        (objects, bop_ids): tuple of MeshObject, dict name -> BOP obj_id.
+
+    Raises:
+        ParameterError: a bad folder, entry or mesh, a network_off name that is not a
+            network class, or an estimator that cannot pose mesh-only objects.
+
+    """
+    objects, bop_ids = mesh_objects(params.objects_dir, params.objects)
+    network = network_names(estimator)
+    check_network_off(params.network_off, network, objects)
+    if objects and not hasattr(estimator, 'set_objects'):
+        raise ParameterError(f"parameters 'objects_dir' / 'objects': "
+                             f'{type(estimator).__name__} cannot pose mesh-only objects')
+    if check:
+        check_objects(objects, network, getattr(estimator, 'mesh_objects', ()), bop_ids)
+    return objects, bop_ids
+
+
+def estimator_labels(estimator, label_map, bop_ids, objects=None):
+    """Return label -> class id for ``estimator`` (None: label L is class L - 1).
+
+    Args:
+        estimator: the node's estimator.
+        label_map: dict label -> class name (``label_map`` parsed).
+        bop_ids: dict objects_dir object name -> BOP obj_id.
+        objects: the mesh-only objects to resolve against (default: the estimator's now).
+
+    Raises:
+        ParameterError: ``label_map`` names an unknown class.
+
+    """
+    names = list(estimator.class_table.names) if objects is None else \
+        list(network_names(estimator)) + [o.name for o in objects]
+    network = getattr(estimator, 'network_classes', len(estimator.class_table))
+    return resolve_labels(label_map, names, network, bop_ids)
+
+
+def describe_estimator(estimator, network_off, labels):
+    """Return the 'objects posed:' line of ``estimator`` (see :func:`describe`)."""
+    table = estimator.class_table
+    if labels is None:
+        labels = {label: label - 1 for label in range(1, len(table) + 1)}
+    return describe(table.names, getattr(estimator, 'network_classes', len(table)),
+                    network_off, labels)

@@ -203,6 +203,27 @@ def declare(node, cls):
         ParameterError: a value is refused (the message names the parameter).
 
     """
+    return from_values(cls, declare_values(node, cls))
+
+
+def declare_values(node, cls, refused=None):
+    """Declare every field of ``cls`` as a parameter of ``node``; return the values unchecked.
+
+    Args:
+        node: rclpy.node.Node.
+        cls: frozen dataclass type whose fields are made with :func:`param`.
+        refused: None to raise at the first override rclpy refuses (wrong type, out of
+            range); or a dict that receives name -> ParameterError for each such override,
+            whose parameter is then declared with its default (a managed node reports it
+            when it is configured, and a later ``set`` of the parameter can fix it).
+
+    Returns:
+        dict name -> value as declared (build the dataclass with :func:`from_values`).
+
+    Raises:
+        ParameterError: a value is refused and ``refused`` is None.
+
+    """
     values = {}
     for f in parameter_fields(cls):
         default = f.default
@@ -211,13 +232,19 @@ def declare(node, cls):
             default = list(default) if default else Parameter.Type.STRING_ARRAY
         try:
             values[f.name] = node.declare_parameter(f.name, default, descriptor(f)).value
+            continue
         except InvalidParameterTypeException as exc:
-            raise ParameterError(f'parameter {f.name!r} has the wrong type: {exc}') from None
+            error = ParameterError(f'parameter {f.name!r} has the wrong type: {exc}')
         except InvalidParameterValueException as exc:
-            raise ParameterError(f'parameter {f.name!r} refused: {exc}') from None
+            error = ParameterError(f'parameter {f.name!r} refused: {exc}')
         except ParameterException as exc:
-            raise ParameterError(f'parameter {f.name!r}: {exc}') from None
-    return from_values(cls, values)
+            error = ParameterError(f'parameter {f.name!r}: {exc}')
+        if refused is None:
+            raise error from None
+        refused[f.name] = error
+        values[f.name] = node.declare_parameter(f.name, default, descriptor(f),
+                                                ignore_override=True).value
+    return values
 
 
 def apply(config, parameters):

@@ -2,6 +2,15 @@
 # Licensed under the Apache License, Version 2.0
 """Pose estimator node: depth + camera info + label image in, 6D object poses out.
 
+A managed (lifecycle) node, ``rclpy.lifecycle``: *configure* validates the parameters and
+loads the model (a bad parameter or checkpoint fails the transition with one logged line;
+the node stays unconfigured and alive, and a corrected parameter can be set before the next
+try), *activate* creates the input subscriptions and starts estimating, *deactivate* removes
+them and returns once the frame in flight (and the one waiting) is answered, *cleanup*
+frees the model and the publishers, *shutdown* does what is left of both. ``autostart``
+(default true) walks it to active at start-up, so ``ros2 run`` behaves as a plain node (a
+refused configure is then one ``cannot start:`` line and exit status 1).
+
 Subscriptions (relative names; remap them to your camera), keep-last 5, with the
 reliability of their publishers (``input_qos`` ``auto``, see :mod:`cloudaae_ros.ros.input_qos`;
 or fixed ``sensor_data`` / ``reliable``):
@@ -33,140 +42,229 @@ before the worker takes it is dropped (counted), never queued. Nothing grows wit
 Bad input never raises out of a callback: it is counted by kind (``bad_<kind>`` in
 /diagnostics, see :data:`BAD_KINDS`) and logged as a warning, throttled per kind.
 
-Publications (every header copies the depth image's stamp and frame_id):
+Publications (every frame output copies the depth image's stamp and frame_id; frame
+outputs are published only while active, see :mod:`cloudaae_ros.ros.publishing`):
 
+- ``detections`` (vision_msgs/Detection3DArray): one Detection3D per estimate (class name,
+  verification score, pose with its 6x6 covariance, the model's box at the pose, id = the
+  track id, or the index in the frame without tracking); an empty array for a frame
+  without estimate (:mod:`cloudaae_ros.ros.detection_conversions`).
+- ``detection_info`` (vision_msgs/VisionInfo) and ``label_info`` (vision_msgs/LabelInfo:
+  class id -> name, threshold = ``min_score``), latched (reliable, transient local, depth
+  1): published when configured and again when the class table, ``min_score`` or
+  ``refinement`` changes (database_version counts class-table changes).
 - ``poses`` (geometry_msgs/PoseArray): one pose per accepted segment, in label order
   (published for every processed frame, empty when nothing was found).
 - ``pose/<class_name>`` (geometry_msgs/PoseStamped): one message per estimate of that class;
-  a publisher per class of the class table is created at start-up (subscribers discover
+  a publisher per class of the class table is created when configured (subscribers discover
   it before the first estimate); a mesh-only object added later gets its publisher when the
   change is accepted, and loses it when the object is removed.
 - ``markers`` (visualization_msgs/MarkerArray): the model points at each pose plus a text
-  label 'class score' (when ``publish_markers``).
+  label 'class #id score' (when ``publish_markers``).
 - ``overlay`` (sensor_msgs/Image, ``bgr8``, sensor-data QoS): the depth image as a colour
   map with each estimate's model points projected in its class colour and 'class score'
   beside them; the plain colour map for a frame without estimate. Drawn only while it has a
-  subscriber (and ``publish_overlay``); the publisher exists from start-up.
+  subscriber (and ``publish_overlay``); the publisher exists from configure.
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, once per ``diagnostics_period``):
   frames received/processed/dropped, per-stage latency, messages dropped unmatched by the
   synchroniser, rejected segments by reason (``too_many_segments`` counts those beyond
   ``max_segments``), bad messages by kind, the last bad-input warning and the reliability
-  each input subscription has now (``input_qos_<topic>``).
+  each input subscription has now (``input_qos_<topic>``); estimates below ``min_score``
+  count as ``rejected_low_score``. Published from configure to cleanup.
+
+Estimates scoring below ``min_score`` are dropped from every frame output.
 
 Parameters: see :class:`PoseEstimatorParams` and ``config/pose_estimator.yaml``.
 """
 
 from collections import Counter
+import dataclasses
 import os
 import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseArray, PoseStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from sensor_msgs.msg import CameraInfo, Image
-from visualization_msgs.msg import MarkerArray
 
 from cloudaae_ros.evaluation.overlay import draw_overlay, OverlayPose
 from cloudaae_ros.inference.estimator import Estimator
-from cloudaae_ros.inference.tracker import Tracker
+from cloudaae_ros.inference.segmentation import any_depth_in_range, labels_to_segments
 from cloudaae_ros.model.checkpoint import CheckpointError
 from cloudaae_ros.ros import conversions as conv
-from cloudaae_ros.ros import object_params, parameters
+from cloudaae_ros.ros import input_checks, object_params, parameters
 from cloudaae_ros.ros.diagnostics import diagnostic_array, PipelineStats
+from cloudaae_ros.ros.input_checks import BAD_KINDS  # noqa: F401 - re-exported
 from cloudaae_ros.ros.input_qos import (input_profile, LARGE_IMAGE_BYTES, profile_hint,
                                         use_node_transport, wanted_reliability)
+from cloudaae_ros.ros.node_tracking import FrameTracking
 from cloudaae_ros.ros.parameters import ParameterError
-from cloudaae_ros.ros.runtime import run_node
 from cloudaae_ros.ros.pose_estimator_params import (parse_label_map,  # noqa: F401 - re-exported
                                                     PoseEstimatorParams)
-from cloudaae_ros.inference.segmentation import any_depth_in_range, labels_to_segments
+from cloudaae_ros.ros.publishing import PoseOutputs
+from cloudaae_ros.ros.runtime import run_node
 from cloudaae_ros.ros.sync import StampSynchronizer
 
-#: ``bad_<kind>`` counters of /diagnostics: '<topic>_<problem>' for a message that cannot be
-#: decoded (topic depth, mask or camera_info; problem one of conversions.PROBLEMS), then
-#: frame-level problems and internal failures (a frame or callback that raised).
-BAD_KINDS = tuple(f'{topic}_{problem}' for topic in ('depth', 'mask')
-                  for problem in conv.PROBLEMS if problem != 'intrinsics') + (
-    'camera_info_intrinsics', 'frame_id_mismatch', 'size_mismatch', 'depth_no_valid',
-    'estimator_error', 'callback_error')
 #: input topic -> message type
 INPUTS = (('depth', Image), ('camera_info', CameraInfo), ('mask', Image))
 #: seconds between looks at the input topics' publishers (``input_qos`` auto)
 QOS_CHECK_PERIOD = 0.5
-#: seconds between 'waiting for the frame in flight' lines while shutting down
+#: seconds between 'waiting for the frame in flight' lines while deactivating or shutting down
 SHUTDOWN_LOG_PERIOD = 5.0
+SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
 
 class StartupError(RuntimeError):
     """The node cannot start (bad parameter, checkpoint or label map); the message says why."""
 
 
-class PoseEstimatorNode(Node):
+class PoseEstimatorNode(LifecycleNode):
     """Estimate the 6D poses of segmented objects (see the module docstring)."""
 
     def __init__(self, estimator_factory=Estimator, **kwargs):
-        """Declare parameters, load the estimator, create the topics and the worker thread.
+        """Declare the parameters; with ``autostart``, configure and activate at once.
 
         Args:
             estimator_factory: callable EstimatorConfig -> Estimator (tests may pass a
                 double for pure message-handling checks).
-            **kwargs: passed to rclpy.node.Node (e.g. parameter_overrides).
+            **kwargs: passed to rclpy.lifecycle.LifecycleNode (e.g. parameter_overrides).
 
         Raises:
-            StartupError: a parameter is refused, the checkpoint is missing or bad, a mesh
-                of ``objects_dir`` / ``objects`` is bad, ``network_off`` names an unknown
-                class, or the label map names an unknown class.
+            StartupError: with ``autostart``, configure was refused: a bad parameter, a
+                missing or bad checkpoint, a bad mesh of ``objects_dir`` / ``objects``, a
+                ``network_off`` or label map naming an unknown class.
 
         """
         super().__init__('pose_estimator', **kwargs)
-        try:
-            self.params = parameters.declare(self, PoseEstimatorParams)
-        except ParameterError as exc:
-            raise StartupError(str(exc)) from None
+        self._refused = {}  # name -> ParameterError of an override rclpy refused
+        parameters.declare_values(self, PoseEstimatorParams, self._refused)
         self._factory = estimator_factory
-        try:
-            self.estimator = estimator_factory(self.params.estimator_config())
-        except (FileNotFoundError, CheckpointError) as exc:
-            raise StartupError(f'cannot load checkpoint: {exc}') from None
-        self._bop_ids = {}  # objects_dir object name -> BOP obj_id
-        try:
-            objects, self._bop_ids = self._wanted_objects(self.params)
-            if objects:
-                self.estimator.set_objects(objects)
-            self._label_ids = self._resolve_labels(self.params)
-        except (ParameterError, FileNotFoundError) as exc:
-            raise StartupError(str(exc)) from None
-        self._applied = self.params
+        self.params = self._applied = None  # PoseEstimatorParams while configured
+        self.estimator = None  # loaded by configure, freed by cleanup
+        self.outputs = None  # PoseOutputs while configured
+        self.pub_class = {}
+        self._bop_ids, self._label_ids = {}, None
         self._kind_loggers = {}
-        self._marker_cache = {}  # class id -> tuple of Point, object frame (see publish)
         self.stats = PipelineStats()
-        self.tracker = None  # Tracker, or None: frame by frame (see _set_tracker)
-        self._tracking_off = None  # why tracking is off, once logged
-        self._track_stamp = None  # seconds, stamp of the tracker's last frame
-        self._set_tracker(self.params)
-        self.sync = StampSynchronizer(self.params.sync_slop,
-                                      max_age_sec=self.params.sync_max_latency)
-        self.pub_poses = self.create_publisher(PoseArray, 'poses', 10)
-        self.pub_markers = self.create_publisher(MarkerArray, 'markers', 10)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        # every class's publisher now: one created on demand loses its first messages to
-        # discovery
-        self.pub_class = {name: self.create_publisher(PoseStamped, f'pose/{name}', 10)
-                          for name in self.estimator.class_table.names}
-        self._publish_lock = threading.Lock()  # held while publishing and to set _closed
-        self._closed = False  # destroy_node() began: nothing is published any more
-        self.pub_overlay = self.create_publisher(Image, 'overlay', qos_profile_sensor_data)
+        self._tracking = FrameTracking(self.get_logger(), self.stats)
+        self.sync = StampSynchronizer(0.01)  # replaced by configure
         self._inputs = {}  # key -> (subscription, 'reliable' | 'best_effort')
         self._hinted = False
-        self.follow_publishers()
-        self.create_timer(QOS_CHECK_PERIOD, self.follow_publishers)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.create_timer(self.params.diagnostics_period, self.publish_diagnostics)
+        self._node_timers = {}  # 'diagnostics' (configured), 'qos' (active) -> Timer
+        self._diag_lock = threading.Lock()
+        self._closed = False  # destroy_node() began: nothing is published any more
         self._cv = threading.Condition()
-        self._mailbox = None
+        self._mailbox, self._busy, self._stop, self._worker = None, False, False, None
+        self._info_version = 0  # VisionInfo.database_version: class-table changes
+        self._configure_error = None
+        self._starting = False
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        if self.get_parameter('autostart').value:
+            self._autostart()
+
+    @property
+    def tracker(self):
+        """The node's Tracker, or None (frame by frame)."""
+        return self._tracking.tracker
+
+    def _autostart(self):
+        """Configure and activate now; raise StartupError when configure is refused."""
+        self._starting = True
+        try:
+            configured = self.trigger_configure()
+        finally:
+            self._starting = False
+        if configured != SUCCESS:
+            raise StartupError(self._configure_error or 'configure failed')
+        if self.trigger_activate() != SUCCESS:
+            raise StartupError('activate failed')
+
+    # -- lifecycle ----------------------------------------------------------------------
+    def on_configure(self, state):
+        """Validate the parameters, load the model, create the publishers and the worker."""
+        try:
+            self._configure()
+        except Exception as exc:  # noqa: BLE001 - a refused configure leaves the node alive
+            if not isinstance(exc, StartupError):
+                exc = f'{type(exc).__name__}: {exc}'
+            self._release()
+            self._configure_error = str(exc)
+            if not self._starting:  # autostart reports it as 'cannot start: ...'
+                self.get_logger().error(f'configure failed: {exc}')
+            return FAILURE
+        return SUCCESS
+
+    def on_activate(self, state):
+        """Start publishing and create the input subscriptions."""
+        self.outputs.set_enabled(True)
+        self.follow_publishers()
+        self._node_timers['qos'] = self.create_timer(QOS_CHECK_PERIOD, self.follow_publishers)
+        self.get_logger().info('active: estimating')
+        return SUCCESS
+
+    def on_deactivate(self, state):
+        """Remove the subscriptions, answer the frames taken already, stop publishing."""
+        self._stop_inputs()
+        self._wait_idle()
+        self.outputs.set_enabled(False)
+        self.get_logger().info('inactive')
+        return SUCCESS
+
+    def on_cleanup(self, state):
+        """Free the model, the publishers and the worker."""
+        self._release()
+        return SUCCESS
+
+    def on_shutdown(self, state):
+        """Stop whatever runs (subscriptions, frame in flight) and free everything."""
+        self._stop_inputs()
+        self._wait_idle()
+        self._release()
+        return SUCCESS
+
+    def on_error(self, state):
+        """A transition raised: free everything and go back to unconfigured."""
+        self._stop_inputs()
+        self._release()
+        return SUCCESS
+
+    def _configure(self):
+        """Build everything a configured node holds (see :meth:`on_configure`).
+
+        Raises:
+            StartupError: a refused parameter, checkpoint, mesh or label map.
+
+        """
+        if self._refused:
+            raise StartupError(str(next(iter(self._refused.values()))))
+        values = {f.name: self._parameter_value(f.name)
+                  for f in parameters.parameter_fields(PoseEstimatorParams)}
+        try:
+            params = parameters.from_values(PoseEstimatorParams, values)
+        except ParameterError as exc:
+            raise StartupError(str(exc)) from None
+        try:
+            self.estimator = self._factory(params.estimator_config())
+        except (FileNotFoundError, CheckpointError) as exc:
+            raise StartupError(f'cannot load checkpoint: {exc}') from None
+        try:
+            objects, self._bop_ids = object_params.wanted_objects(self.estimator, params)
+            if objects:
+                self.estimator.set_objects(objects)
+            self._label_ids = self._labels(params)
+        except (ParameterError, FileNotFoundError) as exc:
+            raise StartupError(str(exc)) from None
+        self.params = self._applied = params
+        self._tracking.rebuild(self.estimator, params)
+        self.sync = StampSynchronizer(params.sync_slop, max_age_sec=params.sync_max_latency)
+        self.outputs = PoseOutputs(self, self.estimator.class_table.names)
+        self.pub_poses, self.pub_markers = self.outputs.poses, self.outputs.markers
+        self.pub_overlay, self.pub_class = self.outputs.overlay, self.outputs.pose_class
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._node_timers['diagnostics'] = self.create_timer(
+            params.diagnostics_period, self.publish_diagnostics)
         self._stop = False
         self._worker = threading.Thread(target=self._run, name='pose_estimator_worker',
                                         daemon=True)
@@ -174,65 +272,98 @@ class PoseEstimatorNode(Node):
         self.get_logger().info(
             f'ready: checkpoint {getattr(self.estimator, "checkpoint_dir", "?")}, device '
             f'{self.estimator.device}, {len(self.estimator.class_table)} classes')
-        if objects or self.params.network_off:
-            self._log_objects(self.params)
+        if objects or params.network_off:
+            self._log_objects(params)
+        self.publish_info()
+
+    def _parameter_value(self, name):
+        """Return a declared parameter's value (None: an empty string array, unset)."""
+        try:
+            return self.get_parameter(name).value
+        except ParameterUninitializedException:
+            return None
+
+    def _stop_inputs(self):
+        """Destroy the input subscriptions and the QoS timer (no new frame arrives)."""
+        timer = self._node_timers.pop('qos', None)
+        if timer is not None:
+            self.destroy_timer(timer)
+        for sub, _ in self._inputs.values():
+            self.destroy_subscription(sub)
+        self._inputs = {}
+
+    def _wait_idle(self):
+        """Return once the worker has answered the frame in flight and the one waiting."""
+        with self._cv:
+            while self._worker is not None and self._worker.is_alive() and (
+                    self._busy or self._mailbox is not None):
+                if not self._cv.wait(timeout=SHUTDOWN_LOG_PERIOD):
+                    self.get_logger().info('waiting for the frame in flight')
+            self._mailbox = None  # no worker: nothing will take it
+
+    def _join_worker(self):
+        """Stop the worker thread and wait for it (the frame in flight ends first)."""
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        worker = self._worker
+        if worker is not None and worker is not threading.current_thread():
+            while worker.is_alive():
+                worker.join(timeout=SHUTDOWN_LOG_PERIOD)
+                if worker.is_alive():
+                    self.get_logger().info('shutting down: waiting for the frame in flight')
+
+    def _release(self, forget=True):
+        """Free what configure built: worker, publishers, timers, tracker and the model.
+
+        ``forget`` False (destroy_node) keeps the closed estimator and the parameters
+        readable.
+        """
+        self._join_worker()
+        self._mailbox = None
+        if forget:
+            self._worker = None
+        if self.outputs is not None:
+            self.outputs.close()
+            self.outputs, self.pub_class = None, {}
+        timer = self._node_timers.pop('diagnostics', None)
+        if timer is not None:
+            self.destroy_timer(timer)
+        with self._diag_lock:
+            pub, self.pub_diag = getattr(self, 'pub_diag', None), None
+        if pub is not None:
+            self.destroy_publisher(pub)
+        self._tracking.release()
+        close = getattr(self.estimator, 'close', None)
+        if close is not None:
+            close()
+        if forget:
+            self.estimator = self.params = self._applied = None
 
     # -- parameters ---------------------------------------------------------------------
-    def _network_names(self):
-        """Return the network's class names (class ids 0 .. network_classes - 1)."""
-        table = self.estimator.class_table
-        return table.names[:getattr(self.estimator, 'network_classes', len(table))]
-
-    def _wanted_objects(self, params, check=True):
-        """Return the mesh-only objects ``params`` ask for, checked.
-
-        Args:
-            params: PoseEstimatorParams.
-            check: read every mesh not posed yet (as the estimator will).
-
-        Returns:
-            (objects, bop_ids): tuple of MeshObject, dict name -> BOP obj_id.
-
-        Raises:
-            ParameterError: a bad folder, entry or mesh, a network_off name that is not a
-                network class, or an estimator that cannot pose mesh-only objects.
-
-        """
-        objects, bop_ids = object_params.mesh_objects(params.objects_dir, params.objects)
-        network = self._network_names()
-        object_params.check_network_off(params.network_off, network, objects)
-        if objects and not hasattr(self.estimator, 'set_objects'):
-            raise ParameterError(f"parameters 'objects_dir' / 'objects': "
-                                 f'{type(self.estimator).__name__} cannot pose mesh-only '
-                                 'objects')
-        if check:
-            object_params.check_objects(objects, network,
-                                        getattr(self.estimator, 'mesh_objects', ()), bop_ids)
-        return objects, bop_ids
-
-    def _resolve_labels(self, params, objects=None, bop_ids=None):
-        """Return label -> class id for ``params`` (None: label L is class L - 1).
-
-        ``objects`` / ``bop_ids``: the mesh-only objects to resolve against (default: the
-        estimator's now).
-        """
-        names = list(self.estimator.class_table.names) if objects is None else \
-            list(self._network_names()) + [o.name for o in objects]
-        network = getattr(self.estimator, 'network_classes', len(self.estimator.class_table))
-        return object_params.resolve_labels(parse_label_map(params.label_map), names, network,
-                                            self._bop_ids if bop_ids is None else bop_ids)
+    def _labels(self, params, objects=None, bop_ids=None):
+        """Return label -> class id for ``params`` (None: label L is class L - 1)."""
+        return object_params.estimator_labels(
+            self.estimator, parse_label_map(params.label_map),
+            self._bop_ids if bop_ids is None else bop_ids, objects)
 
     def _on_set_parameters(self, params):
+        if self.params is None:  # unconfigured: everything is checked by configure
+            for p in params:
+                self._refused.pop(p.name, None)
+            return SetParametersResult(successful=True)
         try:
             new = parameters.apply(self.params, params)
-            objects, bop_ids = self._wanted_objects(new)
-            self._resolve_labels(new, objects, bop_ids)
+            objects, bop_ids = object_params.wanted_objects(self.estimator, new)
+            self._labels(new, objects, bop_ids)
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        self._add_publishers(o.name for o in objects)  # discovered before their first pose
-        self.params = new
+        self.outputs.add_class_publishers(o.name for o in objects)  # discovered before use
+        old, self.params = self.params, new
         self.sync.slop_sec = new.sync_slop
         self.sync.max_age_sec = new.sync_max_latency
+        if (new.min_score, new.refinement) != (old.min_score, old.refinement):
+            self.publish_info()
         return SetParametersResult(successful=True)
 
     def _apply_params(self, params):
@@ -244,18 +375,21 @@ class PoseEstimatorNode(Node):
             reconfigure = getattr(self.estimator, 'reconfigure', None)
             self.estimator = reconfigure(params.estimator_config()) if reconfigure \
                 else self._factory(params.estimator_config())
-            self._marker_cache = {}  # another estimator may hold other models
+            self.outputs.forget_models()  # another estimator may hold other models
         objects_changed = self._apply_objects(params)
         if changed or objects_changed or (params.tracking, params.tracker_config()) != (
                 old.tracking, old.tracker_config()):
-            self._set_tracker(params)
+            self._tracking.rebuild(self.estimator, params)
         try:
-            self._label_ids = self._resolve_labels(params)
+            self._label_ids = self._labels(params)
         except ParameterError as exc:  # the objects could not change: labels stay as they are
             self.get_logger().error(f'label_map not applied: {exc}')
         if objects_changed or self.estimator is not before or (
                 params.network_off, params.label_map) != (old.network_off, old.label_map):
             self._log_objects(params)
+        if objects_changed:
+            self._info_version += 1
+            self.publish_info()
 
     def _apply_objects(self, params):
         """Give the estimator the mesh-only objects of ``params`` (worker thread).
@@ -265,7 +399,8 @@ class PoseEstimatorNode(Node):
 
         """
         try:
-            objects, bop_ids = self._wanted_objects(params, check=False)
+            objects, bop_ids = object_params.wanted_objects(self.estimator, params,
+                                                            check=False)
         except ParameterError as exc:  # the folder changed since the parameter was accepted
             self.get_logger().error(f'objects not changed: {exc}')
             return False
@@ -278,64 +413,14 @@ class PoseEstimatorNode(Node):
             self.get_logger().error(f'objects not changed: {exc}')
             return False
         self._bop_ids = bop_ids
-        self._marker_cache = {}  # class ids of mesh-only objects may have moved
-        self._sync_publishers()
+        self.outputs.forget_models()  # class ids of mesh-only objects may have moved
+        self.outputs.sync_class_publishers(self.estimator.class_table.names)
         return True
 
     def _log_objects(self, params):
         """Log the one line listing the objects posed now."""
-        table = self.estimator.class_table
-        labels = self._label_ids if self._label_ids is not None else {
-            label: label - 1 for label in range(1, len(table) + 1)}
-        self.get_logger().info(object_params.describe(
-            table.names, getattr(self.estimator, 'network_classes', len(table)),
-            params.network_off, labels))
-
-    def _add_publishers(self, names):
-        """Create the ``pose/<name>`` publishers that do not exist yet."""
-        with self._publish_lock:
-            if self._closed:
-                return
-            for name in names:
-                if name not in self.pub_class:
-                    self.pub_class[name] = self.create_publisher(PoseStamped, f'pose/{name}',
-                                                                 10)
-
-    def _sync_publishers(self):
-        """One ``pose/<name>`` publisher per class of the class table, none for others."""
-        names = set(self.estimator.class_table.names)
-        self._add_publishers(sorted(names))
-        with self._publish_lock:
-            if self._closed:
-                return
-            for name in sorted(set(self.pub_class) - names):
-                self.destroy_publisher(self.pub_class.pop(name))
-
-    def _set_tracker(self, params):
-        """(Re)build the tracker for ``params`` and the estimator, or none (frame by frame).
-
-        Tracking needs refinement 'hypotheses' (and an estimator with its steps); otherwise
-        frames are estimated one by one and the reason is logged once. A rebuilt tracker
-        starts without tracks, and its ids continue after the old one's (never reused).
-        """
-        old, self.tracker, self._track_stamp = self.tracker, None, None
-        refinement = getattr(getattr(self.estimator, 'config', None), 'refinement', None)
-        if not params.tracking:
-            why = 'tracking false'
-        elif refinement != 'hypotheses':
-            why = f'refinement {refinement}; tracking applies only with refinement hypotheses'
-        elif not all(hasattr(self.estimator, a) for a in ('prepare_frame', 'search')):
-            why = f'{type(self.estimator).__name__} has no tracking steps'
-        else:
-            why = None
-            self.tracker = Tracker(self.estimator, params.tracker_config(),
-                                   first_id=1 if old is None else old.next_id)
-        if why is not None and why != self._tracking_off and params.tracking:
-            self.get_logger().info(f'tracking off, every frame estimated on its own: {why}')
-        elif old is not None and self.tracker is not None:
-            self.get_logger().info('tracks reset: tracking or estimator parameters changed')
-        self._tracking_off = why
-        self.stats.tracking_mode = 'on' if why is None else f'off ({why})'
+        self.get_logger().info(object_params.describe_estimator(
+            self.estimator, params.network_off, self._label_ids))
 
     # -- input --------------------------------------------------------------------------
     def follow_publishers(self):
@@ -343,7 +428,7 @@ class PoseEstimatorNode(Node):
 
         In ``auto`` mode the topic's publishers decide (reliable when all are reliable);
         a subscription whose reliability must change is destroyed and created again. Runs
-        at start-up and every :data:`QOS_CHECK_PERIOD` seconds (a graph poll).
+        on activation and every :data:`QOS_CHECK_PERIOD` seconds while active (a graph poll).
         """
         mode = self.params.input_qos
         for key, msg_type in INPUTS:
@@ -383,58 +468,12 @@ class PoseEstimatorNode(Node):
                           f'{exc}')
         return callback
 
-    def check_message(self, key, msg):
-        """Check one message on its own, without decoding its pixels.
-
-        Args:
-            key: 'depth', 'camera_info' or 'mask'.
-            msg: the message.
-
-        Returns:
-            True if it may be kept; False after counting and logging the problem.
-
-        """
-        try:
-            if key == 'camera_info':
-                conv.camera_info_to_matrix(msg, self.params.camera_matrix)
-            else:
-                conv.check_image(msg, conv.DEPTH_ENCODINGS if key == 'depth'
-                                 else conv.LABEL_ENCODINGS, 'depth' if key == 'depth'
-                                 else 'label', self.params.max_pixels)
-                self._hint_large_image(msg)
-        except conv.MessageError as exc:
-            self._bad(f'{key}_{exc.problem}', str(exc))
-            return False
-        return True
-
-    def check_frame(self, depth_msg, info_msg, mask_msg):
-        """Cross-check a matched triple by its fields (one frame_id, one image size).
-
-        Returns:
-            True if it agrees; False after counting and logging the problem (kinds
-            'frame_id_mismatch', 'size_mismatch').
-
-        """
-        frames = {depth_msg.header.frame_id, info_msg.header.frame_id,
-                  mask_msg.header.frame_id}
-        if len(frames) != 1:
-            self._bad('frame_id_mismatch', f'depth {depth_msg.header.frame_id!r}, camera_info '
-                      f'{info_msg.header.frame_id!r} and mask {mask_msg.header.frame_id!r} '
-                      'must share one frame_id')
-            return False
-        sizes = [(int(m.width), int(m.height)) for m in (depth_msg, mask_msg, info_msg)]
-        if len(set(sizes)) != 1:
-            (dw, dh), (mw, mh), (iw, ih) = sizes
-            self._bad('size_mismatch', f'depth {dw}x{dh}, mask {mw}x{mh} and camera_info '
-                      f'{iw}x{ih} (width x height) must agree')
-            return False
-        return True
-
     def receive(self, key, msg):
         """Handle one incoming message (the subscription callbacks call this).
 
-        The message is checked on its own, matched by stamp with the other two topics,
-        and a matched triple that agrees goes to the worker's mailbox.
+        The message is checked on its own (:func:`input_checks.check_message`), matched by
+        stamp with the other two topics, and a matched triple that agrees goes to the
+        worker's mailbox.
 
         Args:
             key: 'depth', 'camera_info' or 'mask'.
@@ -443,10 +482,13 @@ class PoseEstimatorNode(Node):
         """
         with self.stats.lock:
             self.stats.received[key] += 1
-        if not self.check_message(key, msg):
+        params = self.params
+        if params is None or not input_checks.check_message(key, msg, params, self._bad):
             return
+        if key != 'camera_info':
+            self._hint_large_image(msg)
         frame = self.sync.add(key, msg)
-        if frame is not None and self.check_frame(*frame):
+        if frame is not None and input_checks.check_frame(*frame, self._bad):
             self._offer(frame)
 
     def _offer(self, frame):
@@ -457,7 +499,7 @@ class PoseEstimatorNode(Node):
                 if self._mailbox is not None:
                     self.stats.counts['frames_dropped'] += 1
             self._mailbox = frame
-            self._cv.notify()
+            self._cv.notify_all()
 
     def _run(self):
         while True:
@@ -465,11 +507,15 @@ class PoseEstimatorNode(Node):
                 self._cv.wait_for(lambda: self._stop or self._mailbox is not None)
                 if self._stop:
                     return
-                frame, self._mailbox = self._mailbox, None
+                (frame, self._mailbox), self._busy = (self._mailbox, None), True
             try:
                 self.process(*frame)
             except Exception as exc:  # noqa: BLE001 - the worker must survive any frame
                 self._bad('estimator_error', f'frame failed: {type(exc).__name__}: {exc}')
+            finally:
+                with self._cv:
+                    self._busy = False
+                    self._cv.notify_all()
 
     def _bad(self, kind, text):
         """Count a bad input of ``kind`` (one of :data:`BAD_KINDS`) and log it, throttled."""
@@ -489,46 +535,12 @@ class PoseEstimatorNode(Node):
         return logger
 
     def parse(self, depth_msg, info_msg, mask_msg):
-        """Decode and cross-check one matched triple.
+        """Decode and cross-check one matched triple (:func:`input_checks.parse_frame`)."""
+        return input_checks.parse_frame(
+            depth_msg, info_msg, mask_msg, self.params, self._bad,
+            lambda text: self._throttled('distorted').warning(text, throttle_duration_sec=30.0))
 
-        Args:
-            depth_msg: sensor_msgs/Image, depth.
-            info_msg: sensor_msgs/CameraInfo.
-            mask_msg: sensor_msgs/Image, labels.
-
-        Returns:
-            (depth, depth_scale, K, labels): (H, W) uint16 or float32 metres depth, metres
-            per unit (or None), (3, 3) K pixels, (H, W) int32 labels; or None after counting
-            and logging the problem (a kind of :data:`BAD_KINDS`).
-
-        """
-        if not self.check_frame(depth_msg, info_msg, mask_msg):
-            return None
-        max_pixels = self.params.max_pixels
-        try:
-            depth, scale = conv.image_to_depth(depth_msg, max_pixels)
-        except conv.MessageError as exc:
-            self._bad(f'depth_{exc.problem}', str(exc))
-            return None
-        try:
-            K, source = conv.camera_info_to_intrinsics(info_msg, self.params.camera_matrix)
-        except conv.MessageError as exc:
-            self._bad(f'camera_info_{exc.problem}', str(exc))
-            return None
-        if source == 'K' and conv.camera_info_is_distorted(info_msg):
-            self._throttled('distorted').warning(
-                f'camera_info has distortion D = {list(info_msg.d)} and its K is used (P is '
-                f'{"all zero" if self.params.camera_matrix == "P" else "not asked for"}): the '
-                'node does not undistort, so poses are biased towards the image border; feed '
-                'a rectified depth image (camera_matrix P) or one without distortion',
-                throttle_duration_sec=30.0)
-        try:
-            labels = conv.image_to_labels(mask_msg, max_pixels)
-        except conv.MessageError as exc:
-            self._bad(f'mask_{exc.problem}', str(exc))
-            return None
-        return depth, scale, K, labels
-
+    # -- one frame ----------------------------------------------------------------------
     def _no_valid_depth(self, depth, scale, params):
         """Return True (after counting 'depth_no_valid') if no depth pixel is in range.
 
@@ -540,6 +552,20 @@ class PoseEstimatorNode(Node):
                   f'{params.depth_max}] m (all zero, NaN, infinite or out of range)')
         return True
 
+    def _segments(self, depth, scale, labels, params):
+        """Return (segments, skipped) of a decoded frame (see labels_to_segments)."""
+        if self._no_valid_depth(depth, scale, params):
+            return [], Counter()
+        segments, skipped = labels_to_segments(
+            labels, len(self.estimator.class_table), self._label_ids, params.split_instances,
+            params.min_segment_points, params.max_segments)
+        if skipped['too_many_segments']:
+            self._throttled('too_many_segments').warning(
+                f'{skipped["too_many_segments"]} segment(s) beyond max_segments = '
+                f'{params.max_segments} rejected (too_many_segments)',
+                throttle_duration_sec=5.0)
+        return segments, skipped
+
     def process(self, depth_msg, info_msg, mask_msg):
         """Estimate and publish the poses of one matched frame (worker thread).
 
@@ -549,31 +575,28 @@ class PoseEstimatorNode(Node):
             mask_msg: sensor_msgs/Image, labels.
 
         Returns:
-            the estimator's FrameResult, or None when the frame was refused.
+            the estimator's FrameResult (or the tracker's TrackingResult) without the
+            estimates below ``min_score``, or None when the frame was refused (or the node
+            is not configured).
 
         """
         t0 = time.perf_counter()
         params = self.params
+        if params is None:
+            return None
         if params is not self._applied:
             self._apply_params(params)
         parsed = self.parse(depth_msg, info_msg, mask_msg)
         if parsed is None:
             return None
         depth, scale, K, labels = parsed
-        estimator = self.estimator
-        if self._no_valid_depth(depth, scale, params):
-            segments, skipped = [], Counter()
-        else:
-            segments, skipped = labels_to_segments(
-                labels, len(estimator.class_table), self._label_ids, params.split_instances,
-                params.min_segment_points, params.max_segments)
-        if skipped['too_many_segments']:
-            self._throttled('too_many_segments').warning(
-                f'{skipped["too_many_segments"]} segment(s) beyond max_segments = '
-                f'{params.max_segments} rejected (too_many_segments)',
-                throttle_duration_sec=5.0)
+        segments, skipped = self._segments(depth, scale, labels, params)
         t1 = time.perf_counter()
-        result = self._estimate(depth, scale, K, segments, depth_msg.header.stamp)
+        result = self._tracking.estimate(self.estimator, depth, scale, K, segments,
+                                         depth_msg.header.stamp)
+        kept = [e for e in result.estimates if not e.score < params.min_score]
+        skipped['low_score'] += len(result.estimates) - len(kept)
+        result = dataclasses.replace(result, estimates=kept)
         t2 = time.perf_counter()
         self.publish(depth_msg.header, result, params.publish_markers,
                      (depth, scale, K) if params.publish_overlay else None)
@@ -581,112 +604,42 @@ class PoseEstimatorNode(Node):
         with self.stats.lock:
             self.stats.counts['frames_processed'] += 1
             self.stats.counts['segments'] += len(segments)
-            self.stats.counts['estimates'] += len(result.estimates)
+            self.stats.counts['estimates'] += len(kept)
             for reason, n in skipped.items():
                 self.stats.rejected[reason] += n
             for _, exc in result.rejected:
                 self.stats.rejected[getattr(exc, 'reason', 'rejected')] += 1
-        timings = {'parse': t1 - t0, **result.timings, 'estimate': t2 - t1, 'publish': t3 - t2,
-                   'frame': t3 - t0}
-        self.stats.add_latency(timings)
+        self.stats.add_latency({'parse': t1 - t0, **result.timings, 'estimate': t2 - t1,
+                                'publish': t3 - t2, 'frame': t3 - t0})
         return result
-
-    def _estimate(self, depth, scale, K, segments, stamp):
-        """Estimate one frame: through the tracker when tracking, else frame by frame.
-
-        Args:
-            depth: (H, W) uint16 (times ``scale`` metres) or float32 metres.
-            scale: metres per unit, or None.
-            K: (3, 3) float intrinsics, pixels.
-            segments: list of (class_id, (H, W) bool mask).
-            stamp: builtin_interfaces/Time of the depth image.
-
-        Returns:
-            TrackingResult (estimates with track ids) or the estimator's FrameResult.
-
-        """
-        tracker = self.tracker
-        if tracker is None:
-            result = self.estimator.estimate_frame(depth, K, segments, depth_scale=scale)
-            t = result.timings
-            self.stats.add_estimation(len(result.estimates), search_seconds=t.get(
-                'total', 0.0) - t.get('backprojection', 0.0))
-            return result
-        seconds = stamp.sec + 1e-9 * stamp.nanosec
-        known = {tr.track_id for tr in tracker.tracks}
-        result = tracker.update(depth, K, segments, seconds, depth_scale=scale)
-        if result.reset:
-            self._log_reset(seconds)
-        self._track_stamp = seconds
-        cheap = sum(e.track_id in known for e in result.estimates)  # matched old tracks
-        self.stats.add_estimation(
-            result.searched, result.tracked, cheap, result.timings['search'],
-            result.timings['tracked'], len(tracker.tracks), result.reset)
-        return result
-
-    def _log_reset(self, stamp):
-        """Log why the tracker reset its tracks at ``stamp`` seconds (one line per reset)."""
-        last = self._track_stamp
-        if last is None:
-            return
-        if stamp < last:
-            why = f'stamp went back {last - stamp:.1f} s (bag looped?)'
-        else:
-            why = f'gap of {stamp - last:.1f} s (tracking_reset_gap ' \
-                f'{self.tracker.config.reset_gap:g} s)'
-        self.get_logger().info(f'tracks reset: {why}')
 
     # -- output -------------------------------------------------------------------------
-    def _class_publisher(self, name):
-        pub = self.pub_class.get(name)
-        if pub is None:  # a class outside the start-up table (estimator swapped at run time)
-            pub = self.create_publisher(PoseStamped, f'pose/{name}', 10)
-            self.pub_class[name] = pub
-        return pub
-
     def publish(self, header, result, markers=True, overlay=None):
-        """Publish the poses (markers, overlay) of one frame with the input header.
+        """Publish the outputs of one frame with the input header (only while active).
 
         Args:
             header: std_msgs/Header of the depth image (stamp and frame_id are copied).
             result: FrameResult of the estimator or TrackingResult of the tracker.
-            markers: also publish the MarkerArray (marker ids: the track ids when tracking,
-                else the estimate's position).
+            markers: also publish the MarkerArray.
             overlay: (depth, depth_scale, K) of the frame to draw the overlay on while the
                 overlay topic has a subscriber (see :meth:`overlay_image`), or None.
 
         """
-        with self._publish_lock:
-            if not self._closed:  # shutting down: the publishers are (about to be) destroyed
-                self._publish(header, result, markers, overlay)
+        outputs = self.outputs
+        if outputs is not None:
+            outputs.publish_frame(self.estimator, header, result.estimates, markers,
+                                  None if overlay is None else
+                                  lambda: self.overlay_image(result, *overlay))
 
-    def _publish(self, header, result, markers, overlay):
-        """Publish one frame (see :meth:`publish`; call under the publish lock)."""
-        poses = [conv.pose_to_msg(e.R, e.t) for e in result.estimates]
-        self.pub_poses.publish(PoseArray(header=header, poses=poses))
-        for estimate, pose in zip(result.estimates, poses):
-            self._class_publisher(estimate.name).publish(PoseStamped(header=header, pose=pose))
-        if markers:
-            array = MarkerArray(markers=[conv.delete_all_marker(header)])
-            for i, e in enumerate(result.estimates):
-                # the track id names the object across frames (ns models and labels each)
-                marker_id = e.track_id if e.track_id >= 0 else i
-                array.markers.append(conv.model_marker(
-                    self._marker_points(e.class_id), e.R, e.t, header, marker_id, e.class_id))
-                array.markers.append(conv.text_marker(conv.estimate_label(e), e.t, header,
-                                                      marker_id, e.class_id))
-            self.pub_markers.publish(array)
-        if overlay is not None and self.pub_overlay.get_subscription_count() > 0:
-            image = self.overlay_image(result, *overlay)
-            self.pub_overlay.publish(conv.bgr_to_image(image, header))
-
-    def _marker_points(self, class_id):
-        """Return the cached marker points of a class (object frame, built once per class)."""
-        points = self._marker_cache.get(class_id)
-        if points is None:
-            points = self._marker_cache[class_id] = conv.points_to_msgs(
-                self.estimator.model_points(class_id))
-        return points
+    def publish_info(self):
+        """Publish the latched ``label_info`` and ``detection_info`` of the model now."""
+        outputs, estimator, params = self.outputs, self.estimator, self.params
+        if outputs is None or estimator is None or params is None:
+            return
+        outputs.publish_info(self.get_clock().now().to_msg(), estimator.class_table.names,
+                             params.min_score, f'cloudaae_ros {params.refinement}',
+                             getattr(estimator, 'checkpoint_dir', params.checkpoint),
+                             self._info_version)
 
     def overlay_image(self, result, depth, depth_scale, K):
         """Draw one frame's estimates on its depth colour map.
@@ -709,12 +662,12 @@ class PoseEstimatorNode(Node):
         """Return the DiagnosticStatus of the pipeline (counters, latencies, input QoS)."""
         extra = {f'input_qos_{k}': r for k, (_, r) in self._inputs.items()}
         return self.stats.status(f'{self.get_name()}: pipeline', self.sync, extra,
-                                 str(self.estimator.device))
+                                 str(getattr(self.estimator, 'device', 'none')))
 
     def publish_diagnostics(self):
-        """Publish :meth:`diagnostics` on /diagnostics."""
-        with self._publish_lock:
-            if not self._closed:
+        """Publish :meth:`diagnostics` on /diagnostics (while configured)."""
+        with self._diag_lock:
+            if not self._closed and self.pub_diag is not None:
                 self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(),
                                                        [self.diagnostics()]))
 
@@ -722,26 +675,19 @@ class PoseEstimatorNode(Node):
         """Stop the worker, close the estimator, then destroy the node (once).
 
         From here on nothing is published: a frame in flight is finished by the worker but
-        its poses are discarded. The worker is joined without a deadline (a frame always
+        its outputs are discarded. The worker is joined without a deadline (a frame always
         ends; the wait is logged every :data:`SHUTDOWN_LOG_PERIOD` seconds), so the
         estimator is never closed under a running frame and no publisher is destroyed
         while the worker may still use it.
         """
-        with self._publish_lock:  # a publish in progress ends first
+        with self._diag_lock:
             if self._closed:
                 return None
-            self._closed = True  # publish() and publish_diagnostics() stop publishing
-        with self._cv:
-            self._stop = True
-            self._cv.notify()
-        if self._worker is not threading.current_thread():
-            while self._worker.is_alive():
-                self._worker.join(timeout=SHUTDOWN_LOG_PERIOD)
-                if self._worker.is_alive():
-                    self.get_logger().info('shutting down: waiting for the frame in flight')
-        close = getattr(self.estimator, 'close', None)
-        if close is not None:
-            close()
+            self._closed = True  # publish_diagnostics() stops publishing
+        if self.outputs is not None:
+            self.outputs.set_enabled(False)  # a publish in progress ends first
+        self._stop_inputs()
+        self._release(forget=False)
         return super().destroy_node()
 
 

@@ -186,6 +186,13 @@ class PoseEstimatorParams:
     tracking_track_icp_iterations: int = param(TrackerConfig.track_icp_iterations, 'Iterations '
                                                "of the paper's ICP on the cheap path, after the "
                                                "search's ICP stages (0 = none).", range=(0, 100))
+    min_score: float = param(0.0, 'Estimates whose verification score is below this are '
+                             'dropped from every output (poses, pose/<class>, detections, '
+                             'markers, overlay) and counted (rejected_low_score); '
+                             'label_info.threshold.', range=(0.0, 1.0))
+    autostart: bool = param(True, 'Walk the managed (lifecycle) node to active at start-up '
+                            '(configure, activate) as a plain node; false: it waits '
+                            'unconfigured for a lifecycle manager.', read_only=True)
     diagnostics_period: float = param(1.0, 'Seconds between /diagnostics reports, s.',
                                       range=(0.1, 60.0), read_only=True)
 

@@ -1,0 +1,115 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""The pose estimator's input checks: one message, a matched triple, a decoded frame.
+
+Each check reports a problem through ``bad(kind, text)`` (the node counts it as
+``bad_<kind>`` in /diagnostics and logs it, throttled per kind) and returns a falsy value;
+nothing here raises for bad input. ``kind`` is one of :data:`BAD_KINDS`.
+"""
+
+from cloudaae_ros.ros import conversions as conv
+
+#: ``bad_<kind>`` counters of /diagnostics: '<topic>_<problem>' for a message that cannot be
+#: decoded (topic depth, mask or camera_info; problem one of conversions.PROBLEMS), then
+#: frame-level problems and internal failures (a frame or callback that raised).
+BAD_KINDS = tuple(f'{topic}_{problem}' for topic in ('depth', 'mask')
+                  for problem in conv.PROBLEMS if problem != 'intrinsics') + (
+    'camera_info_intrinsics', 'frame_id_mismatch', 'size_mismatch', 'depth_no_valid',
+    'estimator_error', 'callback_error')
+
+
+def check_message(key, msg, params, bad):
+    """Check one message on its own, without decoding its pixels.
+
+    Args:
+        key: 'depth', 'camera_info' or 'mask'.
+        msg: the message.
+        params: PoseEstimatorParams (camera_matrix, max_pixels).
+        bad: callable (kind, text) -> None.
+
+    Returns:
+        True if it may be kept; False after reporting the problem.
+
+    """
+    try:
+        if key == 'camera_info':
+            conv.camera_info_to_matrix(msg, params.camera_matrix)
+        else:
+            conv.check_image(msg, conv.DEPTH_ENCODINGS if key == 'depth'
+                             else conv.LABEL_ENCODINGS, 'depth' if key == 'depth'
+                             else 'label', params.max_pixels)
+    except conv.MessageError as exc:
+        bad(f'{key}_{exc.problem}', str(exc))
+        return False
+    return True
+
+
+def check_frame(depth_msg, info_msg, mask_msg, bad):
+    """Cross-check a matched triple by its fields (one frame_id, one image size).
+
+    Returns:
+        True if it agrees; False after reporting the problem (kinds 'frame_id_mismatch',
+        'size_mismatch').
+
+    """
+    frames = {depth_msg.header.frame_id, info_msg.header.frame_id,
+              mask_msg.header.frame_id}
+    if len(frames) != 1:
+        bad('frame_id_mismatch', f'depth {depth_msg.header.frame_id!r}, camera_info '
+            f'{info_msg.header.frame_id!r} and mask {mask_msg.header.frame_id!r} '
+            'must share one frame_id')
+        return False
+    sizes = [(int(m.width), int(m.height)) for m in (depth_msg, mask_msg, info_msg)]
+    if len(set(sizes)) != 1:
+        (dw, dh), (mw, mh), (iw, ih) = sizes
+        bad('size_mismatch', f'depth {dw}x{dh}, mask {mw}x{mh} and camera_info '
+            f'{iw}x{ih} (width x height) must agree')
+        return False
+    return True
+
+
+def distortion_warning(info_msg, camera_matrix):
+    """Return the warning for a K used with non-zero distortion (the node does not undistort)."""
+    return (f'camera_info has distortion D = {list(info_msg.d)} and its K is used (P is '
+            f'{"all zero" if camera_matrix == "P" else "not asked for"}): the node does not '
+            'undistort, so poses are biased towards the image border; feed a rectified depth '
+            'image (camera_matrix P) or one without distortion')
+
+
+def parse_frame(depth_msg, info_msg, mask_msg, params, bad, warn):
+    """Decode and cross-check one matched triple.
+
+    Args:
+        depth_msg: sensor_msgs/Image, depth.
+        info_msg: sensor_msgs/CameraInfo.
+        mask_msg: sensor_msgs/Image, labels.
+        params: PoseEstimatorParams (max_pixels, camera_matrix).
+        bad: callable (kind, text) -> None.
+        warn: callable text -> None for the distortion warning (throttled by the caller).
+
+    Returns:
+        (depth, depth_scale, K, labels): (H, W) uint16 or float32 metres depth, metres per
+        unit (or None), (3, 3) K pixels, (H, W) int32 labels; or None after reporting.
+
+    """
+    if not check_frame(depth_msg, info_msg, mask_msg, bad):
+        return None
+    max_pixels = params.max_pixels
+    try:
+        depth, scale = conv.image_to_depth(depth_msg, max_pixels)
+    except conv.MessageError as exc:
+        bad(f'depth_{exc.problem}', str(exc))
+        return None
+    try:
+        K, source = conv.camera_info_to_intrinsics(info_msg, params.camera_matrix)
+    except conv.MessageError as exc:
+        bad(f'camera_info_{exc.problem}', str(exc))
+        return None
+    if source == 'K' and conv.camera_info_is_distorted(info_msg):
+        warn(distortion_warning(info_msg, params.camera_matrix))
+    try:
+        labels = conv.image_to_labels(mask_msg, max_pixels)
+    except conv.MessageError as exc:
+        bad(f'mask_{exc.problem}', str(exc))
+        return None
+    return depth, scale, K, labels

@@ -1,0 +1,197 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""The pose estimator's output topics: publishers, per-class caches and one frame's messages.
+
+:class:`PoseOutputs` owns every publisher of the frame outputs (``poses``,
+``pose/<class>``, ``markers``, ``overlay``, ``detections``) and of the latched
+``detection_info`` / ``label_info``, plus the per-class caches built from the model points
+(marker points and the model's box). It is created when the node is configured and
+destroyed at clean-up. Publishing is guarded: :attr:`PoseOutputs.enabled` (set while the
+node is active) and :meth:`PoseOutputs.close` (destroying) are checked under one lock, so
+nothing is published by a frame that ends after deactivation or during shutdown.
+"""
+
+import threading
+
+from geometry_msgs.msg import PoseArray, PoseStamped
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
+                       ReliabilityPolicy)
+from sensor_msgs.msg import Image
+from std_msgs.msg import Header
+from vision_msgs.msg import Detection3DArray, LabelInfo, VisionInfo
+from visualization_msgs.msg import MarkerArray
+
+from cloudaae_ros.ros import conversions as conv
+from cloudaae_ros.ros import detection_conversions as det
+
+#: QoS of ``detection_info`` and ``label_info``: latched (a late subscriber gets the last)
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class PoseOutputs:
+    """Publishers and per-class caches of the pose estimator's outputs (see module doc).
+
+    Attributes:
+        poses, markers, overlay, detections, detection_info, label_info: the publishers.
+        pose_class: dict class name -> ``pose/<name>`` publisher.
+        enabled: bool, frame outputs are published (the node is active).
+        lock: threading.Lock held while publishing and to change ``enabled`` / close.
+
+    """
+
+    def __init__(self, node, class_names):
+        """Create every publisher on ``node`` (one ``pose/<name>`` per class name)."""
+        self._node = node
+        self.lock = threading.Lock()
+        self.enabled = False
+        self._closed = False
+        self.poses = node.create_publisher(PoseArray, 'poses', 10)
+        self.markers = node.create_publisher(MarkerArray, 'markers', 10)
+        self.detections = node.create_publisher(Detection3DArray, 'detections', 10)
+        self.detection_info = node.create_publisher(VisionInfo, 'detection_info', LATCHED)
+        self.label_info = node.create_publisher(LabelInfo, 'label_info', LATCHED)
+        self.overlay = node.create_publisher(Image, 'overlay', qos_profile_sensor_data)
+        # every class's publisher now: one created on demand loses its first messages to
+        # discovery
+        self.pose_class = {}
+        self.add_class_publishers(class_names)
+        self._marker_cache = {}  # class id -> tuple of Point, object frame
+        self._box_cache = {}  # class id -> (centre (3,), size (3,)), metres, object frame
+
+    # -- publishers -----------------------------------------------------------------------
+    def add_class_publishers(self, names):
+        """Create the ``pose/<name>`` publishers that do not exist yet."""
+        with self.lock:
+            if self._closed:
+                return
+            for name in names:
+                if name not in self.pose_class:
+                    self.pose_class[name] = self._node.create_publisher(
+                        PoseStamped, f'pose/{name}', 10)
+
+    def sync_class_publishers(self, names):
+        """One ``pose/<name>`` publisher per name of ``names``, none for other names."""
+        names = set(names)
+        self.add_class_publishers(sorted(names))
+        with self.lock:
+            if self._closed:
+                return
+            for name in sorted(set(self.pose_class) - names):
+                self._node.destroy_publisher(self.pose_class.pop(name))
+
+    def _class_publisher(self, name):
+        pub = self.pose_class.get(name)
+        if pub is None:  # a class outside the configured table (estimator swapped)
+            pub = self.pose_class[name] = self._node.create_publisher(
+                PoseStamped, f'pose/{name}', 10)
+        return pub
+
+    def close(self):
+        """Stop publishing for good and destroy every publisher (once; waits for a publish).
+
+        Returns:
+            False if it was closed already, else True.
+
+        """
+        with self.lock:
+            if self._closed:
+                return False
+            self._closed, self.enabled = True, False
+        for pub in (self.poses, self.markers, self.detections, self.detection_info,
+                    self.label_info, self.overlay, *self.pose_class.values()):
+            self._node.destroy_publisher(pub)
+        self.pose_class.clear()
+        return True
+
+    def set_enabled(self, enabled):
+        """Publish frame outputs from now on (True) or no longer (False; waits for a publish)."""
+        with self.lock:
+            self.enabled = bool(enabled) and not self._closed
+
+    # -- per-class caches -----------------------------------------------------------------
+    def forget_models(self):
+        """Drop the per-class caches (the estimator or its objects changed)."""
+        self._marker_cache = {}
+        self._box_cache = {}
+
+    def marker_points(self, estimator, class_id):
+        """Return the cached marker points of a class (object frame, built once per class)."""
+        points = self._marker_cache.get(class_id)
+        if points is None:
+            points = self._marker_cache[class_id] = conv.points_to_msgs(
+                estimator.model_points(class_id))
+        return points
+
+    def box(self, estimator, class_id):
+        """Return the cached model box of a class: (centre, size), (3,) and (3,) metres."""
+        box = self._box_cache.get(class_id)
+        if box is None:
+            box = self._box_cache[class_id] = det.points_to_box(
+                estimator.model_points(class_id))
+        return box
+
+    # -- messages -------------------------------------------------------------------------
+    def publish_frame(self, estimator, header, estimates, markers=True, overlay=None):
+        """Publish the outputs of one frame with the input header (nothing unless enabled).
+
+        Args:
+            estimator: the estimator that made the estimates (model points, boxes).
+            header: std_msgs/Header of the depth image (stamp and frame_id are copied).
+            estimates: list of PoseEstimate (already gated by ``min_score``).
+            markers: also publish the MarkerArray (marker ids: the track ids when tracking,
+                else the estimate's position).
+            overlay: callable () -> (H, W, 3) uint8 BGR image, called only while the overlay
+                topic has a subscriber, or None.
+
+        Returns:
+            True if the frame was published.
+
+        """
+        with self.lock:
+            if not self.enabled:
+                return False
+            poses = [conv.pose_to_msg(e.R, e.t) for e in estimates]
+            self.poses.publish(PoseArray(header=header, poses=poses))
+            for estimate, pose in zip(estimates, poses):
+                self._class_publisher(estimate.name).publish(PoseStamped(header=header,
+                                                                         pose=pose))
+            self.detections.publish(det.estimates_to_detections(
+                estimates, header, lambda c: self.box(estimator, c)))
+            if markers:
+                self.markers.publish(self._marker_array(estimator, header, estimates))
+            if overlay is not None and self.overlay.get_subscription_count() > 0:
+                self.overlay.publish(conv.bgr_to_image(overlay(), header))
+        return True
+
+    def _marker_array(self, estimator, header, estimates):
+        array = MarkerArray(markers=[conv.delete_all_marker(header)])
+        for i, e in enumerate(estimates):
+            # the track id names the object across frames (ns models and labels each)
+            marker_id = e.track_id if e.track_id >= 0 else i
+            array.markers.append(conv.model_marker(
+                self.marker_points(estimator, e.class_id), e.R, e.t, header, marker_id,
+                e.class_id))
+            array.markers.append(conv.text_marker(conv.estimate_label(e), e.t, header,
+                                                  marker_id, e.class_id))
+        return array
+
+    def publish_info(self, stamp, names, min_score, method, location, version):
+        """Publish the latched ``label_info`` and ``detection_info`` (also while inactive).
+
+        Args:
+            stamp: builtin_interfaces/Time of the publication.
+            names: sequence of str, the class table (class id i -> names[i]).
+            min_score: float, LabelInfo.threshold.
+            method: str, VisionInfo.method.
+            location: str, VisionInfo.database_location (the checkpoint directory).
+            version: int, VisionInfo.database_version (bumped when the class table changes).
+
+        """
+        header = Header(stamp=stamp)
+        with self.lock:
+            if self._closed:
+                return
+            self.label_info.publish(det.class_names_to_label_info(names, min_score, header))
+            self.detection_info.publish(det.vision_info(method, location, version, header))
