@@ -103,9 +103,8 @@ def test_deactivate_answers_the_frame_in_flight_then_publishes_nothing(monkeypat
         assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
         assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
         assert estimator.events[-1] == 'close' and node.estimator is None
-        assert all(p.topic_name.startswith(('/rosout', '/parameter',
-                                                                   f'/{NODE}/transition'))
-                                          for p in node.publishers)
+        kept = ('/rosout', '/parameter', f'/{NODE}/transition')
+        assert all(p.topic_name.startswith(kept) for p in node.publishers)
         assert node.process(*_msgs()) is None  # unconfigured: nothing to estimate with
     finally:
         node.destroy_node()

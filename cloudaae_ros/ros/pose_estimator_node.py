@@ -84,21 +84,20 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-from sensor_msgs.msg import CameraInfo, Image
 
 from cloudaae_ros.evaluation.overlay import draw_overlay, OverlayPose
 from cloudaae_ros.inference.estimator import Estimator
 from cloudaae_ros.inference.segmentation import any_depth_in_range, labels_to_segments
 from cloudaae_ros.model.checkpoint import CheckpointError
 from cloudaae_ros.ros import conversions as conv
-from cloudaae_ros.ros import input_checks, object_params, parameters
+from cloudaae_ros.ros import object_params, parameters
 from cloudaae_ros.ros.diagnostics import diagnostic_array, PipelineStats
 from cloudaae_ros.ros.input_checks import BAD_KINDS  # noqa: F401 - re-exported
-from cloudaae_ros.ros.input_qos import (input_profile, LARGE_IMAGE_BYTES, profile_hint,
-                                        use_node_transport, wanted_reliability)
+from cloudaae_ros.ros.input_qos import use_node_transport
+from cloudaae_ros.ros.node_inputs import FrameInputs, INPUTS  # noqa: F401 - re-exported
+from cloudaae_ros.ros.node_parameters import ParameterChanges
 from cloudaae_ros.ros.node_tracking import FrameTracking
 from cloudaae_ros.ros.parameters import ParameterError
 from cloudaae_ros.ros.pose_estimator_params import (parse_label_map,  # noqa: F401 - re-exported
@@ -107,8 +106,6 @@ from cloudaae_ros.ros.publishing import PoseOutputs
 from cloudaae_ros.ros.runtime import run_node
 from cloudaae_ros.ros.sync import StampSynchronizer
 
-#: input topic -> message type
-INPUTS = (('depth', Image), ('camera_info', CameraInfo), ('mask', Image))
 #: seconds between looks at the input topics' publishers (``input_qos`` auto)
 QOS_CHECK_PERIOD = 0.5
 #: seconds between 'waiting for the frame in flight' lines while deactivating or shutting down
@@ -120,8 +117,13 @@ class StartupError(RuntimeError):
     """The node cannot start (bad parameter, checkpoint or label map); the message says why."""
 
 
-class PoseEstimatorNode(LifecycleNode):
-    """Estimate the 6D poses of segmented objects (see the module docstring)."""
+class PoseEstimatorNode(FrameInputs, ParameterChanges, LifecycleNode):
+    """Estimate the 6D poses of segmented objects (see the module docstring).
+
+    The input side (:class:`~cloudaae_ros.ros.node_inputs.FrameInputs`) and the run-time
+    parameter changes (:class:`~cloudaae_ros.ros.node_parameters.ParameterChanges`) are
+    mixins in their own modules; the lifecycle, one frame and the outputs are here.
+    """
 
     def __init__(self, estimator_factory=Estimator, **kwargs):
         """Declare the parameters; with ``autostart``, configure and activate at once.
@@ -339,206 +341,6 @@ class PoseEstimatorNode(LifecycleNode):
             close()
         if forget:
             self.estimator = self.params = self._applied = None
-
-    # -- parameters ---------------------------------------------------------------------
-    def _labels(self, params, objects=None, bop_ids=None):
-        """Return label -> class id for ``params`` (None: label L is class L - 1)."""
-        return object_params.estimator_labels(
-            self.estimator, parse_label_map(params.label_map),
-            self._bop_ids if bop_ids is None else bop_ids, objects)
-
-    def _on_set_parameters(self, params):
-        if self.params is None:  # unconfigured: everything is checked by configure
-            for p in params:
-                self._refused.pop(p.name, None)
-            return SetParametersResult(successful=True)
-        try:
-            new = parameters.apply(self.params, params)
-            objects, bop_ids = object_params.wanted_objects(self.estimator, new)
-            self._labels(new, objects, bop_ids)
-        except ValueError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self.outputs.add_class_publishers(o.name for o in objects)  # discovered before use
-        old, self.params = self.params, new
-        self.sync.slop_sec = new.sync_slop
-        self.sync.max_age_sec = new.sync_max_latency
-        if (new.min_score, new.refinement) != (old.min_score, old.refinement):
-            self.publish_info()
-        return SetParametersResult(successful=True)
-
-    def _apply_params(self, params):
-        """Bring the estimator, objects, tracker and labels in line with ``params`` (worker)."""
-        old, self._applied = self._applied, params  # once, even if it fails: no reload loop
-        before = self.estimator
-        changed = params.estimator_config() != getattr(self.estimator, 'config', None)
-        if changed:
-            reconfigure = getattr(self.estimator, 'reconfigure', None)
-            self.estimator = reconfigure(params.estimator_config()) if reconfigure \
-                else self._factory(params.estimator_config())
-            self.outputs.forget_models()  # another estimator may hold other models
-        objects_changed = self._apply_objects(params)
-        if changed or objects_changed or (params.tracking, params.tracker_config()) != (
-                old.tracking, old.tracker_config()):
-            self._tracking.rebuild(self.estimator, params)
-        try:
-            self._label_ids = self._labels(params)
-        except ParameterError as exc:  # the objects could not change: labels stay as they are
-            self.get_logger().error(f'label_map not applied: {exc}')
-        if objects_changed or self.estimator is not before or (
-                params.network_off, params.label_map) != (old.network_off, old.label_map):
-            self._log_objects(params)
-        if objects_changed:
-            self._info_version += 1
-            self.publish_info()
-
-    def _apply_objects(self, params):
-        """Give the estimator the mesh-only objects of ``params`` (worker thread).
-
-        Returns:
-            True if the objects changed (class ids of mesh-only objects may have moved).
-
-        """
-        try:
-            objects, bop_ids = object_params.wanted_objects(self.estimator, params,
-                                                            check=False)
-        except ParameterError as exc:  # the folder changed since the parameter was accepted
-            self.get_logger().error(f'objects not changed: {exc}')
-            return False
-        if objects == tuple(getattr(self.estimator, 'mesh_objects', ())):
-            self._bop_ids = bop_ids
-            return False
-        try:
-            self.estimator.set_objects(objects)  # checks every mesh before changing anything
-        except (FileNotFoundError, ValueError) as exc:
-            self.get_logger().error(f'objects not changed: {exc}')
-            return False
-        self._bop_ids = bop_ids
-        self.outputs.forget_models()  # class ids of mesh-only objects may have moved
-        self.outputs.sync_class_publishers(self.estimator.class_table.names)
-        return True
-
-    def _log_objects(self, params):
-        """Log the one line listing the objects posed now."""
-        self.get_logger().info(object_params.describe_estimator(
-            self.estimator, params.network_off, self._label_ids))
-
-    # -- input --------------------------------------------------------------------------
-    def follow_publishers(self):
-        """Give each input subscription the reliability ``input_qos`` asks for now.
-
-        In ``auto`` mode the topic's publishers decide (reliable when all are reliable);
-        a subscription whose reliability must change is destroyed and created again. Runs
-        on activation and every :data:`QOS_CHECK_PERIOD` seconds while active (a graph poll).
-        """
-        mode = self.params.input_qos
-        for key, msg_type in INPUTS:
-            sub, current = self._inputs.get(key, (None, None))
-            try:
-                endpoints = self.get_publishers_info_by_topic(sub.topic_name) \
-                    if sub is not None and mode == 'auto' else ()
-            except RuntimeError as exc:  # rcl error (e.g. shutting down): keep the QoS
-                self._throttled('input_qos').warning(f'cannot read the publishers of {key!r}: '
-                                                     f'{exc}', throttle_duration_sec=5.0)
-                continue
-            wanted = wanted_reliability(mode, endpoints, current)
-            if wanted == current:
-                continue
-            if sub is not None:
-                self.destroy_subscription(sub)
-            self._inputs[key] = (self.create_subscription(
-                msg_type, key, self._callback(key), input_profile(wanted)), wanted)
-            self.get_logger().info(f'input {key!r}: {wanted} (input_qos {mode}'
-                                   + (', following its publishers)' if mode == 'auto' else ')'))
-
-    def _hint_large_image(self, msg):
-        """Log the bundled-profile hint once, at the first image too large for default SHM."""
-        if self._hinted or len(msg.data) <= LARGE_IMAGE_BYTES:
-            return
-        self._hinted = True
-        hint = profile_hint()
-        if hint:
-            self.get_logger().warning(hint)
-
-    def _callback(self, key):
-        def callback(msg):
-            try:
-                self.receive(key, msg)
-            except Exception as exc:  # noqa: BLE001 - a callback must never raise
-                self._bad('callback_error', f'{key} callback failed: {type(exc).__name__}: '
-                          f'{exc}')
-        return callback
-
-    def receive(self, key, msg):
-        """Handle one incoming message (the subscription callbacks call this).
-
-        The message is checked on its own (:func:`input_checks.check_message`), matched by
-        stamp with the other two topics, and a matched triple that agrees goes to the
-        worker's mailbox.
-
-        Args:
-            key: 'depth', 'camera_info' or 'mask'.
-            msg: the message.
-
-        """
-        with self.stats.lock:
-            self.stats.received[key] += 1
-        params = self.params
-        if params is None or not input_checks.check_message(key, msg, params, self._bad):
-            return
-        if key != 'camera_info':
-            self._hint_large_image(msg)
-        frame = self.sync.add(key, msg)
-        if frame is not None and input_checks.check_frame(*frame, self._bad):
-            self._offer(frame)
-
-    def _offer(self, frame):
-        """Put a matched (depth, camera_info, mask) triple in the mailbox, newest wins."""
-        with self._cv:
-            with self.stats.lock:
-                self.stats.counts['frames_received'] += 1
-                if self._mailbox is not None:
-                    self.stats.counts['frames_dropped'] += 1
-            self._mailbox = frame
-            self._cv.notify_all()
-
-    def _run(self):
-        while True:
-            with self._cv:
-                self._cv.wait_for(lambda: self._stop or self._mailbox is not None)
-                if self._stop:
-                    return
-                (frame, self._mailbox), self._busy = (self._mailbox, None), True
-            try:
-                self.process(*frame)
-            except Exception as exc:  # noqa: BLE001 - the worker must survive any frame
-                self._bad('estimator_error', f'frame failed: {type(exc).__name__}: {exc}')
-            finally:
-                with self._cv:
-                    self._busy = False
-                    self._cv.notify_all()
-
-    def _bad(self, kind, text):
-        """Count a bad input of ``kind`` (one of :data:`BAD_KINDS`) and log it, throttled."""
-        if len(text) > 300:  # the text may quote message fields of any length
-            text = text[:300] + '...'
-        with self.stats.lock:
-            self.stats.bad[kind] += 1
-            self.stats.last_bad = f'{kind}: {text}'
-        self._throttled(kind).warning(f'bad input ({kind}): {text}',
-                                      throttle_duration_sec=5.0)
-
-    def _throttled(self, kind):
-        """Return the child logger of ``kind``: each kind has its own throttle."""
-        logger = self._kind_loggers.get(kind)
-        if logger is None:
-            logger = self._kind_loggers[kind] = self.get_logger().get_child(kind)
-        return logger
-
-    def parse(self, depth_msg, info_msg, mask_msg):
-        """Decode and cross-check one matched triple (:func:`input_checks.parse_frame`)."""
-        return input_checks.parse_frame(
-            depth_msg, info_msg, mask_msg, self.params, self._bad,
-            lambda text: self._throttled('distorted').warning(text, throttle_duration_sec=30.0))
 
     # -- one frame ----------------------------------------------------------------------
     def _no_valid_depth(self, depth, scale, params):
