@@ -7,6 +7,10 @@ helpers; tests never import benchmarks).
 """
 
 
+from contextlib import contextmanager
+import os
+from pathlib import Path
+import random
 import signal
 import subprocess
 import sys
@@ -272,6 +276,51 @@ def stop_process(proc, timeout=10.0):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@contextmanager
+def pose_estimator_process(log_dir, make_driver):
+    """A pose_estimator process (bundled parameter file, CPU) on a private domain.
+
+    Args:
+        log_dir: folder for ``pose_estimator.log`` (checked for a traceback at the end).
+        make_driver: callable() -> a Driver, created with the process's environment.
+
+    Yields:
+        dict with ``proc``, ``log`` (path) and ``driver``.
+
+    """
+    log_path = Path(log_dir) / 'pose_estimator.log'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)), PYTHONUNBUFFERED='1',
+               OMP_NUM_THREADS='1', RCUTILS_COLORIZED_OUTPUT='0')
+    env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE',
+                   str(REPO / 'config' / 'fastdds_large_images.xml'))
+    with open(log_path, 'w') as log:
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'cloudaae_ros.ros.pose_estimator_node', '--ros-args',
+             '--params-file', str(REPO / 'config' / 'pose_estimator.yaml'),
+             '-p', 'device:=cpu', '-p', 'diagnostics_period:=0.5',
+             '-p', 'min_segment_points:=20', '-p', 'publish_overlay:=false'],
+            env=env, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
+    saved = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'FASTRTPS_DEFAULT_PROFILES_FILE')}
+    os.environ.update({k: env[k] for k in saved})
+    driver = None
+    try:
+        driver = make_driver()
+        yield {'proc': proc, 'log': log_path, 'driver': driver}
+    finally:
+        if driver is not None:
+            driver.close()
+        stop_process(proc)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    assert 'Traceback' not in log_path.read_text()
 
 
 class MarkerDriver(Driver):

@@ -10,11 +10,8 @@ pose_estimator process (real model, tracking on) and checks every field a consum
 the latched info topics from a late subscriber, and ``min_score`` set at run time.
 """
 
-import os
 from pathlib import Path
 import random
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -169,28 +166,10 @@ def test_min_score_drops_estimates_from_every_output(monkeypatch):
 @pytest.fixture(scope='module')
 def dds_node(tmp_path_factory):
     """A pose_estimator process (real model, tracking on) on a private domain."""
-    log_path = tmp_path_factory.mktemp('detections') / 'pose_estimator.log'
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)), PYTHONUNBUFFERED='1',
-               OMP_NUM_THREADS='1', RCUTILS_COLORIZED_OUTPUT='0')
-    env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE',
-                   str(REPO / 'config' / 'fastdds_large_images.xml'))
-    with open(log_path, 'w') as log:
-        proc = subprocess.Popen(
-            [sys.executable, '-m', 'cloudaae_ros.ros.pose_estimator_node', '--ros-args',
-             '--params-file', str(REPO / 'config' / 'pose_estimator.yaml'),
-             '-p', 'device:=cpu', '-p', 'diagnostics_period:=0.5',
-             '-p', 'min_segment_points:=20', '-p', 'publish_overlay:=false'],
-            env=env, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
-    with pytest.MonkeyPatch.context() as mp:
-        for key in ('ROS_DOMAIN_ID', 'FASTRTPS_DEFAULT_PROFILES_FILE'):
-            mp.setenv(key, env[key])
-        driver = node_driver.DetectionDriver('detections_driver')
-        try:
-            yield {'proc': proc, 'log': log_path, 'driver': driver}
-        finally:
-            driver.close()
-            node_driver.stop_process(proc)
-    assert 'Traceback' not in log_path.read_text()
+    with node_driver.pose_estimator_process(
+            tmp_path_factory.mktemp('detections'),
+            lambda: node_driver.DetectionDriver('detections_driver')) as run:
+        yield run
 
 
 def _play(driver, frame, stamp, timeout=60.0):
