@@ -40,7 +40,7 @@
     tracking_reset_gap: 2.0           # seconds; a longer gap or a stamp going back resets
     tracking_min_score: 0.3           # cheap path accepted from this verification score
     tracking_score_drop: 0.15         # ... and at most this below the track's median score
-    tracking_research_period: 10      # frames between full searches of a track (0 = on failure)
+    tracking_research_period: 20      # frames between full searches of a track (0 = on failure)
     tracking_twin_margin: 0.05        # scores this close are twins: keep the track's rotation
     tracking_switch_votes: 2          # searches a different pose must win in a row
     tracking_history: 8               # scores kept per track

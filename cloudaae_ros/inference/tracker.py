@@ -82,7 +82,7 @@ class TrackerConfig:
     reset_gap: float = 2.0
     min_score: float = 0.3
     score_drop: float = 0.15
-    research_period: int = 10
+    research_period: int = 20
     twin_margin: float = 0.05
     switch_votes: int = 2
     history: int = 8
