@@ -43,6 +43,15 @@ def _ids(result):
     return [e.track_id for e in result.estimates]
 
 
+def test_tracking_needs_the_search(estimator):
+    from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
+    with Estimator(EstimatorConfig(device='cpu', refinement='icp', threads=1)) as icp:
+        with pytest.raises(ValueError, match='needs an estimator with refinement hypotheses'):
+            Tracker(icp)
+    with pytest.raises(ValueError, match='first_id must be an int >= 1'):
+        Tracker(estimator, first_id=0)
+
+
 def test_config_validation():
     with pytest.raises(ValueError, match='gate_distance must be > 0'):
         TrackerConfig(gate_distance=0.0)

@@ -204,6 +204,9 @@ class Tracker:
             raise ValueError(f'first_id must be an int >= 1, got {first_id!r}')
         if not isinstance(config, TrackerConfig):
             raise TypeError(f'config must be a TrackerConfig, got {type(config).__name__}')
+        if estimator.config.refinement != 'hypotheses':
+            raise ValueError('tracking needs an estimator with refinement hypotheses, got '
+                             f'{estimator.config.refinement!r}')
         self.estimator, self.config = estimator, config
         self.tracks = []
         self._next_id = int(first_id)
