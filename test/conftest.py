@@ -64,3 +64,35 @@ def frame():
 def rng():
     """A fresh, seeded numpy Generator."""
     return np.random.default_rng(1234)
+
+
+@pytest.fixture
+def make_node():
+    """Build in-process pose_estimator nodes on a fresh context, workers stopped.
+
+    ``make(factory=None, **params)``: the node with ``device`` cpu, ``min_segment_points``
+    20 and ``params``; ``factory`` replaces the estimator class. The test calls ``process``.
+    """
+    import random
+    import rclpy
+    from rclpy.parameter import Parameter
+    from cloudaae_ros.ros.pose_estimator_node import PoseEstimatorNode
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=random.randint(201, 230))
+    nodes = []
+
+    def make(factory=None, **params):
+        kwargs = {} if factory is None else {'estimator_factory': factory}
+        values = {'device': 'cpu', 'min_segment_points': 20, **params}
+        node = PoseEstimatorNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in values.items()], **kwargs)
+        with node._cv:
+            node._stop = True
+            node._cv.notify()
+        node._worker.join(timeout=5)
+        nodes.append(node)
+        return node
+    yield make
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown(context=ctx)

@@ -281,13 +281,19 @@ def stop_process(proc, timeout=10.0):
 REPO = Path(__file__).resolve().parents[1]
 
 
+NODE_ARGS = ('--params-file', str(REPO / 'config' / 'pose_estimator.yaml'),
+             '-p', 'device:=cpu', '-p', 'diagnostics_period:=0.5',
+             '-p', 'min_segment_points:=20', '-p', 'publish_overlay:=false')
+
+
 @contextmanager
-def pose_estimator_process(log_dir, make_driver):
-    """A pose_estimator process (bundled parameter file, CPU) on a private domain.
+def pose_estimator_process(log_dir, make_driver, args=NODE_ARGS):
+    """A pose_estimator process (by default: bundled parameter file, CPU) on a private domain.
 
     Args:
         log_dir: folder for ``pose_estimator.log`` (checked for a traceback at the end).
         make_driver: callable() -> a Driver, created with the process's environment.
+        args: the ``--ros-args`` of the process.
 
     Yields:
         dict with ``proc``, ``log`` (path) and ``driver``.
@@ -301,10 +307,7 @@ def pose_estimator_process(log_dir, make_driver):
     with open(log_path, 'w') as log:
         proc = subprocess.Popen(
             [sys.executable, '-m', 'cloudaae_ros.ros.pose_estimator_node', '--ros-args',
-             '--params-file', str(REPO / 'config' / 'pose_estimator.yaml'),
-             '-p', 'device:=cpu', '-p', 'diagnostics_period:=0.5',
-             '-p', 'min_segment_points:=20', '-p', 'publish_overlay:=false'],
-            env=env, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
+             *args], env=env, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
     saved = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'FASTRTPS_DEFAULT_PROFILES_FILE')}
     os.environ.update({k: env[k] for k in saved})
     driver = None

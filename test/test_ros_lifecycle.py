@@ -10,11 +10,8 @@ unconfigured; once fixed, configure -> activate -> deactivate -> activate -> dea
 cleanup -> shutdown, frames answered only while active and the topics gone after cleanup.
 """
 
-import os
 from pathlib import Path
 import random
-import subprocess
-import sys
 import threading
 import time
 
@@ -148,29 +145,13 @@ def _play(driver, frame, stamp):
 @pytest.mark.ros
 @needs_model
 def test_lifecycle_transitions_over_services(tmp_path):
-    log_path = tmp_path / 'pose_estimator.log'
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)), PYTHONUNBUFFERED='1',
-               OMP_NUM_THREADS='1', RCUTILS_COLORIZED_OUTPUT='0')
-    env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE',
-                   str(REPO / 'config' / 'fastdds_large_images.xml'))
-    with open(log_path, 'w') as log:
-        proc = subprocess.Popen(
-            [sys.executable, '-m', 'cloudaae_ros.ros.pose_estimator_node', '--ros-args',
-             '-p', 'device:=cpu', '-p', 'autostart:=false', '-p', 'depth_min:=6.0',
-             '-p', 'min_segment_points:=20', '-p', 'publish_overlay:=false',
-             '-p', 'refinement:=icp'],
-            env=env, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
-    with pytest.MonkeyPatch.context() as mp:
-        for key in ('ROS_DOMAIN_ID', 'FASTRTPS_DEFAULT_PROFILES_FILE'):
-            mp.setenv(key, env[key])
-        driver = node_driver.DetectionDriver('lifecycle_driver')
-        try:
-            _walk(driver, proc, log_path)
-        finally:
-            driver.close()
-            node_driver.stop_process(proc)
-    text = log_path.read_text()
-    assert proc.returncode == 0 and 'Traceback' not in text, text
+    args = ('-p', 'device:=cpu', '-p', 'autostart:=false', '-p', 'depth_min:=6.0',
+            '-p', 'min_segment_points:=20', '-p', 'publish_overlay:=false',
+            '-p', 'refinement:=icp')
+    with node_driver.pose_estimator_process(
+            tmp_path, lambda: node_driver.DetectionDriver('lifecycle_driver'), args) as run:
+        _walk(run['driver'], run['proc'], run['log'])
+    assert run['proc'].returncode == 0, run['log'].read_text()
 
 
 def _walk(driver, proc, log_path):

@@ -37,8 +37,8 @@ from cloudaae_ros.resources import data_path, default_checkpoint  # noqa: E402
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
 from cloudaae_ros.ros import object_params as op  # noqa: E402
 from cloudaae_ros.ros.parameters import ParameterError  # noqa: E402
-from cloudaae_ros.ros.pose_estimator_node import (PoseEstimatorNode,  # noqa: E402
-                                                  PoseEstimatorParams, StartupError)
+from cloudaae_ros.ros.pose_estimator_node import (PoseEstimatorParams,  # noqa: E402
+                                                  StartupError)
 
 REPO = Path(__file__).resolve().parents[1]
 BUNDLED = (default_checkpoint() / 'config.json').is_file()
@@ -141,29 +141,6 @@ def test_labels_network_first_then_obj_id_then_label_map():
 
 
 # -- in process ---------------------------------------------------------------------------------
-@pytest.fixture
-def make_node():
-    """Build in-process nodes on a fresh context, workers stopped (the test calls process)."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=random.randint(201, 230))
-    nodes = []
-
-    def make(**params):
-        values = {'device': 'cpu', 'min_segment_points': 20, **params}
-        node = PoseEstimatorNode(context=ctx, parameter_overrides=[
-            Parameter(k, value=v) for k, v in values.items()])
-        with node._cv:
-            node._stop = True
-            node._cv.notify()
-        node._worker.join(timeout=5)
-        nodes.append(node)
-        return node
-    yield make
-    for node in nodes:
-        node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
-
-
 @pytest.fixture(scope='module')
 def drill_frame():
     """(frame, drill gt): frame 20 of data/demo_sequence and the drill's (obj 15)."""

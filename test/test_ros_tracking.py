@@ -14,7 +14,6 @@ log line saying why.
 
 import dataclasses
 from pathlib import Path
-import random
 
 import numpy as np
 import pytest
@@ -31,8 +30,7 @@ from cloudaae_ros.inference.tracker import TrackerConfig  # noqa: E402
 from cloudaae_ros.resources import default_checkpoint  # noqa: E402
 from cloudaae_ros.ros import parameters  # noqa: E402
 from cloudaae_ros.ros.parameters import ParameterError  # noqa: E402
-from cloudaae_ros.ros.pose_estimator_node import (PoseEstimatorNode,  # noqa: E402
-                                                  PoseEstimatorParams)
+from cloudaae_ros.ros.pose_estimator_node import PoseEstimatorParams  # noqa: E402
 from cloudaae_ros.ros.pose_estimator_params import TRACKING_PREFIX  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -88,30 +86,6 @@ def test_tracking_parameters_map_once_and_refuse_bad_values():
 
 
 # -- in process ---------------------------------------------------------------------------------
-@pytest.fixture
-def make_node():
-    """Build in-process nodes on a fresh context, workers stopped (the test calls process)."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=random.randint(201, 230))
-    nodes = []
-
-    def make(factory=None, **params):
-        kwargs = {} if factory is None else {'estimator_factory': factory}
-        values = {'device': 'cpu', 'min_segment_points': 20, **params}
-        node = PoseEstimatorNode(context=ctx, parameter_overrides=[
-            Parameter(k, value=v) for k, v in values.items()], **kwargs)
-        with node._cv:
-            node._stop = True
-            node._cv.notify()
-        node._worker.join(timeout=5)
-        nodes.append(node)
-        return node
-    yield make
-    for node in nodes:
-        node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
-
-
 def _stamped(frame, sec):
     """Return the three messages of a sequence frame stamped ``sec`` seconds."""
     msgs = frame[:3]
