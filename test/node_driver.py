@@ -157,6 +157,27 @@ class Driver:
             self.pubs[key].publish(msg)
         return stamp_ns
 
+    def send_until(self, frame, received='answers', timeout=30.0, stamp_ns=None, tries=3):
+        """Send a frame, resent if lost (best-effort input), until its stamp is received.
+
+        Args:
+            frame: the messages of :meth:`send`.
+            received: name of this driver's dict keyed by stamp that the answer lands in
+                (``answers``, ``markers``, ``detections``).
+            timeout: seconds in all, split over the tries.
+            stamp_ns: the stamp of every try, or None (each try stamped now).
+            tries: sends at most.
+
+        Returns:
+            the stamp that was received, or None.
+
+        """
+        for _ in range(tries):
+            stamp = self.send(frame, stamp_ns)
+            if self.wait(lambda: stamp in getattr(self, received), timeout / tries):
+                return stamp
+        return None
+
     def last_diagnostics(self, after_ns=0):
         """Return the newest pose_estimator diagnostics dict received after ``after_ns``."""
         with self.lock:
@@ -187,13 +208,9 @@ def measure_processing(driver, frames, count=4, timeout=60.0):
     """
     latencies = []
     for i in range(count):
-        frame = frames[i % len(frames)]
-        for _ in range(3):  # best-effort input: resend if lost
-            stamp = driver.send(frame)
-            if driver.wait(lambda: stamp in driver.answers, timeout / 3):
-                break
-        with driver.lock:
-            if stamp in driver.answers:
+        stamp = driver.send_until(frames[i % len(frames)], timeout=timeout)
+        if stamp is not None:
+            with driver.lock:
                 latencies.append((driver.answers[stamp][0] - stamp) / 1e9)
     if not latencies:
         raise RuntimeError('the estimator answered no frame')

@@ -391,13 +391,10 @@ def test_fuzz_then_valid_frames_over_dds(dds):
     for scene_id in DATASET.scene_ids():
         msgs, frame = _frame(step=2, frame_id='after_fuzz', scene_id=scene_id,
                              im_id=DATASET.image_ids(scene_id)[0])
-        for _ in range(3):  # best-effort input: resend if lost
-            stamp = driver.send(msgs)
-            if driver.wait(lambda: stamp in driver.answers, 10):
-                break
+        stamp = driver.send_until(msgs, timeout=30)
         assert proc.poll() is None, dds['log'].read_text()[-3000:]
+        assert stamp is not None, dds['log'].read_text()[-3000:]
         with driver.lock:
-            assert stamp in driver.answers, dds['log'].read_text()[-3000:]
             _, n_poses, frame_id = driver.answers[stamp]
         assert frame_id == 'after_fuzz' and n_poses == len(frame.gts)
         assert driver.wait(lambda: sum(len(v) for (k, _), v in dds['per_class'].items()

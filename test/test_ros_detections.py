@@ -174,12 +174,9 @@ def dds_node(tmp_path_factory):
 
 def _play(driver, frame, stamp, timeout=60.0):
     """Send one frame stamped ``stamp`` ns (resent if lost); return its Detection3DArray."""
-    for _ in range(3):
-        driver.send(frame, stamp)
-        if driver.wait(lambda: stamp in driver.detections, timeout / 3):
-            break
+    assert driver.send_until(frame, 'detections', timeout, stamp) is not None, \
+        'no detections for the frame'
     with driver.lock:
-        assert stamp in driver.detections, 'no detections for the frame'
         return driver.detections[stamp]
 
 

@@ -139,7 +139,7 @@ def _answered(driver, frame, stamp, timeout):
 
 def _play(driver, frame, stamp):
     """Send a frame to an active node (resent if lost); return True when answered."""
-    return any(_answered(driver, frame, stamp, 10.0) for _ in range(3))
+    return driver.send_until(frame, 'answers', 30.0, stamp) is not None
 
 
 @pytest.mark.ros

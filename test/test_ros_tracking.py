@@ -202,12 +202,9 @@ def dds_node(tmp_path_factory):
 
 def _play(driver, frame, stamp, timeout=60.0):
     """Send one frame stamped ``stamp`` ns (resent if lost); return its {class: marker id}."""
-    for _ in range(3):
-        driver.send(frame, stamp)
-        if driver.wait(lambda: stamp in driver.markers, timeout / 3):
-            break
+    assert driver.send_until(frame, 'markers', timeout, stamp) is not None, \
+        'no markers for the frame'
     with driver.lock:
-        assert stamp in driver.markers, 'no markers for the frame'
         return {text.split(' ')[0]: i for ns, i, text in driver.markers[stamp]
                 if ns == 'labels'}
 
