@@ -45,6 +45,8 @@ def make_batch(synthesizer, pose_source, batch_size, seed, step, rank=0):
 
 def _init_worker(synthesizer, pose_source, batch_size, seed, rank):
     import torch
+    from cloudaae_ros.model.device import keep_freed_memory
+    keep_freed_memory()
     torch.set_num_threads(1)
     # One thread per worker process: the processes are the parallelism, and HPR threads on
     # top would oversubscribe the cores the optimiser step runs on.

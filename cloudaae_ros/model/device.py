@@ -24,3 +24,34 @@ def resolve_device(name, check_only=False):
     if name.startswith('cuda:') and int(name[5:]) >= torch.cuda.device_count():
         raise ValueError(f'device {name!r}: only {torch.cuda.device_count()} CUDA device(s)')
     return torch.device(name)
+
+
+# glibc mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
+_HEAP_SETTINGS = ((_M_MMAP_THRESHOLD, 1 << 30), (_M_TRIM_THRESHOLD, (1 << 31) - 1),
+                  (_M_TOP_PAD, 1 << 28))
+
+
+def keep_freed_memory():
+    """Let glibc keep freed memory for reuse instead of returning it to the kernel.
+
+    A training step allocates and frees tensors of tens of MiB; by default glibc maps each
+    one afresh and unmaps it on free, so every step pays a page fault per 4 KiB page
+    (on a 2-core VM about a tenth of the step). With the mapping threshold raised and
+    trimming off, the same heap pages serve every step; the process holds its peak heap.
+    A no-op where the C library is not glibc.
+
+    Returns:
+        True when the settings were applied.
+
+    """
+    import ctypes
+    import ctypes.util
+    import platform
+    if platform.system() != 'Linux' or platform.libc_ver()[0] != 'glibc':
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6')
+        return all(libc.mallopt(key, value) == 1 for key, value in _HEAP_SETTINGS)
+    except (OSError, AttributeError):
+        return False

@@ -121,8 +121,9 @@ def nearest_indices(query, ref):
         q = query.detach().cpu().numpy()
         r = ref.detach().cpu().numpy()
         idx = np.empty(q.shape[:2], dtype=np.int64)
+        workers = torch.get_num_threads()  # the threads PyTorch was given, no more
         for i in range(len(q)):
-            idx[i] = cKDTree(r[i]).query(q[i], workers=-1)[1]
+            idx[i] = cKDTree(r[i]).query(q[i], workers=workers)[1]
         return torch.from_numpy(idx)
 
 

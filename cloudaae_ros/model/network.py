@@ -5,16 +5,19 @@
 EdgeConv applies a shared 1x1 layer to the edge feature ``[q_i, q_j - q_i]``. Since the
 layer is linear before batch norm, ``W [q_i; q_j - q_i] = (W_a - W_b) q_i + W_b q_j``: the
 fast path multiplies the C_in-channel points once and gathers C_out-channel results, which
-is the same function (``edge_conv_naive`` keeps the gather-then-multiply reference).
+is the same function (``edge_conv_naive`` keeps the gather-then-multiply reference). On
+the CPU the batch norm, ReLU and neighbour mean of the edges run as one operation
+(``model/fused_ops.py``) that keeps no edge tensor for the backward pass.
 """
 
 from dataclasses import asdict, dataclass
-import warnings
 
 import torch
 from torch import nn
 
 from cloudaae_ros.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from cloudaae_ros.model.kernels import k_nearest
+from cloudaae_ros.model.fused_ops import edge_bn_relu_mean, pool_bn_relu_mean
 
 ROTATIONS = ('axis_angle', '6d')
 _ROTATION_SIZE = {'axis_angle': 3, '6d': 6}
@@ -98,36 +101,7 @@ def knn_indices(features, k):
         (B, N, k) int64 indices into N.
 
     """
-    sq = (features * features).sum(-1)  # (B, N)
-    d2 = sq[:, :, None] - 2.0 * features @ features.transpose(1, 2) + sq[:, None, :]
-    return d2.topk(k, dim=-1, largest=False).indices
-
-
-class _GatherRows(torch.autograd.Function):
-    """``values[idx]`` whose backward is a CSR sparse product instead of a scatter-add.
-
-    The scatter-add (``index_put`` with accumulation) that autograd uses for a gather is
-    serial on the CPU; summing the edge gradients into their source rows as ``A @ grad``
-    with a sparse (rows x edges) matrix ``A`` gives the same sums several times faster.
-    """
-
-    @staticmethod
-    def forward(ctx, values, idx):
-        ctx.save_for_backward(idx)
-        ctx.rows = values.shape[0]
-        return values.index_select(0, idx)
-
-    @staticmethod
-    def backward(ctx, grad):
-        (idx,) = ctx.saved_tensors
-        order = torch.argsort(idx, stable=True)
-        crow = torch.zeros(ctx.rows + 1, dtype=torch.int64, device=idx.device)
-        crow[1:] = torch.cumsum(torch.bincount(idx, minlength=ctx.rows), 0)
-        with warnings.catch_warnings():  # CSR support is flagged beta; the product is exact
-            warnings.simplefilter('ignore', UserWarning)
-            a = torch.sparse_csr_tensor(crow, order, torch.ones_like(order, dtype=grad.dtype),
-                                        (ctx.rows, idx.shape[0]))
-            return a @ grad.contiguous(), None
+    return k_nearest(features, k).to(features.device)
 
 
 def _gather(values, idx):
@@ -135,11 +109,7 @@ def _gather(values, idx):
     b, n, k = idx.shape
     flat = (idx + torch.arange(b, device=idx.device)[:, None, None] * values.shape[1])
     rows = values.reshape(b * values.shape[1], -1)
-    if rows.requires_grad and not rows.is_cuda:
-        out = _GatherRows.apply(rows, flat.reshape(-1))
-    else:
-        out = rows[flat.reshape(-1)]
-    return out.reshape(b, n, k, -1)
+    return rows[flat.reshape(-1)].reshape(b, n, k, -1)
 
 
 class EdgeConv(nn.Module):
@@ -166,6 +136,12 @@ class EdgeConv(nn.Module):
         idx = knn_indices(x.detach(), self.k)  # (B, N, k)
         w_a, w_b = self.linear.weight[:, :c_in], self.linear.weight[:, c_in:]
         centre = x @ (w_a - w_b).t()  # (B, N, C_out)
+        if not x.is_cuda:  # the fused CPU path: no (B, N, k, C_out) tensor kept
+            flat = idx + torch.arange(b, device=idx.device)[:, None, None] * n
+            rows = b * n
+            out = edge_bn_relu_mean((x @ w_b.t()).reshape(rows, -1),
+                                    centre.reshape(rows, -1), flat.reshape(rows, -1), self.bn)
+            return out.reshape(b, n, -1)
         neigh = _gather(x @ w_b.t(), idx)  # (B, N, k, C_out)
         edge = neigh + centre[:, :, None, :]
         edge = self.bn(edge.reshape(-1, edge.shape[-1])).reshape(edge.shape)
@@ -262,6 +238,9 @@ class CloudAAE(nn.Module):
             for i in range(len(config.edge_channels)))
         self.point_mlp = nn.Linear(sum(config.edge_channels), config.latent_size, bias=False)
         self.point_bn = nn.BatchNorm1d(config.latent_size, momentum=config.bn_momentum)
+        # bfloat16 for the shared point layer (fp32 accumulation; the trainer's precision
+        # setting turns it on): a run-time choice, not part of the architecture.
+        self.bf16_point_mlp = False
         m = config.bn_momentum
         self.decoder = _mlp((config.latent_size,) + config.decoder_hidden
                             + (config.n_target * 3,), True, m)
@@ -294,7 +273,13 @@ class CloudAAE(nn.Module):
         for layer in self.edges:
             h = layer(h)
             feats.append(h)
-        h = self.point_mlp(torch.cat(feats, -1))  # (B, n, latent)
+        h = torch.cat(feats, -1)  # (B, n, sum of edge channels)
+        if self.bf16_point_mlp and not h.is_cuda:  # the dominant product, in bfloat16
+            h = (h.bfloat16() @ self.point_mlp.weight.bfloat16().t()).float()
+        else:
+            h = self.point_mlp(h)  # (B, n, latent)
+        if not h.is_cuda:  # batch norm, ReLU and the mean over points as one CPU pass
+            return pool_bn_relu_mean(h, self.point_bn)  # (B, latent)
         h = self.point_bn(h.reshape(-1, h.shape[-1])).reshape(h.shape)
         return torch.relu(h).mean(1)  # (B, latent)
 

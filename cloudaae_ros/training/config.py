@@ -3,6 +3,7 @@
 """Training configuration (SPEC section 4): the recipe file, pose sources, batch tensors."""
 
 from dataclasses import asdict, dataclass, fields, replace
+import os
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from cloudaae_ros.model.device import resolve_device
 
 
 LR_SCHEDULES = ('constant', 'cosine')
+PRECISIONS = ('fp32', 'bf16', 'auto')
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,12 @@ class TrainConfig:
             and the network config is the same, the step and sample counters continue from
             it (the optimizer state is not kept: Adam restarts).
         compile: wrap the network in ``torch.compile`` for training.
+        precision: ``fp32``, or ``bf16``: the encoder's shared point layer (its largest
+            product) in bfloat16 with fp32 accumulation, on the CPU; ``auto``: bf16 where
+            the CPU computes bfloat16 natively (AVX512-BF16 or AMX), fp32 elsewhere.
+        threads: intra-op threads of the training process; 0: on the CPU one per core
+            not taken by a synthesis worker (each worker runs one thread), on CUDA
+            PyTorch's default.
 
     """
 
@@ -71,9 +79,16 @@ class TrainConfig:
     warmup_steps: int = 0
     init_from: str = ''
     compile: bool = False
+    precision: str = 'fp32'
+    threads: int = 0
 
     def __post_init__(self):
         """Validate ranges."""
+        if self.precision not in PRECISIONS:
+            raise ValueError(f'training precision must be one of {", ".join(PRECISIONS)}, '
+                             f'got {self.precision!r}')
+        if int(self.threads) < 0:
+            raise ValueError(f'training threads must be >= 0, got {self.threads}')
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f'training lr_schedule must be one of {", ".join(LR_SCHEDULES)}, '
                              f'got {self.lr_schedule!r}')
@@ -94,6 +109,43 @@ class TrainConfig:
         if not self.learning_rate > 0:
             raise ValueError(f'learning_rate must be > 0, got {self.learning_rate}')
         resolve_device(self.device, check_only=True)
+
+
+def native_bf16():
+    """Whether this CPU multiplies bfloat16 natively (oneDNN's AVX512-BF16 / AMX check)."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def training_threads(config, device):
+    """Intra-op threads for the training process (0: leave PyTorch's setting).
+
+    Args:
+        config: TrainConfig.
+        device: torch.device of the run.
+
+    """
+    if config.threads:
+        return int(config.threads)
+    if device.type != 'cpu':
+        return 0
+    return max(1, (os.cpu_count() or 1) - int(config.workers))
+
+
+def resolve_precision(precision, device):
+    """``fp32`` or ``bf16`` for a TrainConfig precision on ``device`` (torch.device).
+
+    bf16 applies to the CPU path only; on CUDA the network stays in fp32.
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f'precision must be one of {", ".join(PRECISIONS)}, got {precision!r}')
+    if device.type != 'cpu' or precision == 'fp32':
+        return 'fp32'
+    if precision == 'auto':
+        return 'bf16' if native_bf16() else 'fp32'
+    return 'bf16'
 
 
 def learning_rate_at(config, step, warmup_from=0):
