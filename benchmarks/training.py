@@ -8,9 +8,22 @@ does. Baseline in the same process: the same steps with a straightforward gather
 EdgeConv and a dense-matrix Chamfer. ``--compile`` also times the network under
 ``torch.compile`` (compile time reported apart). Last line:
 ``samples_per_s=... speedup_vs_naive=...`` (and ``compiled_speedup=...``).
+
+``--end-to-end`` times the real command instead, ``python -m cloudaae_ros train`` with its
+recipe, its synthesis workers and its threads, as a user runs it: once on this tree with
+``config/train_ycbv.yaml``, once on a git worktree of ``--baseline-rev`` (the code and recipe
+as they were before the speed work) with that revision's recipe, alternating. Each is run
+for a short and a long number of steps and the rate is taken from the difference, so start-up
+(imports, worker start, the first steps) cancels. Last line:
+``end_to_end_samples_per_s=... baseline_samples_per_s=... ratio=...``.
 """
 
+import json
+import os
+from pathlib import Path
+import subprocess
 import sys
+import tempfile
 import time
 
 import torch
@@ -43,6 +56,54 @@ def run_steps(trainer, stream, steps):
     return steps * trainer.spec.train.batch_size / (time.perf_counter() - t0)
 
 
+BASELINE_REV = '528ffd4'  # main before the training-speed work (issue 19)
+
+
+def baseline_tree(rev, root):
+    """Check out ``rev`` of this repository as a detached worktree under ``root``."""
+    repo = Path(__file__).resolve().parents[1]
+    tree = Path(root) / f'baseline-{rev}'
+    subprocess.run(['git', '-C', str(repo), 'worktree', 'add', '--detach', '--force',
+                    str(tree), rev], check=True, capture_output=True)
+    return tree
+
+
+def time_command(tree, steps, output):
+    """Wall seconds of ``train --max-steps steps`` run in ``tree`` (its own package)."""
+    cmd = [sys.executable, '-m', 'cloudaae_ros', 'train', '--output', str(output),
+           '--max-steps', str(steps), '--no-progress', '--checkpoint-every', '1000000']
+    env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
+    t0 = time.perf_counter()
+    done = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
+    seconds = time.perf_counter() - t0
+    if done.returncode != 0:
+        raise RuntimeError(f'{" ".join(cmd)} in {tree} failed:\n{done.stderr[-2000:]}')
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    if summary['steps'] != steps:
+        raise RuntimeError(f'{tree}: ran {summary["steps"]} of {steps} steps')
+    return seconds, summary['samples'] / steps
+
+
+def end_to_end(rev, short, long, rounds):
+    """Samples per second of the real command, this tree and ``rev``: (new, baseline)."""
+    repo = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory(prefix='cloudaae_e2e_') as root:
+        trees = {'new': repo, 'baseline': baseline_tree(rev, root)}
+        rates = {name: [] for name in trees}
+        try:
+            for r in range(rounds):
+                for name, tree in trees.items():
+                    t_short, batch = time_command(tree, short, Path(root) / f'{name}{r}s')
+                    t_long, _ = time_command(tree, long, Path(root) / f'{name}{r}l')
+                    rates[name].append((long - short) * batch / (t_long - t_short))
+                    print(f'round {r} {name}: {rates[name][-1]:.1f} samples/s '
+                          f'({short} steps {t_short:.1f} s, {long} steps {t_long:.1f} s)')
+        finally:
+            subprocess.run(['git', '-C', str(repo), 'worktree', 'remove', '--force',
+                            str(trees['baseline'])], capture_output=True)
+    return max(rates['new']), max(rates['baseline'])
+
+
 def main(argv=None):
     """Run the benchmark and print the result line."""
     p = parser(__doc__)
@@ -50,7 +111,18 @@ def main(argv=None):
     p.add_argument('--config', default=str(config_path('train_ycbv.yaml')),
                    help='training recipe YAML')
     p.add_argument('--compile', action='store_true', help='also time torch.compile')
+    p.add_argument('--end-to-end', action='store_true',
+                   help='time the train command against --baseline-rev instead')
+    p.add_argument('--baseline-rev', default=BASELINE_REV)
+    p.add_argument('--steps', type=int, nargs=2, default=(15, 75), metavar=('SHORT', 'LONG'))
+    p.add_argument('--rounds', type=int, default=2, help='alternating rounds (best kept)')
     args = p.parse_args(argv)
+    if args.end_to_end:
+        new, old = end_to_end(args.baseline_rev, args.steps[0], args.steps[1], args.rounds)
+        print(f'machine: {machine()}')
+        print(result_line(end_to_end_samples_per_s=new, baseline_samples_per_s=old,
+                          ratio=new / old, baseline_rev=args.baseline_rev))
+        return 0
     spec = load_train_spec(args.config, {'device': args.device, 'batch_size': args.batch_size,
                                          'init_from': ''})
     trainer = Trainer(spec, '/tmp/cloudaae_bench_training', log=lambda *_: None)

@@ -24,6 +24,8 @@ training:
   warmup_steps: 0
   init_from: ""
   compile: false
+  precision: auto       # bf16 point layer where the CPU has native bfloat16, else fp32
+  threads: 0            # 0: one per core not taken by a synthesis worker
   lr_schedule: cosine
   lr_final: 0.05
 synthesis:

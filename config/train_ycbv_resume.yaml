@@ -10,8 +10,8 @@ pose_source:
   path: data/ycbv/train_poses.npz
 training:
   batch_size: 32
-  learning_rate: 0.0008
-  max_steps: 25000       # cosine horizon; the counters continue from the bundled step (12489)
+  learning_rate: 0.0004   # half the recipe's peak: a gentler restart from the bundled weights
+  max_steps: 27000       # cosine horizon of this stretch; the counters continue from the bundled step
   checkpoint_every: 100
   keep_last: 3
   seed: 0
@@ -25,7 +25,9 @@ training:
   patience: 1
   warmup_steps: 100      # Adam restarts empty at the bundled step: ramp up over 100 steps
   init_from: models/ycbv_default   # continue the bundled model (counters continue; Adam restarts)
-  compile: true
+  compile: false
+  precision: auto       # bf16 point layer where the CPU has native bfloat16 (benchmarks/precision.py)
+  threads: 0            # 0: one per core not taken by a synthesis worker
   lr_schedule: cosine
   lr_final: 0.05
 synthesis:

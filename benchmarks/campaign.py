@@ -1,0 +1,104 @@
+# Copyright 2026 cloudaae_ros contributors
+# Licensed under the Apache License, Version 2.0
+"""Score training-campaign checkpoints: the rows of the model card's learning curve.
+
+Each checkpoint (a run directory or checkpoint folder; the bundled model by default) is
+scored, on the CPU:
+
+- on the real YCB-V frames (``--real``, default ``../shared/data/ycbv_real_video``, else the
+  10 bundled ones in ``data/real_video``; ground-truth masks), network only and with the
+  paper's ICP (``--refine none`` and ``icp`` of ``evaluate``): AUC ADD-S and ADD(-S) < 10 %;
+- on a rendered BOP test set (``--rendered``, e.g. the model card's seed-2026 set), the same;
+- on the fixed validation segments of ``benchmarks/convergence.py`` (``--per-class`` per
+  class, seed 12345): the median symmetry-aware rotation error over the classes without a
+  symmetry, network only.
+
+Prints a markdown table and one ``key=value`` line per checkpoint.
+"""
+
+from pathlib import Path
+import sys
+import time
+
+from benchmarks.common import machine, parser, result_line
+from benchmarks.convergence import score_segments, validation_set
+from cloudaae_ros.data.object_models import load_object_models, stack_model_points
+from cloudaae_ros.model import checkpoint as ckpt
+from cloudaae_ros.model.network import CloudAAE, NetworkConfig
+from cloudaae_ros.resources import config_path, share_directory
+from cloudaae_ros.training.config import load_train_spec
+
+SHARED_REAL = Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'ycbv_real_video'
+
+
+def dataset_scores(directory, dataset, refine):
+    """(AUC ADD-S, ADD(-S) < 10 %) of a checkpoint on a BOP dataset with ``refine``."""
+    from cloudaae_ros.data.bop_dataset import BopDataset
+    from cloudaae_ros.evaluation.dataset_evaluation import evaluate_dataset
+    from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
+    with Estimator(EstimatorConfig(checkpoint=str(directory), device='cpu',
+                                   refinement=refine)) as estimator:
+        result = evaluate_dataset(BopDataset(dataset, 'test'), estimator)
+    pooled = result.table()['all']
+    return pooled['auc_adds'], pooled['accuracy']
+
+
+def validation_rotation(directory, val, table, points):
+    """Median rotation error (deg) of the no-symmetry classes on the validation segments."""
+    meta = ckpt.read_config(directory)
+    net = CloudAAE(NetworkConfig.from_dict(meta['network']))
+    ckpt.apply_weights(net, ckpt.load_weights(directory), directory)
+    return score_segments(net, val, table, points)['rot_med_nosym_deg']
+
+
+def score(path, sets, val, table, points):
+    """Every number of one checkpoint's row."""
+    directory = ckpt.resolve_checkpoint(path)
+    row = {'checkpoint': str(path), 'samples': int(ckpt.read_config(directory)['samples'])}
+    for name, dataset in sets.items():
+        for refine in ('none', 'icp'):
+            auc, acc = dataset_scores(directory, dataset, refine)
+            row[f'{name}_{refine}_auc'], row[f'{name}_{refine}_acc'] = auc, acc
+    row['val_rot_nosym_deg'] = validation_rotation(directory, val, table, points)
+    return row
+
+
+def main(argv=None):
+    """Score the checkpoints and print the table."""
+    p = parser(__doc__)
+    p.add_argument('--checkpoints', nargs='+',
+                   default=[str(share_directory() / 'models' / 'ycbv_default')])
+    p.add_argument('--real', default=None, help='real BOP frames (default: see above)')
+    p.add_argument('--rendered', default=None, help='rendered BOP test set (optional)')
+    p.add_argument('--per-class', type=int, default=8)
+    args = p.parse_args(argv)
+    real = args.real or (SHARED_REAL if SHARED_REAL.is_dir()
+                         else share_directory() / 'data' / 'real_video')
+    sets = {'real': Path(real)}
+    if args.rendered:
+        sets['rendered'] = Path(args.rendered)
+    spec = load_train_spec(str(config_path('train_ycbv.yaml')))
+    val = validation_set(spec, args.per_class, 12345)
+    points = stack_model_points(load_object_models(spec.classes), 512)
+    names = [f'{n} {r}' for n in sets for r in ('none', 'icp')]
+    print('| checkpoint | samples | ' + ' | '.join(f'{n} AUC / ADD(-S)' for n in names)
+          + ' | val. no-sym. rot., deg |')
+    print('|---' * (len(names) + 3) + '|')
+    rows = []
+    for path in args.checkpoints:
+        t0 = time.perf_counter()
+        row = score(path, sets, val, spec.classes, points)
+        rows.append(row)
+        cells = [f"{row[f'{n}_{r}_auc']:.1f} / {row[f'{n}_{r}_acc']:.1f} %"
+                 for n in sets for r in ('none', 'icp')]
+        print(f"| {path} | {row['samples']:,} | " + ' | '.join(cells)
+              + f" | {row['val_rot_nosym_deg']:.1f} |  ({time.perf_counter() - t0:.0f} s)",
+              flush=True)
+    print(f'machine: {machine()}; real frames: {real}')
+    for row in rows:
+        print(result_line(**{k: v for k, v in row.items()}))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
