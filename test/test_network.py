@@ -75,16 +75,19 @@ def test_edge_conv_fast_equals_naive(train):
 
 
 @pytest.mark.parametrize('dtype', [torch.float32, torch.float64])
-def test_neighbour_gather_gradient_matches_plain_indexing(dtype):
+def test_gather_matches_per_sample_indexing(dtype):
+    # _gather (the CUDA path of EdgeConv and edge_conv_naive) flattens the batch with row
+    # offsets; the reference indexes each sample on its own.
     g = torch.Generator().manual_seed(3)
-    values = torch.randn(2, 30, 5, generator=g, dtype=dtype)
+    values = torch.randn(3, 30, 5, generator=g, dtype=dtype)
     idx = knn_indices(values, 7)
     v1 = values.clone().requires_grad_()
     v2 = values.clone().requires_grad_()
     out = network._gather(v1, idx)
-    flat = idx + torch.arange(2)[:, None, None] * 30
-    ref = v2.reshape(60, 5)[flat.reshape(-1)].reshape(2, 30, 7, 5)
+    ref = torch.stack([v2[s][idx[s]] for s in range(3)])  # (3, 30, 7, 5)
+    assert out.shape == (3, 30, 7, 5)
     assert torch.equal(out, ref)
+    assert torch.equal(out[2, 4, 6], values[2, idx[2, 4, 6]])
     weight = torch.randn(out.shape, generator=g, dtype=dtype)
     (out * weight).sum().backward()
     (ref * weight).sum().backward()
