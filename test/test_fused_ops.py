@@ -425,3 +425,38 @@ def test_network_bf16_point_layer_is_close_to_fp32():
     # is noisier, up to 0.1).
     w_err = float((grads16[-3] - grads[-3]).norm() / grads[-3].norm())
     assert 1e-4 < w_err < 5e-2, w_err
+
+
+@pytest.mark.parametrize('use_numba', [True, False])
+def test_k_nearest_refuses_more_neighbours_than_points(use_numba, monkeypatch):
+    monkeypatch.setattr(kernels, 'HAVE_NUMBA', use_numba and kernels.HAVE_NUMBA)
+    with pytest.raises(ValueError, match=r'1 <= k <= N, got \(1, 5, 3\) and k=7'):
+        kernels.k_nearest(torch.randn(1, 5, 3), 7)
+
+
+def test_fused_ops_refuse_double_backward():
+    g = torch.Generator().manual_seed(9)
+    v = torch.randn(20, 4, generator=g, dtype=torch.float64, requires_grad=True)
+    c = torch.randn(20, 4, generator=g, dtype=torch.float64)
+    idx = kernels.k_nearest(v.detach()[None], 3)[0]
+    bn = nn.BatchNorm1d(4).double()
+    y = fused_ops.edge_bn_relu_mean(v, c, idx, bn)
+    dv, = torch.autograd.grad((y ** 2).sum(), v, create_graph=True)
+    with pytest.raises(RuntimeError, match='differentiat|require grad'):
+        torch.autograd.grad((dv ** 2).sum(), v)
+    h = torch.randn(2, 6, 4, generator=g, dtype=torch.float64, requires_grad=True)
+    z = fused_ops.pool_bn_relu_mean(h, bn)
+    dh, = torch.autograd.grad((z ** 2).sum(), h, create_graph=True)
+    with pytest.raises(RuntimeError, match='differentiat|require grad'):
+        torch.autograd.grad((dh ** 2).sum(), h)
+
+
+def test_batch_statistics_need_two_values():
+    bn = nn.BatchNorm1d(3)
+    with pytest.raises(ValueError, match='more than 1 edge per channel'):
+        fused_ops.edge_bn_relu_mean(torch.randn(1, 3), torch.randn(1, 3),
+                                    torch.zeros(1, 1, dtype=torch.int64), bn)
+    with pytest.raises(ValueError, match='more than 1 point per channel'):
+        fused_ops.pool_bn_relu_mean(torch.randn(1, 1, 3), bn)
+    bn.eval()  # running statistics: one value is fine
+    assert fused_ops.pool_bn_relu_mean(torch.randn(1, 1, 3), bn).shape == (1, 3)

@@ -42,6 +42,7 @@ from cloudaae_ros.inference.segment_search import alternative_poses, attempt as 
     search_isolated
 from cloudaae_ros.inference.results import FrameResult, PoseEstimate, PreparedFrame  # noqa: F401
 from cloudaae_ros.inference.verification import FrameTensors
+from cloudaae_ros.model.kernels import warm_up as warm_up_kernels
 from cloudaae_ros.model.network import CloudAAE, NetworkConfig
 from cloudaae_ros.data.object_models import ClassTable, load_object_models, subsample_evenly
 from cloudaae_ros.resources import default_checkpoint
@@ -132,6 +133,7 @@ class Estimator:
         self.net = CloudAAE(net_config)
         ckpt.apply_weights(self.net, ckpt.load_weights(directory), directory)
         self.net.to(self.device).eval()
+        warm_up_kernels()  # the network's CPU kernels compile now, not on the first frame
         self.checkpoint_dir = directory
         self.meta = meta
         self.network_classes = len(self.class_table)  # classes the network was trained on

@@ -63,6 +63,7 @@ class _EdgeNormReluMean(torch.autograd.Function):
         return y, mean, var
 
     @staticmethod
+    @torch.autograd.function.once_differentiable
     def backward(ctx, gy, _gm, _gv):
         v0, c0, s0, deg, u, w, idx, ptr, src, gamma, rstd = ctx.saved_tensors
         rows, k = idx.shape
@@ -129,6 +130,8 @@ def edge_bn_relu_mean(v, c, idx, bn):
                          f'{tuple(c.shape)} and {tuple(idx.shape)}')
     _check_bn(bn, v.shape[1])
     batch_stats = bn.training or bn.running_mean is None
+    if batch_stats and idx.numel() < 2:
+        raise ValueError('batch statistics need more than 1 edge per channel')
     factor = _bn_factor(bn)
     mean, var = (None, None) if batch_stats else (bn.running_mean, bn.running_var)
     y, mean, var = _EdgeNormReluMean.apply(v, c, bn.weight, bn.bias, idx, batch_stats,
@@ -155,6 +158,7 @@ class _PoolNormReluMean(torch.autograd.Function):
         return y, mean, var
 
     @staticmethod
+    @torch.autograd.function.once_differentiable
     def backward(ctx, gy, _gm, _gv):
         h, a, b, mean, gamma, rstd = ctx.saved_tensors
         count = h.shape[0] * h.shape[1]
@@ -182,6 +186,8 @@ def pool_bn_relu_mean(h, bn):
         raise ValueError(f'h must be (B, N, C), got {tuple(h.shape)}')
     _check_bn(bn, h.shape[2])
     batch_stats = bn.training or bn.running_mean is None
+    if batch_stats and h.shape[0] * h.shape[1] < 2:
+        raise ValueError('batch statistics need more than 1 point per channel')
     factor = _bn_factor(bn)
     mean, var = (None, None) if batch_stats else (bn.running_mean, bn.running_var)
     y, mean, var = _PoolNormReluMean.apply(h.contiguous(), bn.weight, bn.bias, batch_stats,

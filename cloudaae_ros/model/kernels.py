@@ -223,6 +223,9 @@ def k_nearest(features, k):
         (``torch.topk`` may pick another of equal distance).
 
     """
+    if features.ndim != 3 or not 1 <= k <= features.shape[1]:
+        raise ValueError(f'k_nearest needs (B, N, C) features and 1 <= k <= N, got '
+                         f'{tuple(features.shape)} and k={k}')
     sq = (features * features).sum(-1)  # (B, N)
     gram = features @ features.transpose(1, 2)  # (B, N, N)
     if not use_kernels(features):
@@ -403,3 +406,26 @@ def pool_relu_grad(h, a, b, g, mean, p, q):
     out = np.empty(h.shape, dtype=_np(h).dtype)
     _pool_relu_grad(_np(h), _np(a), _np(b), _np(g), _np(mean), _np(p), _np(q), out)
     return torch.from_numpy(out)
+
+
+def warm_up():
+    """Compile (or load from Numba's cache) every float32 kernel on tiny inputs.
+
+    The first call of a kernel compiles it (a few seconds in all, once per machine with the
+    on-disk cache); an estimator calls this at start-up so that no frame waits for it.
+    """
+    if not HAVE_NUMBA:
+        return
+    g = torch.Generator().manual_seed(0)
+    v = torch.randn(4, 2, generator=g)
+    idx = k_nearest(v[None], 2)[0]
+    ptr, src = reverse_lists(idx)
+    relu_mean(v, v, idx)
+    relu_backward_sums(v, v, idx, v, ptr, src)
+    neighbour_sum(v, idx)
+    reverse_sum(v, idx, ptr, src)
+    h, c = v[None], v[0]
+    channel_moments(h)
+    pool_relu_mean(h, c, c)
+    pool_relu_sums(h, c, c, v[:1], c)
+    pool_relu_grad(h, c, c, v[:1], c, c, c)
