@@ -31,6 +31,14 @@ from cloudaae_ros.model.kernels import (channel_moments, neighbour_sum, pool_rel
                                         reverse_lists, reverse_sum)
 
 
+def _outputs(ctx, batch_stats, y, mean, var):
+    """A fused forward's outputs: y, and the statistics used (copies, not differentiable)."""
+    ctx.batch_stats = batch_stats
+    mean, var = mean.detach().clone(), var.detach().clone()
+    ctx.mark_non_differentiable(mean, var)
+    return y, mean, var
+
+
 class _EdgeNormReluMean(torch.autograd.Function):
     """Autograd of the fused operation; see the module docstring for the maths."""
 
@@ -57,10 +65,7 @@ class _EdgeNormReluMean(torch.autograd.Function):
             ctx.save_for_backward(v0, c0, s0, deg, u, w, idx, ptr, src, gamma, rstd)
         else:
             ctx.save_for_backward(v - mean, c, None, deg, u, w, idx, ptr, src, gamma, rstd)
-        ctx.batch_stats = batch_stats
-        mean, var = mean.detach().clone(), var.detach().clone()
-        ctx.mark_non_differentiable(mean, var)
-        return y, mean, var
+        return _outputs(ctx, batch_stats, y, mean, var)
 
     @staticmethod
     @torch.autograd.function.once_differentiable
@@ -152,10 +157,7 @@ class _PoolNormReluMean(torch.autograd.Function):
         b = beta - a * mean
         y = pool_relu_mean(h, a, b)
         ctx.save_for_backward(h, a, b, mean, gamma, rstd)
-        ctx.batch_stats = batch_stats
-        mean, var = mean.detach().clone(), var.detach().clone()
-        ctx.mark_non_differentiable(mean, var)
-        return y, mean, var
+        return _outputs(ctx, batch_stats, y, mean, var)
 
     @staticmethod
     @torch.autograd.function.once_differentiable

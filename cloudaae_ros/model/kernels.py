@@ -174,25 +174,15 @@ if HAVE_NUMBA:
                     out[s, i, c] = a[c] * (active - p[c] - (h[s, i, c] - mean[c]) * q[c])
 
     @njit(parallel=True, fastmath=True, cache=True)
-    def _sample_sums(h, shift, out):  # pragma: no cover - compiled
+    def _sample_moments(h, shift, square, out):  # pragma: no cover - compiled
         batch, n, c_n = h.shape
         for s in prange(batch):
             for c in range(c_n):
                 out[s, c] = 0
             for i in range(n):
                 for c in range(c_n):
-                    out[s, c] += h[s, i, c] - shift[c]
-
-    @njit(parallel=True, fastmath=True, cache=True)
-    def _sample_square_sums(h, mean, out):  # pragma: no cover - compiled
-        batch, n, c_n = h.shape
-        for s in prange(batch):
-            for c in range(c_n):
-                out[s, c] = 0
-            for i in range(n):
-                for c in range(c_n):
-                    d = h[s, i, c] - mean[c]
-                    out[s, c] += d * d
+                    d = h[s, i, c] - shift[c]
+                    out[s, c] += d * d if square else d
 
 
 def _threads():
@@ -347,10 +337,10 @@ def channel_moments(h):
     hn = _np(h)
     count = h.shape[0] * h.shape[1]
     part = np.empty((h.shape[0], h.shape[2]), dtype=hn.dtype)
-    _sample_sums(hn, np.zeros(h.shape[2], dtype=hn.dtype), part)
+    _sample_moments(hn, np.zeros(h.shape[2], dtype=hn.dtype), False, part)
     mean = part.sum(0, dtype=np.float64) / count  # (C,)
     mean = mean.astype(hn.dtype)
-    _sample_square_sums(hn, mean, part)
+    _sample_moments(hn, mean, True, part)
     var = (part.sum(0, dtype=np.float64) / count).astype(hn.dtype)
     return torch.from_numpy(mean), torch.from_numpy(var)
 
