@@ -460,3 +460,43 @@ def test_batch_statistics_need_two_values():
         fused_ops.pool_bn_relu_mean(torch.randn(1, 1, 3), bn)
     bn.eval()  # running statistics: one value is fine
     assert fused_ops.pool_bn_relu_mean(torch.randn(1, 1, 3), bn).shape == (1, 3)
+
+
+def test_edge_op_refuses_out_of_range_neighbours():
+    bn = nn.BatchNorm1d(3)
+    v = torch.randn(4, 3)
+    with pytest.raises(ValueError, match=r'indexing rows 0..3, got torch.int64 on cpu, -1..5'):
+        fused_ops.edge_bn_relu_mean(v, v, torch.tensor([[0, 5], [1, 2], [-1, 0], [3, 1]]), bn)
+    with pytest.raises(ValueError, match='idx must be int64'):
+        fused_ops.edge_bn_relu_mean(v, v, torch.zeros(4, 2, dtype=torch.int32), bn)
+    with pytest.raises(ValueError, match=r'int64 rows in 0..3, got torch.int64 0..9'):
+        kernels.reverse_lists(torch.tensor([[0, 9], [1, 2], [0, 0], [3, 1]]))
+
+
+@pytest.mark.skipif(not kernels.HAVE_NUMBA, reason='needs Numba')
+def test_kernels_survive_concurrent_callers():
+    # Numba's work-queue layer aborts the process on concurrent launches; the wrappers
+    # serialise them. A subprocess, so that a failure cannot take the test run down.
+    code = '''
+import threading, torch
+from cloudaae_ros.model import kernels
+g = torch.Generator().manual_seed(0)
+u = torch.randn(3000, 16, generator=g)
+idx = torch.randint(0, 3000, (3000, 8), generator=g)
+ref = kernels.relu_mean(u, u, idx)
+bad = []
+def work():
+    for _ in range(30):
+        if not torch.equal(kernels.relu_mean(u, u, idx), ref):
+            bad.append(1)
+threads = [threading.Thread(target=work) for _ in range(4)]
+[t.start() for t in threads]
+[t.join() for t in threads]
+print('mismatches', len(bad))
+'''
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr[-800:]
+    assert 'mismatches 0' in done.stdout

@@ -462,3 +462,25 @@ def test_compile_wraps_the_ddp_module_not_the_bare_network(tiny, monkeypatch):
     assert wrapped._orig_mod.module is trainer.net
     trainer.spec = replace(trainer.spec, train=replace(trainer.spec.train, compile=False))
     assert isinstance(trainer._wrap_model(), FakeDDP)
+
+
+def test_training_threads_setting(monkeypatch):
+    from cloudaae_ros.training import config as tc
+    cpu, cuda = torch.device('cpu'), torch.device('cuda')
+    monkeypatch.setattr(tc, 'usable_cores', lambda: 8)
+    assert tc.training_threads(TrainConfig(workers=1), cpu) == 7
+    assert tc.training_threads(TrainConfig(workers=2), cpu, local_world=2) == 2
+    assert tc.training_threads(TrainConfig(workers=9), cpu) == 1
+    assert tc.training_threads(TrainConfig(threads=3, workers=1), cpu) == 3
+    assert tc.training_threads(TrainConfig(workers=1), cuda) == 0
+    for bad in ('auto', 2.7, True, -1):
+        with pytest.raises(ValueError, match=r'training threads must be an integer >= 0'):
+            TrainConfig(threads=bad)
+    with pytest.raises(ValueError, match=r'training precision must be one of fp32, bf16, '
+                       r'auto, got .half.'):
+        TrainConfig(precision='half')
+    assert tc.resolve_precision('bf16', cuda) == 'fp32'
+    assert tc.resolve_precision('fp32', cpu) == 'fp32'
+    monkeypatch.setattr(tc, 'native_bf16', lambda: False)
+    assert tc.resolve_precision('auto', cpu) == 'fp32'
+    assert tc.resolve_precision('bf16', cpu) == 'bf16'

@@ -133,7 +133,8 @@ class Estimator:
         self.net = CloudAAE(net_config)
         ckpt.apply_weights(self.net, ckpt.load_weights(directory), directory)
         self.net.to(self.device).eval()
-        warm_up_kernels()  # the network's CPU kernels compile now, not on the first frame
+        if self.device.type == 'cpu':
+            warm_up_kernels()  # the network's CPU kernels compile now, not on a frame
         self.checkpoint_dir = directory
         self.meta = meta
         self.network_classes = len(self.class_table)  # classes the network was trained on

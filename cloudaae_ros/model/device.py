@@ -38,7 +38,8 @@ def keep_freed_memory():
     A training step allocates and frees tensors of tens of MiB; by default glibc maps each
     one afresh and unmaps it on free, so every step pays a page fault per 4 KiB page
     (on a 2-core VM about a tenth of the step). With the mapping threshold raised and
-    trimming off, the same heap pages serve every step; the process holds its peak heap.
+    trimming off, the same heap pages serve every step. Process-wide and for good: the
+    process's resident memory stays at its peak heap (the trainer and its workers call it).
     A no-op where the C library is not glibc.
 
     Returns:
@@ -52,6 +53,7 @@ def keep_freed_memory():
         return False
     try:
         libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6')
-        return all(libc.mallopt(key, value) == 1 for key, value in _HEAP_SETTINGS)
+        applied = [libc.mallopt(key, value) == 1 for key, value in _HEAP_SETTINGS]
+        return all(applied)
     except (OSError, AttributeError):
         return False

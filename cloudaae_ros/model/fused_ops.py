@@ -43,11 +43,13 @@ class _EdgeNormReluMean(torch.autograd.Function):
     """Autograd of the fused operation; see the module docstring for the maths."""
 
     @staticmethod
-    def forward(ctx, v, c, gamma, beta, idx, batch_stats, mean, var, eps):
+    def forward(ctx, v, c, gamma, beta, idx, batch_stats, mean, var, eps, needs_grad):
         rows, k = idx.shape
         m_edges = rows * k
-        ptr, src = reverse_lists(idx)
-        deg = (ptr[1:] - ptr[:-1]).to(v.dtype)  # (R,): edges that point at each row
+        ptr = src = deg = None
+        if batch_stats or needs_grad:  # inference with running statistics needs neither
+            ptr, src = reverse_lists(idx)
+            deg = (ptr[1:] - ptr[:-1]).to(v.dtype)  # (R,): edges that point at each row
         if batch_stats:
             mc = c.mean(0)  # (C,)
             mv = (deg[:, None] * v).sum(0) / m_edges  # (C,)
@@ -61,9 +63,9 @@ class _EdgeNormReluMean(torch.autograd.Function):
         b = beta - a * mean
         u, w = v * a, c * a + b
         y = relu_mean(u, w, idx)
-        if batch_stats:
+        if needs_grad and batch_stats:
             ctx.save_for_backward(v0, c0, s0, deg, u, w, idx, ptr, src, gamma, rstd)
-        else:
+        elif needs_grad:
             ctx.save_for_backward(v - mean, c, None, deg, u, w, idx, ptr, src, gamma, rstd)
         return _outputs(ctx, batch_stats, y, mean, var)
 
@@ -79,17 +81,17 @@ class _EdgeNormReluMean(torch.autograd.Function):
         count, h = relu_backward_sums(u, w, idx, g, ptr, src)
         gc = g * count  # (R, C): sum_k G_ik
         dbeta = gc.sum(0)  # (C,)
-        # sum_ik G_ik (e_ik - mean) = sum_j v0_j h_j + sum_i c0_i gc_i (c0 is c - mean
-        # on the running-statistics path, where v0 is v alone).
+        # sum_ik G_ik (e_ik - mean) = sum_j v0_j h_j + sum_i c0_i gc_i (on the
+        # running-statistics path v0 is v - mean and c0 is c alone).
         dgamma = rstd * ((v0 * h).sum(0) + (c0 * gc).sum(0))  # (C,)
         a = gamma * rstd
         if not ctx.batch_stats:  # fixed statistics: e -> BN(e) is affine per channel
-            return h * a, gc * a, dgamma, dbeta, None, None, None, None, None
+            return h * a, gc * a, dgamma, dbeta, None, None, None, None, None, None
         t0 = reverse_sum(c0, idx, ptr, src)  # (R, C): sum over edges (i -> j) of c0_i
         mb, mg = dbeta / m_edges, dgamma * rstd / m_edges
         dc = a * (gc - k * mb - mg * (s0 + k * c0))
         dv = a * (h - deg[:, None] * mb - mg * (deg[:, None] * v0 + t0))
-        return dv, dc, dgamma, dbeta, None, None, None, None, None
+        return dv, dc, dgamma, dbeta, None, None, None, None, None, None
 
 
 def _bn_factor(bn):
@@ -115,6 +117,7 @@ def _check_bn(bn, channels):
         raise ValueError(f'bn must be an affine BatchNorm1d over {channels} channels')
 
 
+@torch.compiler.disable  # Numba kernels: one clean graph break under torch.compile
 def edge_bn_relu_mean(v, c, idx, bn):
     """``mean_k relu(bn(v[idx] + c))`` per point, with ``bn``'s training semantics.
 
@@ -133,14 +136,21 @@ def edge_bn_relu_mean(v, c, idx, bn):
     if v.ndim != 2 or c.shape != v.shape or idx.ndim != 2 or idx.shape[0] != v.shape[0]:
         raise ValueError(f'v and c must be (R, C) and idx (R, k), got {tuple(v.shape)}, '
                          f'{tuple(c.shape)} and {tuple(idx.shape)}')
+    if idx.dtype != torch.int64 or idx.device != v.device or (
+            idx.numel() and (idx.min() < 0 or idx.max() >= v.shape[0])):
+        raise ValueError(f'idx must be int64 on {v.device} indexing rows 0..{v.shape[0] - 1}, '
+                         f'got {idx.dtype} on {idx.device}'
+                         + (f', {int(idx.min())}..{int(idx.max())}' if idx.numel() else ''))
     _check_bn(bn, v.shape[1])
     batch_stats = bn.training or bn.running_mean is None
     if batch_stats and idx.numel() < 2:
         raise ValueError('batch statistics need more than 1 edge per channel')
     factor = _bn_factor(bn)
     mean, var = (None, None) if batch_stats else (bn.running_mean, bn.running_var)
+    needs_grad = torch.is_grad_enabled() and any(
+        t.requires_grad for t in (v, c, bn.weight, bn.bias))
     y, mean, var = _EdgeNormReluMean.apply(v, c, bn.weight, bn.bias, idx, batch_stats,
-                                           mean, var, bn.eps)
+                                           mean, var, bn.eps, needs_grad)
     _update_running(bn, factor, mean, var, idx.numel())
     return y
 
@@ -172,6 +182,7 @@ class _PoolNormReluMean(torch.autograd.Function):
         return dh, s2 * rstd, s1, None, None, None, None
 
 
+@torch.compiler.disable
 def pool_bn_relu_mean(h, bn):
     """``mean_i relu(bn(h[s, i]))`` per sample: batch norm over all points, then pooling.
 

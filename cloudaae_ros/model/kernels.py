@@ -13,7 +13,9 @@ row); the reverse lists of :func:`reverse_lists` give, per row ``j``, the rows `
 have ``j`` among their neighbours.
 """
 
+from contextlib import contextmanager
 import os
+import threading
 
 import numpy as np
 import torch
@@ -25,13 +27,30 @@ try:
 except ImportError:  # pragma: no cover - numba is a listed requirement
     HAVE_NUMBA = False
 
+_LOCK = threading.Lock()
+
+
+def _jit(**options):
+    """``numba.njit`` with the on-disk cache where one can be written, without it where not.
+
+    Numba picks the cache location when the decorator runs and raises if none is
+    writable (an installed package run by a user without a writable home).
+    """
+    def decorate(fn):
+        try:
+            return njit(cache=True, **options)(fn)
+        except RuntimeError:
+            return njit(cache=False, **options)(fn)
+    return decorate
+
+
 if HAVE_NUMBA and 'NUMBA_THREADING_LAYER' not in os.environ:
     # Numba's own thread pool: its OpenMP layer would be a second OpenMP runtime beside
     # PyTorch's, whose idle threads spin and steal the cores from the synthesis workers.
     numba.config.THREADING_LAYER = 'workqueue'
 
 if HAVE_NUMBA:
-    @njit(parallel=True, fastmath=False, cache=True)
+    @_jit(parallel=True, fastmath=False)
     def _k_nearest(gram, sq, k, out):  # pragma: no cover - compiled
         batch, n = sq.shape
         for s in prange(batch):
@@ -64,7 +83,7 @@ if HAVE_NUMBA:
                 for m in range(k):
                     out[s, i, m] = arg[m]
 
-    @njit(cache=True)
+    @_jit()
     def _reverse_lists(flat, rows, k, ptr, src):  # pragma: no cover - compiled
         for e in range(len(flat)):
             ptr[flat[e] + 1] += 1
@@ -76,7 +95,7 @@ if HAVE_NUMBA:
             src[fill[j]] = e // k
             fill[j] += 1
 
-    @njit(parallel=True, fastmath=True, cache=True)
+    @_jit(parallel=True, fastmath=True)
     def _relu_mean(u, w, idx, out):  # pragma: no cover - compiled
         rows, k = idx.shape
         c_n = u.shape[1]
@@ -91,7 +110,7 @@ if HAVE_NUMBA:
             for c in range(c_n):
                 out[i, c] = acc[c] / k
 
-    @njit(parallel=True, fastmath=True, cache=True)
+    @_jit(parallel=True, fastmath=True)
     def _active_counts(u, w, idx, out):  # pragma: no cover - compiled
         rows, k = idx.shape
         c_n = u.shape[1]
@@ -104,7 +123,7 @@ if HAVE_NUMBA:
                     if u[j, c] + w[i, c] > 0:
                         out[i, c] += 1
 
-    @njit(parallel=True, fastmath=True, cache=True)
+    @_jit(parallel=True, fastmath=True)
     def _masked_reverse_sum(u, w, g, ptr, src, out):  # pragma: no cover - compiled
         rows, c_n = u.shape
         for j in prange(rows):
@@ -116,7 +135,7 @@ if HAVE_NUMBA:
                     if u[j, c] + w[i, c] > 0:
                         out[j, c] += g[i, c]
 
-    @njit(parallel=True, fastmath=True, cache=True)
+    @_jit(parallel=True, fastmath=True)
     def _neighbour_sum(v, idx, out):  # pragma: no cover - compiled
         rows, k = idx.shape
         for i in prange(rows):
@@ -127,7 +146,7 @@ if HAVE_NUMBA:
                 for c in range(v.shape[1]):
                     out[i, c] += v[j, c]
 
-    @njit(parallel=True, fastmath=True, cache=True)
+    @_jit(parallel=True, fastmath=True)
     def _reverse_sum(c_in, ptr, src, out):  # pragma: no cover - compiled
         for j in prange(len(ptr) - 1):
             for c in range(c_in.shape[1]):
@@ -137,7 +156,7 @@ if HAVE_NUMBA:
                 for c in range(c_in.shape[1]):
                     out[j, c] += c_in[i, c]
 
-    @njit(parallel=True, fastmath=True, cache=True)
+    @_jit(parallel=True, fastmath=True)
     def _pool_relu_mean(h, a, b, out):  # pragma: no cover - compiled
         batch, n, c_n = h.shape
         for s in prange(batch):
@@ -151,7 +170,7 @@ if HAVE_NUMBA:
             for c in range(c_n):
                 out[s, c] /= n
 
-    @njit(parallel=True, fastmath=True, cache=True)
+    @_jit(parallel=True, fastmath=True)
     def _pool_relu_sums(h, a, b, g, mean, s1, s2):  # pragma: no cover - compiled
         batch, n, c_n = h.shape
         for s in prange(batch):  # per-sample partial sums; reduced by the caller
@@ -164,7 +183,7 @@ if HAVE_NUMBA:
                         s1[s, c] += g[s, c]
                         s2[s, c] += g[s, c] * (h[s, i, c] - mean[c])
 
-    @njit(parallel=True, fastmath=True, cache=True)
+    @_jit(parallel=True, fastmath=True)
     def _pool_relu_grad(h, a, b, g, mean, p, q, out):  # pragma: no cover - compiled
         batch, n, c_n = h.shape
         for s in prange(batch):
@@ -173,7 +192,7 @@ if HAVE_NUMBA:
                     active = g[s, c] if a[c] * h[s, i, c] + b[c] > 0 else 0.0
                     out[s, i, c] = a[c] * (active - p[c] - (h[s, i, c] - mean[c]) * q[c])
 
-    @njit(parallel=True, fastmath=True, cache=True)
+    @_jit(parallel=True, fastmath=True)
     def _sample_moments(h, shift, square, out):  # pragma: no cover - compiled
         batch, n, c_n = h.shape
         for s in prange(batch):
@@ -185,10 +204,16 @@ if HAVE_NUMBA:
                     out[s, c] += d * d if square else d
 
 
-def _threads():
-    if HAVE_NUMBA:
+@contextmanager
+def _launch():
+    """Run one kernel launch at a time, with PyTorch's intra-op thread count.
+
+    The work-queue layer is not thread-safe: concurrent launches abort the process.
+    """
+    with _LOCK:
         numba.set_num_threads(max(1, min(torch.get_num_threads(),
                                          numba.config.NUMBA_NUM_THREADS)))
+        yield
 
 
 def _np(t):
@@ -221,10 +246,10 @@ def k_nearest(features, k):
     if not use_kernels(features):
         d2 = sq[:, :, None] - 2.0 * gram + sq[:, None, :]
         return d2.topk(k, dim=-1, largest=False).indices
-    _threads()
-    out = np.empty(sq.shape + (k,), dtype=np.int64)
-    _k_nearest(_np(gram), _np(sq), int(k), out)
-    return torch.from_numpy(out)
+    with _launch():
+        out = np.empty(sq.shape + (k,), dtype=np.int64)
+        _k_nearest(_np(gram), _np(sq), int(k), out)
+        return torch.from_numpy(out)
 
 
 def reverse_lists(idx):
@@ -239,6 +264,10 @@ def reverse_lists(idx):
     """
     rows, k = idx.shape
     flat = idx.reshape(-1)
+    if idx.dtype != torch.int64 or (len(flat) and (flat.min() < 0 or flat.max() >= rows)):
+        raise ValueError(f'idx must be int64 rows in 0..{rows - 1}, got {idx.dtype} '
+                         f'{int(flat.min()) if len(flat) else 0}..'
+                         f'{int(flat.max()) if len(flat) else 0}')
     if HAVE_NUMBA and idx.device.type == 'cpu':
         ptr = np.zeros(rows + 1, dtype=np.int64)
         src = np.empty(rows * k, dtype=np.int64)
@@ -255,10 +284,10 @@ def relu_mean(u, w, idx):
     if not use_kernels(u, w):
         pre = u.index_select(0, idx.reshape(-1)).view(idx.shape[0], idx.shape[1], -1)
         return pre.add_(w[:, None, :]).clamp_(min=0.0).sum(1) * (1.0 / idx.shape[1])
-    _threads()
-    out = np.empty(u.shape, dtype=_np(u).dtype)
-    _relu_mean(_np(u), _np(w), _np(idx), out)
-    return torch.from_numpy(out)
+    with _launch():
+        out = np.empty(u.shape, dtype=_np(u).dtype)
+        _relu_mean(_np(u), _np(w), _np(idx), out)
+        return torch.from_numpy(out)
 
 
 def relu_backward_sums(u, w, idx, g, ptr, src):
@@ -280,24 +309,24 @@ def relu_backward_sums(u, w, idx, g, ptr, src):
         edge_g = (mask * g[:, None, :]).reshape(rows * k, -1)
         h = torch.zeros_like(u).index_add_(0, idx.reshape(-1), edge_g)
         return mask.sum(1).to(u.dtype), h
-    _threads()
-    dtype = _np(u).dtype
-    count = np.empty(u.shape, dtype=dtype)
-    h = np.empty(u.shape, dtype=dtype)
-    un, wn = _np(u), _np(w)
-    _active_counts(un, wn, _np(idx), count)
-    _masked_reverse_sum(un, wn, _np(g), _np(ptr), _np(src), h)
-    return torch.from_numpy(count), torch.from_numpy(h)
+    with _launch():
+        dtype = _np(u).dtype
+        count = np.empty(u.shape, dtype=dtype)
+        h = np.empty(u.shape, dtype=dtype)
+        un, wn = _np(u), _np(w)
+        _active_counts(un, wn, _np(idx), count)
+        _masked_reverse_sum(un, wn, _np(g), _np(ptr), _np(src), h)
+        return torch.from_numpy(count), torch.from_numpy(h)
 
 
 def neighbour_sum(v, idx):
     """``sum_k v[idx[i, k]]``: v (R, C) float, idx (R, k) int64 -> (R, C)."""
     if not use_kernels(v):
         return v.index_select(0, idx.reshape(-1)).view(idx.shape[0], idx.shape[1], -1).sum(1)
-    _threads()
-    out = np.empty(v.shape, dtype=_np(v).dtype)
-    _neighbour_sum(_np(v), _np(idx), out)
-    return torch.from_numpy(out)
+    with _launch():
+        out = np.empty(v.shape, dtype=_np(v).dtype)
+        _neighbour_sum(_np(v), _np(idx), out)
+        return torch.from_numpy(out)
 
 
 def reverse_sum(c, idx, ptr, src):
@@ -314,10 +343,10 @@ def reverse_sum(c, idx, ptr, src):
         k = idx.shape[1]
         return torch.zeros_like(c).index_add_(0, idx.reshape(-1),
                                               c.repeat_interleave(k, dim=0))
-    _threads()
-    out = np.empty(c.shape, dtype=_np(c).dtype)
-    _reverse_sum(_np(c), _np(ptr), _np(src), out)
-    return torch.from_numpy(out)
+    with _launch():
+        out = np.empty(c.shape, dtype=_np(c).dtype)
+        _reverse_sum(_np(c), _np(ptr), _np(src), out)
+        return torch.from_numpy(out)
 
 
 def channel_moments(h):
@@ -333,26 +362,26 @@ def channel_moments(h):
     if not use_kernels(h):
         var, mean = torch.var_mean(h.reshape(-1, h.shape[-1]), dim=0, correction=0)
         return mean, var
-    _threads()
-    hn = _np(h)
-    count = h.shape[0] * h.shape[1]
-    part = np.empty((h.shape[0], h.shape[2]), dtype=hn.dtype)
-    _sample_moments(hn, np.zeros(h.shape[2], dtype=hn.dtype), False, part)
-    mean = part.sum(0, dtype=np.float64) / count  # (C,)
-    mean = mean.astype(hn.dtype)
-    _sample_moments(hn, mean, True, part)
-    var = (part.sum(0, dtype=np.float64) / count).astype(hn.dtype)
-    return torch.from_numpy(mean), torch.from_numpy(var)
+    with _launch():
+        hn = _np(h)
+        count = h.shape[0] * h.shape[1]
+        part = np.empty((h.shape[0], h.shape[2]), dtype=hn.dtype)
+        _sample_moments(hn, np.zeros(h.shape[2], dtype=hn.dtype), False, part)
+        mean = part.sum(0, dtype=np.float64) / count  # (C,)
+        mean = mean.astype(hn.dtype)
+        _sample_moments(hn, mean, True, part)
+        var = (part.sum(0, dtype=np.float64) / count).astype(hn.dtype)
+        return torch.from_numpy(mean), torch.from_numpy(var)
 
 
 def pool_relu_mean(h, a, b):
     """``mean_i relu(a * h[s, i] + b)``: h (B, N, C) float, a, b (C,) -> (B, C)."""
     if not use_kernels(h):
         return torch.relu(h * a + b).mean(1)
-    _threads()
-    out = np.empty((h.shape[0], h.shape[2]), dtype=_np(h).dtype)
-    _pool_relu_mean(_np(h), _np(a), _np(b), out)
-    return torch.from_numpy(out)
+    with _launch():
+        out = np.empty((h.shape[0], h.shape[2]), dtype=_np(h).dtype)
+        _pool_relu_mean(_np(h), _np(a), _np(b), out)
+        return torch.from_numpy(out)
 
 
 def pool_relu_sums(h, a, b, g, mean):
@@ -369,12 +398,12 @@ def pool_relu_sums(h, a, b, g, mean):
     if not use_kernels(h):
         active = (h * a + b > 0) * g[:, None, :]  # (B, N, C)
         return active.sum((0, 1)), (active * (h - mean)).sum((0, 1))
-    _threads()
-    dtype = _np(h).dtype
-    s1 = np.empty(g.shape, dtype=dtype)
-    s2 = np.empty(g.shape, dtype=dtype)
-    _pool_relu_sums(_np(h), _np(a), _np(b), _np(g), _np(mean), s1, s2)
-    return torch.from_numpy(s1).sum(0), torch.from_numpy(s2).sum(0)
+    with _launch():
+        dtype = _np(h).dtype
+        s1 = np.empty(g.shape, dtype=dtype)
+        s2 = np.empty(g.shape, dtype=dtype)
+        _pool_relu_sums(_np(h), _np(a), _np(b), _np(g), _np(mean), s1, s2)
+        return torch.from_numpy(s1).sum(0), torch.from_numpy(s2).sum(0)
 
 
 def pool_relu_grad(h, a, b, g, mean, p, q):
@@ -392,10 +421,10 @@ def pool_relu_grad(h, a, b, g, mean, p, q):
     """
     if not use_kernels(h):
         return a * ((h * a + b > 0) * g[:, None, :] - p - (h - mean) * q)
-    _threads()
-    out = np.empty(h.shape, dtype=_np(h).dtype)
-    _pool_relu_grad(_np(h), _np(a), _np(b), _np(g), _np(mean), _np(p), _np(q), out)
-    return torch.from_numpy(out)
+    with _launch():
+        out = np.empty(h.shape, dtype=_np(h).dtype)
+        _pool_relu_grad(_np(h), _np(a), _np(b), _np(g), _np(mean), _np(p), _np(q), out)
+        return torch.from_numpy(out)
 
 
 def warm_up():

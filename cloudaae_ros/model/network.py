@@ -136,7 +136,7 @@ class EdgeConv(nn.Module):
         idx = knn_indices(x.detach(), self.k)  # (B, N, k)
         w_a, w_b = self.linear.weight[:, :c_in], self.linear.weight[:, c_in:]
         centre = x @ (w_a - w_b).t()  # (B, N, C_out)
-        if not x.is_cuda:  # the fused CPU path: no (B, N, k, C_out) tensor kept
+        if x.device.type == 'cpu':  # the fused CPU path: no (B, N, k, C_out) tensor kept
             flat = idx + torch.arange(b, device=idx.device)[:, None, None] * n
             rows = b * n
             out = edge_bn_relu_mean((x @ w_b.t()).reshape(rows, -1),
@@ -274,11 +274,11 @@ class CloudAAE(nn.Module):
             h = layer(h)
             feats.append(h)
         h = torch.cat(feats, -1)  # (B, n, sum of edge channels)
-        if self.bf16_point_mlp and not h.is_cuda:  # the dominant product, in bfloat16
+        if self.bf16_point_mlp and h.device.type == 'cpu':  # the dominant product, in bfloat16
             h = (h.bfloat16() @ self.point_mlp.weight.bfloat16().t()).float()
         else:
             h = self.point_mlp(h)  # (B, n, latent)
-        if not h.is_cuda:  # batch norm, ReLU and the mean over points as one CPU pass
+        if h.device.type == 'cpu':  # batch norm, ReLU and the mean over points as one CPU pass
             return pool_bn_relu_mean(h, self.point_bn)  # (B, latent)
         h = self.point_bn(h.reshape(-1, h.shape[-1])).reshape(h.shape)
         return torch.relu(h).mean(1)  # (B, latent)

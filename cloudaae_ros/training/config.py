@@ -50,7 +50,8 @@ class TrainConfig:
             name and shape initialise the network ('' : random). When every tensor matches
             and the network config is the same, the step and sample counters continue from
             it (the optimizer state is not kept: Adam restarts).
-        compile: wrap the network in ``torch.compile`` for training.
+        compile: wrap the network in ``torch.compile`` for training (on the CPU the fused
+            Numba operations stay outside the compiled graphs, one break each).
         precision: ``fp32``, or ``bf16``: the encoder's shared point layer (its largest
             product) in bfloat16 with fp32 accumulation, on the CPU; ``auto``: bf16 where
             the CPU computes bfloat16 natively (AVX512-BF16 or AMX), fp32 elsewhere.
@@ -87,8 +88,10 @@ class TrainConfig:
         if self.precision not in PRECISIONS:
             raise ValueError(f'training precision must be one of {", ".join(PRECISIONS)}, '
                              f'got {self.precision!r}')
-        if int(self.threads) < 0:
-            raise ValueError(f'training threads must be >= 0, got {self.threads}')
+        if isinstance(self.threads, bool) or not isinstance(self.threads, int) \
+                or self.threads < 0:
+            raise ValueError(f'training threads must be an integer >= 0 (0: one per core not '
+                             f'taken by a synthesis worker), got {self.threads!r}')
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f'training lr_schedule must be one of {", ".join(LR_SCHEDULES)}, '
                              f'got {self.lr_schedule!r}')
@@ -112,32 +115,58 @@ class TrainConfig:
 
 
 def native_bf16():
-    """Whether this CPU multiplies bfloat16 natively (oneDNN's AVX512-BF16 / AMX check)."""
+    """Whether this CPU multiplies bfloat16 in hardware (AVX512-BF16 or AMX tiles)."""
     try:
-        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
     except (AttributeError, RuntimeError):
-        return False
+        try:
+            with open('/proc/cpuinfo', encoding='ascii', errors='replace') as f:
+                flags = f.read()
+        except OSError:
+            return False
+        return ' avx512_bf16' in flags or ' amx_bf16' in flags
 
 
-def training_threads(config, device):
-    """Intra-op threads for the training process (0: leave PyTorch's setting).
+def usable_cores():
+    """Cores this process may run on (its CPU affinity, else the machine's count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def training_threads(config, device, local_world=1):
+    """Intra-op threads for one training process.
 
     Args:
         config: TrainConfig.
         device: torch.device of the run.
+        local_world: training processes on this machine (torchrun's LOCAL_WORLD_SIZE).
+
+    Returns:
+        int: ``config.threads`` when set; 0 (leave PyTorch's setting) on CUDA; else the
+        usable cores not taken by the synthesis workers of every local process, shared
+        out, at least 1.
 
     """
     if config.threads:
         return int(config.threads)
     if device.type != 'cpu':
         return 0
-    return max(1, (os.cpu_count() or 1) - int(config.workers))
+    free = usable_cores() - int(config.workers) * max(1, int(local_world))
+    return max(1, free // max(1, int(local_world)))
 
 
 def resolve_precision(precision, device):
-    """``fp32`` or ``bf16`` for a TrainConfig precision on ``device`` (torch.device).
+    """The precision a run uses: ``fp32`` or ``bf16``.
 
-    bf16 applies to the CPU path only; on CUDA the network stays in fp32.
+    Args:
+        precision: a TrainConfig precision, ``fp32``, ``bf16`` or ``auto``.
+        device: torch.device of the run; bf16 applies to the CPU path only, CUDA stays fp32.
+
+    Returns:
+        ``'fp32'`` or ``'bf16'`` (``auto``: bf16 where :func:`native_bf16`).
+
     """
     if precision not in PRECISIONS:
         raise ValueError(f'precision must be one of {", ".join(PRECISIONS)}, got {precision!r}')

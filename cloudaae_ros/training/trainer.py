@@ -11,6 +11,7 @@ import torch
 from cloudaae_ros.model import checkpoint as ckpt
 from cloudaae_ros.data.batch_stream import BatchStream
 from cloudaae_ros.model.device import keep_freed_memory
+from cloudaae_ros.model.kernels import HAVE_NUMBA
 from cloudaae_ros.model.losses import SymmetryTensors, total_loss
 from cloudaae_ros.model.network import CloudAAE, NetworkConfig
 from cloudaae_ros.data.object_models import load_object_models, stack_model_points
@@ -94,7 +95,8 @@ class Trainer:
             torch.distributed.init_process_group(
                 'nccl' if self.device.type == 'cuda' else 'gloo')
         keep_freed_memory()
-        threads = training_threads(spec.train, self.device)
+        threads = training_threads(spec.train, self.device,
+                                   int(os.environ.get('LOCAL_WORLD_SIZE', '1')))
         if threads:
             torch.set_num_threads(threads)
         torch.manual_seed(spec.train.seed)
@@ -225,6 +227,9 @@ class Trainer:
             self.log(f'training on {self.device}: precision {self.precision}, '
                      f'{torch.get_num_threads()} intra-op threads, {cfg.workers} synthesis '
                      f'workers')
+            if self.device.type == 'cpu' and not HAVE_NUMBA:
+                self.log('warning: Numba is not installed: the fused CPU operations run as '
+                         'PyTorch expressions, several times slower (pip install numba)')
         stream = BatchStream(self.synthesizer, self.pose_source, cfg.batch_size, cfg.seed,
                              self.step, self.rank, cfg.workers, cfg.prefetch)
         start, reason, rate = time.perf_counter(), 'max_steps', 0.0
