@@ -10,17 +10,19 @@ EdgeConv and a dense-matrix Chamfer. ``--compile`` also times the network under
 ``samples_per_s=... speedup_vs_naive=...`` (and ``compiled_speedup=...``).
 
 ``--end-to-end`` times the real command instead, ``python -m cloudaae_ros train`` with its
-recipe, its synthesis workers and its threads, as a user runs it: once on this tree with
-``config/train_ycbv.yaml``, once on a git worktree of ``--baseline-rev`` (the code and recipe
-as they were before the speed work) with that revision's recipe, alternating. Each is run
-for a short and a long number of steps and the rate is taken from the difference, so start-up
-(imports, worker start, the first steps) cancels. Last line:
-``end_to_end_samples_per_s=... baseline_samples_per_s=... ratio=...``.
+recipe, its synthesis workers and its threads, as a user runs it: on this tree with
+``config/train_ycbv.yaml``, and on a git worktree of ``--baseline-rev`` (the code and recipe
+as they were before the speed work) with that revision's recipe, as it is and with one
+intra-op thread (``OMP_NUM_THREADS=1``), alternating. Each is run for a short and a long
+number of steps and the rate is taken from the difference, so start-up (imports, worker
+start, the first steps) cancels; medians over the rounds. Last line:
+``end_to_end_samples_per_s=... baseline_samples_per_s=... ratio=... ratio_vs_1thread=...``.
 """
 
 import json
 import os
 from pathlib import Path
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -68,11 +70,30 @@ def baseline_tree(rev, root):
     return tree
 
 
-def time_command(tree, steps, output):
-    """Wall seconds of ``train --max-steps steps`` run in ``tree`` (its own package)."""
+def _env(tree, threads=None):
+    """Environment that makes ``python -m cloudaae_ros`` import ``tree``'s package."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ('PYTHONPATH', 'PYTHONSAFEPATH', 'AMENT_PREFIX_PATH')}
+    env['PYTHONPATH'] = str(tree)
+    if threads:
+        env['OMP_NUM_THREADS'] = str(threads)
+    return env
+
+
+def check_import(tree, env):
+    """Fail unless a child process with ``env`` imports the package of ``tree``."""
+    done = subprocess.run([sys.executable, '-c', 'import cloudaae_ros; print(cloudaae_ros.'
+                           '__file__)'], cwd=tree, env=env, capture_output=True, text=True)
+    found = Path(done.stdout.strip()).resolve()
+    if Path(tree).resolve() not in found.parents:
+        raise RuntimeError(f'a run in {tree} would import {found or done.stderr}')
+
+
+def time_command(tree, env, steps, output):
+    """Wall seconds of ``train --max-steps steps`` with ``tree``'s package and recipe."""
     cmd = [sys.executable, '-m', 'cloudaae_ros', 'train', '--output', str(output),
-           '--max-steps', str(steps), '--no-progress', '--checkpoint-every', '1000000']
-    env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
+           '--config', str(Path(tree) / 'config' / 'train_ycbv.yaml'), '--max-steps',
+           str(steps), '--no-progress', '--checkpoint-every', '1000000']
     t0 = time.perf_counter()
     done = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
     seconds = time.perf_counter() - t0
@@ -85,23 +106,50 @@ def time_command(tree, steps, output):
 
 
 def end_to_end(rev, short, long, rounds):
-    """Samples per second of the real command, this tree and ``rev``: (new, baseline)."""
+    """Median samples/s of the real command per variant: new, baseline, baseline 1 thread.
+
+    ``baseline_1thread`` is the baseline revision with ``OMP_NUM_THREADS=1`` (its
+    optimiser on one thread beside its worker, the thread policy of the new default).
+    Each variant first runs 2 untimed steps (Numba's cache, ``.pyc`` files); the rounds
+    alternate the order.
+    """
     repo = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory(prefix='cloudaae_e2e_') as root:
-        trees = {'new': repo, 'baseline': baseline_tree(rev, root)}
-        rates = {name: [] for name in trees}
+        old = baseline_tree(rev, root)
+        variants = {'new': (repo, _env(repo)), 'baseline': (old, _env(old)),
+                    'baseline_1thread': (old, _env(old, threads=1))}
+        rates = {name: [] for name in variants}
         try:
+            for name, (tree, env) in variants.items():
+                check_import(tree, env)
+                time_command(tree, env, 2, Path(root) / f'{name}-warm')
             for r in range(rounds):
-                for name, tree in trees.items():
-                    t_short, batch = time_command(tree, short, Path(root) / f'{name}{r}s')
-                    t_long, _ = time_command(tree, long, Path(root) / f'{name}{r}l')
+                for name in (list(variants) if r % 2 == 0 else list(variants)[::-1]):
+                    tree, env = variants[name]
+                    t_short, batch = time_command(tree, env, short, Path(root) / f'{name}{r}s')
+                    t_long, _ = time_command(tree, env, long, Path(root) / f'{name}{r}l')
+                    if t_long <= t_short:
+                        raise RuntimeError(f'{name}: {long} steps took no longer than {short}')
                     rates[name].append((long - short) * batch / (t_long - t_short))
                     print(f'round {r} {name}: {rates[name][-1]:.1f} samples/s '
-                          f'({short} steps {t_short:.1f} s, {long} steps {t_long:.1f} s)')
+                          f'({short} steps {t_short:.1f} s, {long} steps {t_long:.1f} s)',
+                          flush=True)
         finally:
             subprocess.run(['git', '-C', str(repo), 'worktree', 'remove', '--force',
-                            str(trees['baseline'])], capture_output=True)
-    return max(rates['new']), max(rates['baseline'])
+                            str(old)], capture_output=True)
+    return {name: statistics.median(v) for name, v in rates.items()}
+
+
+def report_end_to_end(args):
+    """Run :func:`end_to_end` and print its result line."""
+    rate = end_to_end(args.baseline_rev, args.steps[0], args.steps[1], args.rounds)
+    print(f'machine: {machine()}')
+    print(result_line(end_to_end_samples_per_s=rate['new'],
+                      baseline_samples_per_s=rate['baseline'],
+                      ratio=rate['new'] / rate['baseline'],
+                      baseline_1thread_samples_per_s=rate['baseline_1thread'],
+                      ratio_vs_1thread=rate['new'] / rate['baseline_1thread'],
+                      baseline_rev=args.baseline_rev))
 
 
 def main(argv=None):
@@ -115,13 +163,10 @@ def main(argv=None):
                    help='time the train command against --baseline-rev instead')
     p.add_argument('--baseline-rev', default=BASELINE_REV)
     p.add_argument('--steps', type=int, nargs=2, default=(15, 75), metavar=('SHORT', 'LONG'))
-    p.add_argument('--rounds', type=int, default=2, help='alternating rounds (best kept)')
+    p.add_argument('--rounds', type=int, default=2, help='alternating rounds (median kept)')
     args = p.parse_args(argv)
     if args.end_to_end:
-        new, old = end_to_end(args.baseline_rev, args.steps[0], args.steps[1], args.rounds)
-        print(f'machine: {machine()}')
-        print(result_line(end_to_end_samples_per_s=new, baseline_samples_per_s=old,
-                          ratio=new / old, baseline_rev=args.baseline_rev))
+        report_end_to_end(args)
         return 0
     spec = load_train_spec(args.config, {'device': args.device, 'batch_size': args.batch_size,
                                          'init_from': ''})
