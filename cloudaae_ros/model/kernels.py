@@ -204,20 +204,22 @@ if HAVE_NUMBA:
                     out[s, c] += d * d if square else d
 
 
+def _np(t):
+    return t.detach().contiguous().numpy()
+
+
 @contextmanager
-def _launch():
+def _launch(*tensors):
     """Run one kernel launch at a time, with PyTorch's intra-op thread count.
 
     The work-queue layer is not thread-safe: concurrent launches abort the process.
+    Yields ``tensors`` as contiguous numpy arrays, each converted once.
     """
+    arrays = [_np(t) for t in tensors]
     with _LOCK:
         numba.set_num_threads(max(1, min(torch.get_num_threads(),
                                          numba.config.NUMBA_NUM_THREADS)))
-        yield
-
-
-def _np(t):
-    return t.detach().contiguous().numpy()
+        yield arrays
 
 
 def use_kernels(*tensors):
@@ -246,9 +248,9 @@ def k_nearest(features, k):
     if not use_kernels(features):
         d2 = sq[:, :, None] - 2.0 * gram + sq[:, None, :]
         return d2.topk(k, dim=-1, largest=False).indices
-    with _launch():
+    with _launch(gram, sq) as (gram_n, sq_n):
         out = np.empty(sq.shape + (k,), dtype=np.int64)
-        _k_nearest(_np(gram), _np(sq), int(k), out)
+        _k_nearest(gram_n, sq_n, int(k), out)
         return torch.from_numpy(out)
 
 
@@ -284,9 +286,9 @@ def relu_mean(u, w, idx):
     if not use_kernels(u, w):
         pre = u.index_select(0, idx.reshape(-1)).view(idx.shape[0], idx.shape[1], -1)
         return pre.add_(w[:, None, :]).clamp_(min=0.0).sum(1) * (1.0 / idx.shape[1])
-    with _launch():
-        out = np.empty(u.shape, dtype=_np(u).dtype)
-        _relu_mean(_np(u), _np(w), _np(idx), out)
+    with _launch(u, w, idx) as (un, wn, idx_n):
+        out = np.empty_like(un)
+        _relu_mean(un, wn, idx_n, out)
         return torch.from_numpy(out)
 
 
@@ -309,13 +311,11 @@ def relu_backward_sums(u, w, idx, g, ptr, src):
         edge_g = (mask * g[:, None, :]).reshape(rows * k, -1)
         h = torch.zeros_like(u).index_add_(0, idx.reshape(-1), edge_g)
         return mask.sum(1).to(u.dtype), h
-    with _launch():
-        dtype = _np(u).dtype
-        count = np.empty(u.shape, dtype=dtype)
-        h = np.empty(u.shape, dtype=dtype)
-        un, wn = _np(u), _np(w)
-        _active_counts(un, wn, _np(idx), count)
-        _masked_reverse_sum(un, wn, _np(g), _np(ptr), _np(src), h)
+    with _launch(u, w, idx, g, ptr, src) as (un, wn, idx_n, gn, ptr_n, src_n):
+        count = np.empty_like(un)
+        h = np.empty_like(un)
+        _active_counts(un, wn, idx_n, count)
+        _masked_reverse_sum(un, wn, gn, ptr_n, src_n, h)
         return torch.from_numpy(count), torch.from_numpy(h)
 
 
@@ -323,9 +323,9 @@ def neighbour_sum(v, idx):
     """``sum_k v[idx[i, k]]``: v (R, C) float, idx (R, k) int64 -> (R, C)."""
     if not use_kernels(v):
         return v.index_select(0, idx.reshape(-1)).view(idx.shape[0], idx.shape[1], -1).sum(1)
-    with _launch():
-        out = np.empty(v.shape, dtype=_np(v).dtype)
-        _neighbour_sum(_np(v), _np(idx), out)
+    with _launch(v, idx) as (vn, idx_n):
+        out = np.empty_like(vn)
+        _neighbour_sum(vn, idx_n, out)
         return torch.from_numpy(out)
 
 
@@ -343,9 +343,9 @@ def reverse_sum(c, idx, ptr, src):
         k = idx.shape[1]
         return torch.zeros_like(c).index_add_(0, idx.reshape(-1),
                                               c.repeat_interleave(k, dim=0))
-    with _launch():
-        out = np.empty(c.shape, dtype=_np(c).dtype)
-        _reverse_sum(_np(c), _np(ptr), _np(src), out)
+    with _launch(c, ptr, src) as (cn, ptr_n, src_n):
+        out = np.empty_like(cn)
+        _reverse_sum(cn, ptr_n, src_n, out)
         return torch.from_numpy(out)
 
 
@@ -362,8 +362,7 @@ def channel_moments(h):
     if not use_kernels(h):
         var, mean = torch.var_mean(h.reshape(-1, h.shape[-1]), dim=0, correction=0)
         return mean, var
-    with _launch():
-        hn = _np(h)
+    with _launch(h) as (hn,):
         count = h.shape[0] * h.shape[1]
         part = np.empty((h.shape[0], h.shape[2]), dtype=hn.dtype)
         _sample_moments(hn, np.zeros(h.shape[2], dtype=hn.dtype), False, part)
@@ -378,9 +377,9 @@ def pool_relu_mean(h, a, b):
     """``mean_i relu(a * h[s, i] + b)``: h (B, N, C) float, a, b (C,) -> (B, C)."""
     if not use_kernels(h):
         return torch.relu(h * a + b).mean(1)
-    with _launch():
-        out = np.empty((h.shape[0], h.shape[2]), dtype=_np(h).dtype)
-        _pool_relu_mean(_np(h), _np(a), _np(b), out)
+    with _launch(h, a, b) as (hn, an, bn):
+        out = np.empty((h.shape[0], h.shape[2]), dtype=hn.dtype)
+        _pool_relu_mean(hn, an, bn, out)
         return torch.from_numpy(out)
 
 
@@ -398,11 +397,10 @@ def pool_relu_sums(h, a, b, g, mean):
     if not use_kernels(h):
         active = (h * a + b > 0) * g[:, None, :]  # (B, N, C)
         return active.sum((0, 1)), (active * (h - mean)).sum((0, 1))
-    with _launch():
-        dtype = _np(h).dtype
-        s1 = np.empty(g.shape, dtype=dtype)
-        s2 = np.empty(g.shape, dtype=dtype)
-        _pool_relu_sums(_np(h), _np(a), _np(b), _np(g), _np(mean), s1, s2)
+    with _launch(h, a, b, g, mean) as (hn, an, bn, gn, mean_n):
+        s1 = np.empty(g.shape, dtype=hn.dtype)
+        s2 = np.empty(g.shape, dtype=hn.dtype)
+        _pool_relu_sums(hn, an, bn, gn, mean_n, s1, s2)
         return torch.from_numpy(s1).sum(0), torch.from_numpy(s2).sum(0)
 
 
@@ -421,9 +419,9 @@ def pool_relu_grad(h, a, b, g, mean, p, q):
     """
     if not use_kernels(h):
         return a * ((h * a + b > 0) * g[:, None, :] - p - (h - mean) * q)
-    with _launch():
-        out = np.empty(h.shape, dtype=_np(h).dtype)
-        _pool_relu_grad(_np(h), _np(a), _np(b), _np(g), _np(mean), _np(p), _np(q), out)
+    with _launch(h, a, b, g, mean, p, q) as arrays:
+        out = np.empty_like(arrays[0])
+        _pool_relu_grad(*arrays, out)
         return torch.from_numpy(out)
 
 
