@@ -117,6 +117,30 @@ def _check_bn(bn, channels):
         raise ValueError(f'bn must be an affine BatchNorm1d over {channels} channels')
 
 
+def _with_bn(bn, count, unit, apply):
+    """Run a fused op with ``bn``'s semantics: batch or running statistics, the update.
+
+    Args:
+        bn: the (checked) BatchNorm1d.
+        count: values per channel the batch statistics are taken over.
+        unit: what those values are, for the error message (``edge``, ``point``).
+        apply: ``f(batch_stats, mean, var) -> (y, mean, var)``: the op's Function, given
+            the running statistics (or None) and returning the statistics it used.
+
+    Returns:
+        y.
+
+    """
+    batch_stats = bn.training or bn.running_mean is None
+    if batch_stats and count < 2:
+        raise ValueError(f'batch statistics need more than 1 {unit} per channel')
+    factor = _bn_factor(bn)
+    mean, var = (None, None) if batch_stats else (bn.running_mean, bn.running_var)
+    y, mean, var = apply(batch_stats, mean, var)
+    _update_running(bn, factor, mean, var, count)
+    return y
+
+
 @torch.compiler.disable  # Numba kernels: one clean graph break under torch.compile
 def edge_bn_relu_mean(v, c, idx, bn):
     """``mean_k relu(bn(v[idx] + c))`` per point, with ``bn``'s training semantics.
@@ -142,17 +166,11 @@ def edge_bn_relu_mean(v, c, idx, bn):
                          f'got {idx.dtype} on {idx.device}'
                          + (f', {int(idx.min())}..{int(idx.max())}' if idx.numel() else ''))
     _check_bn(bn, v.shape[1])
-    batch_stats = bn.training or bn.running_mean is None
-    if batch_stats and idx.numel() < 2:
-        raise ValueError('batch statistics need more than 1 edge per channel')
-    factor = _bn_factor(bn)
-    mean, var = (None, None) if batch_stats else (bn.running_mean, bn.running_var)
     needs_grad = torch.is_grad_enabled() and any(
         t.requires_grad for t in (v, c, bn.weight, bn.bias))
-    y, mean, var = _EdgeNormReluMean.apply(v, c, bn.weight, bn.bias, idx, batch_stats,
-                                           mean, var, bn.eps, needs_grad)
-    _update_running(bn, factor, mean, var, idx.numel())
-    return y
+    return _with_bn(bn, idx.numel(), 'edge', lambda batch_stats, mean, var:
+                    _EdgeNormReluMean.apply(v, c, bn.weight, bn.bias, idx, batch_stats, mean,
+                                            var, bn.eps, needs_grad))
 
 
 class _PoolNormReluMean(torch.autograd.Function):
@@ -198,15 +216,10 @@ def pool_bn_relu_mean(h, bn):
     if h.ndim != 3:
         raise ValueError(f'h must be (B, N, C), got {tuple(h.shape)}')
     _check_bn(bn, h.shape[2])
-    batch_stats = bn.training or bn.running_mean is None
-    if batch_stats and h.shape[0] * h.shape[1] < 2:
-        raise ValueError('batch statistics need more than 1 point per channel')
-    factor = _bn_factor(bn)
-    mean, var = (None, None) if batch_stats else (bn.running_mean, bn.running_var)
-    y, mean, var = _PoolNormReluMean.apply(h.contiguous(), bn.weight, bn.bias, batch_stats,
-                                           mean, var, bn.eps)
-    _update_running(bn, factor, mean, var, h.shape[0] * h.shape[1])
-    return y
+    h = h.contiguous()
+    return _with_bn(bn, h.shape[0] * h.shape[1], 'point', lambda batch_stats, mean, var:
+                    _PoolNormReluMean.apply(h, bn.weight, bn.bias, batch_stats, mean, var,
+                                            bn.eps))
 
 
 def pool_bn_relu_mean_naive(h, bn):
