@@ -16,6 +16,7 @@ scored, on the CPU:
 Prints a markdown table and one ``key=value`` line per checkpoint.
 """
 
+import dataclasses
 from pathlib import Path
 import sys
 import time
@@ -24,42 +25,35 @@ from benchmarks.common import machine, parser, result_line
 from benchmarks.convergence import score_segments, validation_set
 from cloudaae_ros.data.object_models import load_object_models, stack_model_points
 from cloudaae_ros.model import checkpoint as ckpt
-from cloudaae_ros.model.network import CloudAAE, NetworkConfig
 from cloudaae_ros.resources import config_path, share_directory
 from cloudaae_ros.training.config import load_train_spec
 
 SHARED_REAL = Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'ycbv_real_video'
 
 
-def dataset_scores(directory, dataset, refine):
-    """(AUC ADD-S, ADD(-S) < 10 %) of a checkpoint on a BOP dataset with ``refine``."""
+def dataset_scores(estimator, dataset):
+    """(AUC ADD-S, ADD(-S) < 10 %) of ``estimator`` on a BOP dataset's test split."""
     from cloudaae_ros.data.bop_dataset import BopDataset
     from cloudaae_ros.evaluation.dataset_evaluation import evaluate_dataset
-    from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
-    with Estimator(EstimatorConfig(checkpoint=str(directory), device='cpu',
-                                   refinement=refine)) as estimator:
-        result = evaluate_dataset(BopDataset(dataset, 'test'), estimator)
-    pooled = result.table()['all']
+    pooled = evaluate_dataset(BopDataset(dataset, 'test'), estimator).table()['all']
     return pooled['auc_adds'], pooled['accuracy']
 
 
-def validation_rotation(directory, val, table, points):
-    """Median rotation error (deg) of the no-symmetry classes on the validation segments."""
-    meta = ckpt.read_config(directory)
-    net = CloudAAE(NetworkConfig.from_dict(meta['network']))
-    ckpt.apply_weights(net, ckpt.load_weights(directory), directory)
-    return score_segments(net, val, table, points)['rot_med_nosym_deg']
-
-
 def score(path, sets, val, table, points):
-    """Every number of one checkpoint's row."""
+    """Every number of one checkpoint's row, from one estimator (weights loaded once)."""
+    from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
     directory = ckpt.resolve_checkpoint(path)
-    row = {'checkpoint': str(path), 'samples': int(ckpt.read_config(directory)['samples'])}
-    for name, dataset in sets.items():
+    config = EstimatorConfig(checkpoint=str(directory), device='cpu', refinement='none')
+    with Estimator(config) as estimator:
+        row = {'checkpoint': str(path), 'samples': int(estimator.meta['samples'])}
         for refine in ('none', 'icp'):
-            auc, acc = dataset_scores(directory, dataset, refine)
-            row[f'{name}_{refine}_auc'], row[f'{name}_{refine}_acc'] = auc, acc
-    row['val_rot_nosym_deg'] = validation_rotation(directory, val, table, points)
+            estimator = estimator.reconfigure(dataclasses.replace(config, refinement=refine))
+            for name, dataset in sets.items():
+                auc, acc = dataset_scores(estimator, dataset)
+                row[f'{name}_{refine}_auc'], row[f'{name}_{refine}_acc'] = auc, acc
+        # the median rotation error of the no-symmetry classes on the validation segments
+        row['val_rot_nosym_deg'] = score_segments(estimator.net, val, table,
+                                                  points)['rot_med_nosym_deg']
     return row
 
 
