@@ -18,6 +18,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
@@ -28,8 +29,13 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 from cloudaae_ros.data.bop_dataset import BopDataset
-from cloudaae_ros.resources import data_path
+from cloudaae_ros.resources import data_path, default_checkpoint
 from cloudaae_ros.ros import conversions as conv
+
+
+# Whether the bundled model is present (tests that run the real network skip without it).
+BUNDLED = (default_checkpoint() / 'config.json').is_file()
+needs_model = pytest.mark.skipif(not BUNDLED, reason='needs the bundled model')
 
 
 def demo_frames(frame_id='overload_cam', step=1, depth_encoding='16UC1'):

@@ -25,6 +25,7 @@ from std_msgs.msg import Header  # noqa: E402
 from vision_msgs.msg import LabelInfo, VisionInfo  # noqa: E402
 
 import node_driver  # noqa: E402
+from node_driver import needs_model  # noqa: E402
 from cloudaae_ros.data.object_models import default_class_table  # noqa: E402
 from cloudaae_ros.geometry.rotations import axis_angle_to_matrix  # noqa: E402
 from cloudaae_ros.inference.estimator import FrameResult, PoseEstimate  # noqa: E402
@@ -34,8 +35,6 @@ from cloudaae_ros.ros import detection_conversions as det  # noqa: E402
 from cloudaae_ros.ros.pose_estimator_node import PoseEstimatorNode  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-BUNDLED = (default_checkpoint() / 'config.json').is_file()
-needs_model = pytest.mark.skipif(not BUNDLED, reason='needs the bundled model')
 TABLE = default_class_table()
 
 

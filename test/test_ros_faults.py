@@ -31,16 +31,16 @@ from std_msgs.msg import Header  # noqa: E402
 from cloudaae_ros.data.object_models import (default_class_table,  # noqa: E402
                                              subsample_evenly)
 from cloudaae_ros.inference.estimator import FrameResult, PoseEstimate  # noqa: E402
-from cloudaae_ros.resources import default_checkpoint, use_large_image_transport  # noqa: E402
+from cloudaae_ros.resources import use_large_image_transport  # noqa: E402
 
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
 from cloudaae_ros.ros.pose_estimator_node import PoseEstimatorNode  # noqa: E402
 
 import node_driver  # noqa: E402
+from node_driver import BUNDLED  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TABLE = default_class_table()
-BUNDLED = (default_checkpoint() / 'config.json').is_file()
 #: depth / camera_info rate (Hz), a mask for every MASK_EVERY-th frame, masks per condition
 RATE_HZ, MASK_EVERY, MASKS = 30.0, 10, 24
 #: mask latency (s) of the late condition; the issue's measured case

@@ -36,6 +36,7 @@ from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 from std_msgs.msg import Header, String  # noqa: E402
 
 import node_driver  # noqa: E402
+from node_driver import BUNDLED  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from cloudaae_ros.data.bop_dataset import BopDataset, obj_id_to_class_id  # noqa: E402
@@ -52,7 +53,6 @@ from cloudaae_ros.ros.pose_estimator_node import (parse_label_map,  # noqa: E402
                                                   StartupError)
 
 REPO = Path(__file__).resolve().parents[1]
-BUNDLED = (default_checkpoint() / 'config.json').is_file()
 #: the bundled model counts as trained (accuracy asserted) from this many training steps
 TRAINED_MIN_STEP = 10000
 TRAINED = BUNDLED and json.loads((default_checkpoint() / 'config.json').read_text()).get(

@@ -30,10 +30,11 @@ from builtin_interfaces.msg import Time  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
+from node_driver import needs_model  # noqa: E402
 from cloudaae_ros.data.bop_dataset import BopDataset  # noqa: E402
 from cloudaae_ros.data.mesh_objects import MeshObject  # noqa: E402
 from cloudaae_ros.evaluation.metrics import adds  # noqa: E402
-from cloudaae_ros.resources import data_path, default_checkpoint  # noqa: E402
+from cloudaae_ros.resources import data_path  # noqa: E402
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
 from cloudaae_ros.ros import object_params as op  # noqa: E402
 from cloudaae_ros.ros.parameters import ParameterError  # noqa: E402
@@ -41,8 +42,6 @@ from cloudaae_ros.ros.pose_estimator_node import (PoseEstimatorParams,  # noqa: 
                                                   StartupError)
 
 REPO = Path(__file__).resolve().parents[1]
-BUNDLED = (default_checkpoint() / 'config.json').is_file()
-needs_model = pytest.mark.skipif(not BUNDLED, reason='needs the bundled model')
 DRILL = str(data_path('ycbv', 'meshes', '035_power_drill.ply'))
 MODELS = data_path('demo_sequence', 'models')
 NETWORK = tuple(f'class_{i}' for i in range(21))

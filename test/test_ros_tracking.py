@@ -24,18 +24,16 @@ from builtin_interfaces.msg import Time  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 import node_driver  # noqa: E402
+from node_driver import needs_model  # noqa: E402
 from cloudaae_ros.data.object_models import default_class_table  # noqa: E402
 from cloudaae_ros.inference.estimator import FrameResult, PoseEstimate  # noqa: E402
 from cloudaae_ros.inference.tracker import TrackerConfig  # noqa: E402
-from cloudaae_ros.resources import default_checkpoint  # noqa: E402
 from cloudaae_ros.ros import parameters  # noqa: E402
 from cloudaae_ros.ros.parameters import ParameterError  # noqa: E402
 from cloudaae_ros.ros.pose_estimator_node import PoseEstimatorParams  # noqa: E402
 from cloudaae_ros.ros.pose_estimator_params import TRACKING_PREFIX  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-BUNDLED = (default_checkpoint() / 'config.json').is_file()
-needs_model = pytest.mark.skipif(not BUNDLED, reason='needs the bundled model')
 TABLE = default_class_table()
 #: frames played through the node over DDS (consecutive, 30 Hz camera motion)
 DDS_FRAMES = 8
