@@ -43,6 +43,7 @@
     tracking_research_period: 20      # frames between full searches of a track (0 = on failure)
     tracking_twin_margin: 0.05        # scores this close are twins: keep the track's rotation
     tracking_switch_votes: 2          # searches a different pose must win in a row
+    tracking_switch_margin: 0.15      # ... or once by more than this
     tracking_history: 8               # scores kept per track
     tracking_max_tracks: 64           # tracks kept at once
     tracking_velocity: true           # constant-velocity prediction

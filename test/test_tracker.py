@@ -59,6 +59,8 @@ def test_config_validation():
         TrackerConfig(max_tracks=2.5)
     with pytest.raises(ValueError, match=r'twin_margin must be in \[0, 1\]'):
         TrackerConfig(twin_margin=2.0)
+    with pytest.raises(ValueError, match=r'switch_margin must be in \[0, 1\]'):
+        TrackerConfig(switch_margin=-0.1)
 
 
 def test_real_frames_keep_ids_and_frames_steady(estimator, real_frames):
@@ -109,6 +111,25 @@ def test_a_wrong_lock_is_corrected_within_a_few_frames(estimator, real_frames):
         twin = twins.nearest(e.R, e.t, motion @ right.R)[0]  # the right pose up to symmetry
         back.append(np.degrees(geodesic_angle(twin, motion @ right.R)))
     assert max(errors[2:]) < 0.01 and max(back[2:]) < 10.0  # the first lock, within 3 frames
+
+
+@pytest.mark.parametrize('better, margin, votes_needed', [
+    (0.3, 0.15, 1),   # beats the track's pose by far: replaces it on one search
+    (0.1, 0.15, 2),   # beats it, but not by the margin: needs switch_votes searches
+    (0.3, 1.0, 2),    # no margin can be passed: votes only
+])
+def test_a_clearly_better_search_replaces_the_pose_at_once(estimator, real_frames, better,
+                                                           margin, votes_needed):
+    tracker = Tracker(estimator, TrackerConfig(switch_margin=margin))
+    first = _run(tracker, real_frames[:1])[0].estimates[0]
+    track = [tr for tr in tracker.tracks if tr.track_id == first.track_id][0]
+    turn = axis_angle_to_matrix(np.array([0.0, 0.0, np.pi / 2]))
+    cheap = replace(first, R=turn @ first.R, score=0.4)  # the track's (wrong) pose
+    found = replace(first, score=0.4 + better)
+    track.scores = deque([0.4] * 4, maxlen=8)  # the cheap pose holds against its history
+    for vote in range(1, votes_needed + 1):
+        taken = tracker._decide(track, cheap, found, True)
+        assert (taken is found) == (vote == votes_needed)
 
 
 def test_a_lost_object_is_refound_by_the_search(estimator, real_frames):

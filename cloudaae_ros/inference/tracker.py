@@ -20,8 +20,9 @@ Each frame (:meth:`Tracker.update`):
    the best score (symmetry twins, box flips) the one nearest the track's rotation is
    taken. A different pose replaces the track's only when it beats the track's own
    pose by more than ``twin_margin`` on ``switch_votes`` consecutive searches (searched
-   again on every frame until decided), or when the track's pose fails: the track keeps
-   the hypothesis that verifies best over time, not on one frame.
+   again on every frame until decided), at once when it beats it by more than
+   ``switch_margin``, or when the track's pose fails: the track keeps the hypothesis that
+   verifies best over time, not on one frame.
 5. **Report** for classes with listed symmetries the twin nearest the previous estimate;
    tracks are confirmed after ``confirm_hits`` hits, dropped after ``max_misses`` misses
    (an unconfirmed one after its first miss) or ``max_age`` seconds unseen; at most
@@ -61,6 +62,8 @@ class TrackerConfig:
         twin_margin: candidates scoring within this of the best are alike (twins).
         switch_votes: consecutive full searches a different pose must win to replace the
             track's pose.
+        switch_margin: a different pose that beats the track's by more than this (a
+            clearly better fit, not a twin) replaces it on one search.
         history: scores kept per track.
         max_tracks: most tracks kept at once (the longest unseen are dropped first).
         velocity: predict with the track's constant velocity (False: its last pose).
@@ -85,6 +88,7 @@ class TrackerConfig:
     research_period: int = 20
     twin_margin: float = 0.05
     switch_votes: int = 2
+    switch_margin: float = 0.15
     history: int = 8
     max_tracks: int = 64
     velocity: bool = True
@@ -112,7 +116,7 @@ class TrackerConfig:
         for name in ('gate_distance', 'max_age', 'reset_gap', 'max_angular_speed', 'max_speed'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'TrackerConfig.{name} must be > 0, got {getattr(self, name)}')
-        for name in ('min_score', 'score_drop', 'twin_margin'):
+        for name in ('min_score', 'score_drop', 'twin_margin', 'switch_margin'):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f'TrackerConfig.{name} must be in [0, 1], got '
                                  f'{getattr(self, name)}')
@@ -379,9 +383,10 @@ class Tracker:
             track.votes = 0
             return cheap  # alike (twins, or the same pose): keep the track's
         track.votes += 1
-        if track.votes >= self.config.switch_votes or not self._holds(track, cheap):
+        if track.votes >= self.config.switch_votes or not self._holds(track, cheap) or \
+                found.score > cheap.score + self.config.switch_margin:
             track.votes = 0
-            return found  # it won on enough consecutive searches, or the track's failed
+            return found  # it won on enough searches, or by far, or the track's failed
         return cheap
 
     def _twin(self, estimate, R_ref):

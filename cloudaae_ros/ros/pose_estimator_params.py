@@ -164,6 +164,9 @@ class PoseEstimatorParams:
     tracking_switch_votes: int = param(TrackerConfig.switch_votes, 'Consecutive full searches '
                                        "a different pose must win to replace the track's.",
                                        range=(1, 100))
+    tracking_switch_margin: float = param(TrackerConfig.switch_margin, 'A different pose that '
+                                          "beats the track's by more than this replaces it on "
+                                          'one search.', range=(0.0, 1.0))
     tracking_history: int = param(TrackerConfig.history, 'Verification scores kept per track.',
                                   range=(1, 1000))
     tracking_max_tracks: int = param(TrackerConfig.max_tracks, 'Most tracks kept at once (the '
