@@ -190,6 +190,9 @@ def test_worker_processes_give_the_same_batches(tiny):
             assert s0 == s1
             np.testing.assert_array_equal(b0.inputs, b1.inputs)
             np.testing.assert_array_equal(b0.target, b1.target)
+        # Ctrl-C reaches the workers too (one process group): they leave it to the trainer
+        assert pooled._pool.apply(signal.getsignal, (signal.SIGINT,)) == signal.SIG_IGN
+    assert signal.getsignal(signal.SIGINT) != signal.SIG_IGN  # this process keeps its own
 
 
 def test_loss_falls_and_checkpoint_reloads(tiny, tmp_path):

@@ -10,6 +10,7 @@ bounded: at most ``max(prefetch, workers)`` batches are in flight, so memory sta
 from collections import deque
 from dataclasses import replace
 import multiprocessing as mp
+import signal
 
 import numpy as np
 
@@ -47,6 +48,10 @@ def _init_worker(synthesizer, pose_source, batch_size, seed, rank):
     import torch
     from cloudaae_ros.model.device import keep_freed_memory
     keep_freed_memory()
+    # Ctrl-C (or `timeout -s INT`) reaches the whole process group: the training process
+    # checkpoints and closes the pool, so a worker ignores it instead of dying mid-batch
+    # with a traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     torch.set_num_threads(1)
     # One thread per worker process: the processes are the parallelism, and HPR threads on
     # top would oversubscribe the cores the optimiser step runs on.
