@@ -18,6 +18,7 @@ from std_msgs.msg import Header  # noqa: E402
 from visualization_msgs.msg import Marker  # noqa: E402
 
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
+from cloudaae_ros.ros import marker_conversions as marker_conv  # noqa: E402
 from cloudaae_ros.ros import diagnostics  # noqa: E402
 from cloudaae_ros.ros import parameters  # noqa: E402
 from cloudaae_ros.ros.parameters import param, ParameterError  # noqa: E402
@@ -222,36 +223,36 @@ def test_pose_round_trip():
 
 def test_markers():
     pts = np.random.default_rng(0).normal(size=(1000, 3)).astype(np.float32)
-    m = conv.model_marker(pts, np.eye(3), [0.1, 0.2, 0.3], HEADER, 4, class_id=2)
+    m = marker_conv.model_marker(pts, np.eye(3), [0.1, 0.2, 0.3], HEADER, 4, class_id=2)
     assert m.type == Marker.POINTS and len(m.points) == 500 and m.id == 4
     assert m.pose.position.z == pytest.approx(0.3) and m.header.frame_id == 'cam'
-    assert m.color == conv.class_color(2)
-    txt = conv.text_marker('mug 0.87', [0.1, 0.2, 0.3], HEADER, 4)
+    assert m.color == marker_conv.class_color(2)
+    txt = marker_conv.text_marker('mug 0.87', [0.1, 0.2, 0.3], HEADER, 4)
     assert txt.type == Marker.TEXT_VIEW_FACING and txt.text == 'mug 0.87'
     assert txt.pose.position.y == pytest.approx(0.15)
-    assert conv.delete_all_marker(HEADER).action == Marker.DELETEALL
+    assert marker_conv.delete_all_marker(HEADER).action == Marker.DELETEALL
     with pytest.raises(ValueError, match=r'\(N, 3\)'):
-        conv.model_marker(pts[:, :2], np.eye(3), [0, 0, 1], HEADER, 0)
+        marker_conv.model_marker(pts[:, :2], np.eye(3), [0, 0, 1], HEADER, 0)
 
 
 def test_marker_points_are_built_once_and_posed_by_the_marker():
     rng = np.random.default_rng(1)
     pts = rng.normal(scale=0.05, size=(2000, 3))
-    cached = conv.points_to_msgs(pts)
+    cached = marker_conv.points_to_msgs(pts)
     assert isinstance(cached, tuple) and len(cached) == 500
     R = random_rotations(1, rng)[0]
     t = np.array([0.1, -0.2, 0.9])
-    markers = [conv.model_marker(cached, R, t, HEADER, i) for i in range(2)]
+    markers = [marker_conv.model_marker(cached, R, t, HEADER, i) for i in range(2)]
     assert all(m.points is cached for m in markers)  # reused, not rebuilt per estimate
     # what RViz draws: each point mapped by the marker's pose = the posed, subsampled model
     R_m, t_m = conv.msg_to_pose(markers[0].pose)
     drawn = np.array([[p.x, p.y, p.z] for p in markers[0].points]) @ R_m.T + t_m
     np.testing.assert_allclose(drawn, subsample_evenly(pts, 500) @ R.T + t, atol=1e-9)
     # an array is converted as before
-    np.testing.assert_allclose([[p.x, p.y, p.z] for p in conv.model_marker(
+    np.testing.assert_allclose([[p.x, p.y, p.z] for p in marker_conv.model_marker(
         pts, R, t, HEADER, 0).points], subsample_evenly(pts, 500))
     with pytest.raises(ValueError, match=r'\(N, 3\)'):
-        conv.points_to_msgs(pts[:, :2])
+        marker_conv.points_to_msgs(pts[:, :2])
 
 
 def test_frame_to_messages_one_home_for_bop_frames():

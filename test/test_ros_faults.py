@@ -34,6 +34,7 @@ from cloudaae_ros.inference.estimator import FrameResult, PoseEstimate  # noqa: 
 from cloudaae_ros.resources import use_large_image_transport  # noqa: E402
 
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
+from cloudaae_ros.ros import marker_conversions as marker_conv  # noqa: E402
 from cloudaae_ros.ros.pose_estimator_node import PoseEstimatorNode  # noqa: E402
 
 import node_driver  # noqa: E402
@@ -257,8 +258,8 @@ def test_destroy_node_waits_for_the_frame_in_flight_and_publishes_nothing(
 def test_markers_reuse_class_points_and_show_the_model_at_the_pose(make_node, monkeypatch):
     node = make_node()
     built = []
-    to_msgs = conv.points_to_msgs
-    monkeypatch.setattr(conv, 'points_to_msgs', lambda *a, **k: built.append(1) or to_msgs(
+    to_msgs = marker_conv.points_to_msgs
+    monkeypatch.setattr(marker_conv, 'points_to_msgs', lambda *a, **k: built.append(1) or to_msgs(
         *a, **k))
     arrays = []
     monkeypatch.setattr(node.pub_markers, 'publish', arrays.append)

@@ -91,7 +91,7 @@ from cloudaae_ros.evaluation.overlay import draw_overlay, OverlayPose
 from cloudaae_ros.inference.estimator import Estimator
 from cloudaae_ros.inference.segmentation import any_depth_in_range, labels_to_segments
 from cloudaae_ros.model.checkpoint import CheckpointError
-from cloudaae_ros.ros import conversions as conv
+from cloudaae_ros.ros import marker_conversions as marker_conv
 from cloudaae_ros.ros import object_params, parameters
 from cloudaae_ros.ros.diagnostics import diagnostic_array, PipelineStats
 from cloudaae_ros.ros.input_checks import BAD_KINDS  # noqa: F401 - re-exported
@@ -457,7 +457,7 @@ class PoseEstimatorNode(FrameInputs, ParameterChanges, LifecycleNode):
 
         """
         poses = [OverlayPose(e.class_id, self.estimator.model_points(e.class_id), e.R, e.t,
-                             conv.estimate_label(e)) for e in result.estimates]
+                             marker_conv.estimate_label(e)) for e in result.estimates]
         return draw_overlay(depth, K, poses, depth_scale)
 
     def diagnostics(self):

@@ -22,6 +22,7 @@ from vision_msgs.msg import Detection3DArray, LabelInfo, VisionInfo
 from visualization_msgs.msg import MarkerArray
 
 from cloudaae_ros.ros import conversions as conv
+from cloudaae_ros.ros import marker_conversions as marker_conv
 from cloudaae_ros.ros import detection_conversions as det
 
 #: QoS of ``detection_info`` and ``label_info``: latched (a late subscriber gets the last)
@@ -120,7 +121,7 @@ class PoseOutputs:
         """Return the cached marker points of a class (object frame, built once per class)."""
         points = self._marker_cache.get(class_id)
         if points is None:
-            points = self._marker_cache[class_id] = conv.points_to_msgs(
+            points = self._marker_cache[class_id] = marker_conv.points_to_msgs(
                 estimator.model_points(class_id))
         return points
 
@@ -166,15 +167,15 @@ class PoseOutputs:
         return True
 
     def _marker_array(self, estimator, header, estimates):
-        array = MarkerArray(markers=[conv.delete_all_marker(header)])
+        array = MarkerArray(markers=[marker_conv.delete_all_marker(header)])
         for i, e in enumerate(estimates):
             # the track id names the object across frames (ns models and labels each)
             marker_id = e.track_id if e.track_id >= 0 else i
-            array.markers.append(conv.model_marker(
+            array.markers.append(marker_conv.model_marker(
                 self.marker_points(estimator, e.class_id), e.R, e.t, header, marker_id,
                 e.class_id))
-            array.markers.append(conv.text_marker(conv.estimate_label(e), e.t, header,
-                                                  marker_id, e.class_id))
+            array.markers.append(marker_conv.text_marker(
+                marker_conv.estimate_label(e), e.t, header, marker_id, e.class_id))
         return array
 
     def publish_info(self, stamp, names, min_score, method, location, version):
