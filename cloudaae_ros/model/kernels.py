@@ -186,11 +186,13 @@ if HAVE_NUMBA:
     @_jit(parallel=True, fastmath=True)
     def _pool_relu_grad(h, a, b, g, mean, p, q, out):  # pragma: no cover - compiled
         batch, n, c_n = h.shape
+        zero = g.dtype.type(0)  # a 0.0 literal made the select float64: half the SIMD width
         for s in prange(batch):
             for i in range(n):
                 for c in range(c_n):
-                    active = g[s, c] if a[c] * h[s, i, c] + b[c] > 0 else 0.0
-                    out[s, i, c] = a[c] * (active - p[c] - (h[s, i, c] - mean[c]) * q[c])
+                    x = h[s, i, c]
+                    active = g[s, c] if a[c] * x + b[c] > 0 else zero
+                    out[s, i, c] = a[c] * (active - p[c] - (x - mean[c]) * q[c])
 
     @_jit(parallel=True, fastmath=True)
     def _sample_moments(h, shift, square, out):  # pragma: no cover - compiled
