@@ -66,15 +66,9 @@ def model_marker(points, R, t, header, marker_id, class_id=0, ns='models', max_p
     """
     if not isinstance(points, tuple):
         points = points_to_msgs(points, max_points)
-    marker = Marker()
-    marker.header = header
-    marker.ns = ns
-    marker.id = int(marker_id)
-    marker.type = Marker.POINTS
-    marker.action = Marker.ADD
+    marker = _added_marker(Marker.POINTS, header, ns, marker_id, class_id)
     marker.pose = pose_to_msg(R, t)
     marker.scale.x = marker.scale.y = float(size)
-    marker.color = class_color(class_id)
     marker.points = points
     return marker
 
@@ -112,18 +106,24 @@ def text_marker(text, t, header, marker_id, class_id=0, ns='labels', height=0.02
 
     """
     pos = np.asarray(t, dtype=np.float64).reshape(3) + np.asarray(offset, dtype=np.float64)
-    marker = Marker()
-    marker.header = header
-    marker.ns = ns
-    marker.id = int(marker_id)
-    marker.type = Marker.TEXT_VIEW_FACING
-    marker.action = Marker.ADD
+    marker = _added_marker(Marker.TEXT_VIEW_FACING, header, ns, marker_id, class_id)
     marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = (
         float(v) for v in pos)
     marker.pose.orientation.w = 1.0
     marker.scale.z = float(height)
-    marker.color = class_color(class_id)
     marker.text = str(text)
+    return marker
+
+
+def _added_marker(kind, header, ns, marker_id, class_id):
+    """An ADD marker of ``kind`` with its header, namespace, id and class colour set."""
+    marker = Marker()
+    marker.header = header
+    marker.ns = ns
+    marker.id = int(marker_id)
+    marker.type = kind
+    marker.action = Marker.ADD
+    marker.color = class_color(class_id)
     return marker
 
 
