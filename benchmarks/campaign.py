@@ -31,12 +31,20 @@ from cloudaae_ros.training.config import load_train_spec
 SHARED_REAL = Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'ycbv_real_video'
 
 
+def real_frames(path=None):
+    """The real frames scored: ``path``, else the shared YCB-V ones, else the bundled 10."""
+    if path:
+        return Path(path)
+    return SHARED_REAL if SHARED_REAL.is_dir() else share_directory() / 'data' / 'real_video'
+
+
 def dataset_scores(estimator, dataset):
-    """(AUC ADD-S, ADD(-S) < 10 %) of ``estimator`` on a BOP dataset's test split."""
+    """(AUC ADD-S, ADD(-S) < 10 %, seconds per image) of ``estimator`` on a BOP test split."""
     from cloudaae_ros.data.bop_dataset import BopDataset
     from cloudaae_ros.evaluation.dataset_evaluation import evaluate_dataset
-    pooled = evaluate_dataset(BopDataset(dataset, 'test'), estimator).table()['all']
-    return pooled['auc_adds'], pooled['accuracy']
+    result = evaluate_dataset(BopDataset(dataset, 'test'), estimator)
+    pooled = result.table()['all']
+    return pooled['auc_adds'], pooled['accuracy'], result.seconds / max(result.frames, 1)
 
 
 def score(path, sets, val, table, points):
@@ -49,7 +57,7 @@ def score(path, sets, val, table, points):
         for refine in ('none', 'icp'):
             estimator = estimator.reconfigure(dataclasses.replace(config, refinement=refine))
             for name, dataset in sets.items():
-                auc, acc = dataset_scores(estimator, dataset)
+                auc, acc, _seconds = dataset_scores(estimator, dataset)
                 row[f'{name}_{refine}_auc'], row[f'{name}_{refine}_acc'] = auc, acc
         # the median rotation error of the no-symmetry classes on the validation segments
         row['val_rot_nosym_deg'] = score_segments(estimator.net, val, table,
@@ -66,9 +74,8 @@ def main(argv=None):
     p.add_argument('--rendered', default=None, help='rendered BOP test set (optional)')
     p.add_argument('--per-class', type=int, default=8)
     args = p.parse_args(argv)
-    real = args.real or (SHARED_REAL if SHARED_REAL.is_dir()
-                         else share_directory() / 'data' / 'real_video')
-    sets = {'real': Path(real)}
+    real = real_frames(args.real)
+    sets = {'real': real}
     if args.rendered:
         sets['rendered'] = Path(args.rendered)
     spec = load_train_spec(str(config_path('train_ycbv.yaml')))

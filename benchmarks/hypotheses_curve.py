@@ -19,18 +19,8 @@ import dataclasses
 from pathlib import Path
 import sys
 
-from benchmarks.campaign import SHARED_REAL
+from benchmarks.campaign import dataset_scores, real_frames
 from benchmarks.common import machine, parser, result_line
-from cloudaae_ros.resources import share_directory
-
-
-def curve_point(estimator, dataset):
-    """(AUC ADD-S, ADD(-S) < 10 %, seconds per image) of ``estimator`` on a BOP test split."""
-    from cloudaae_ros.data.bop_dataset import BopDataset
-    from cloudaae_ros.evaluation.dataset_evaluation import evaluate_dataset
-    result = evaluate_dataset(BopDataset(dataset, 'test'), estimator)
-    pooled = result.table()['all']
-    return pooled['auc_adds'], pooled['accuracy'], result.seconds / max(result.frames, 1)
 
 
 def score_curve(estimator, sets, values):
@@ -42,7 +32,7 @@ def score_curve(estimator, sets, values):
             config, hypotheses=dataclasses.replace(config.hypotheses, num_hypotheses=n)))
         row = {'num_hypotheses': n}
         for name, dataset in sets.items():
-            row[f'{name}_auc'], row[f'{name}_acc'], row[f'{name}_s'] = curve_point(
+            row[f'{name}_auc'], row[f'{name}_acc'], row[f'{name}_s'] = dataset_scores(
                 estimator, dataset)
         rows.append(row)
     return rows
@@ -60,9 +50,8 @@ def main(argv=None):
     args = p.parse_args(argv)
     if any(v < 0 for v in args.values):
         raise ValueError(f'--values must be >= 0, got {args.values}')
-    real = args.real or (SHARED_REAL if SHARED_REAL.is_dir()
-                         else share_directory() / 'data' / 'real_video')
-    sets = {'real': Path(real)}
+    real = real_frames(args.real)
+    sets = {'real': real}
     if args.rendered:
         sets['rendered'] = Path(args.rendered)
     with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device)) as est:
@@ -70,8 +59,8 @@ def main(argv=None):
             est = est.reconfigure(dataclasses.replace(est.config, network_off=tuple(
                 est.class_table.names[:est.network_classes])))
         rows = score_curve(est, sets, args.values)
-        step = est.meta.get('samples')
-    print(f'{"mesh only" if args.no_network else "network"}, samples {step}')
+        samples = est.meta.get('samples')
+    print(f'{"mesh only" if args.no_network else "network"}, samples {samples}')
     print('| num_hypotheses | ' + ' | '.join(f'{n} AUC ADD-S / ADD(-S) | {n} s/image'
                                              for n in sets) + ' |')
     print('|---' * (2 * len(sets) + 1) + '|')

@@ -22,8 +22,8 @@ from vision_msgs.msg import Detection3DArray, LabelInfo, VisionInfo
 from visualization_msgs.msg import MarkerArray
 
 from cloudaae_ros.ros import conversions as conv
-from cloudaae_ros.ros import marker_conversions as marker_conv
 from cloudaae_ros.ros import detection_conversions as det
+from cloudaae_ros.ros import marker_conversions as marker_conv
 
 #: QoS of ``detection_info`` and ``label_info``: latched (a late subscriber gets the last)
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
