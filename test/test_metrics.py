@@ -163,3 +163,21 @@ def test_auc_exact_matches_sampled_reference():
         metrics.auc(errors, steps=0)
     with pytest.raises(ValueError, match='max_threshold must be positive'):
         metrics.auc(errors, max_threshold=-0.1)
+
+
+def test_auc_losses_split_the_gap_to_100():
+    rng = np.random.default_rng(11)
+    errors = np.concatenate([rng.exponential(0.03, 300), [np.inf, 0.1, 0.0]])
+    for threshold in (0.1, 0.02):
+        losses = metrics.auc_losses(errors, threshold)
+        assert losses.shape == errors.shape
+        assert losses.sum() == pytest.approx(100.0 - metrics.auc(errors, threshold))
+        assert losses.max() == pytest.approx(100.0 / errors.size)  # inf and >= threshold
+        assert losses[-1] == 0.0
+    assert metrics.auc_losses([0.05, np.inf]).tolist() == pytest.approx([25.0, 50.0])
+    with pytest.raises(ValueError, match='at least one error'):
+        metrics.auc_losses([])
+    with pytest.raises(ValueError, match='max_threshold must be positive'):
+        metrics.auc_losses([0.1], max_threshold=0.0)
+    with pytest.raises(ValueError, match='errors must not be NaN'):
+        metrics.auc_losses([np.nan])

@@ -259,3 +259,26 @@ def auc(errors, max_threshold=0.1, steps=None):
         raise ValueError(f'steps must be None or a positive int, got {steps!r}')
     thr = (np.arange(steps) + 0.5) * (max_threshold / steps)  # (steps,)
     return float(100.0 * accuracy_curve(err, thr).mean())
+
+
+def auc_losses(errors, max_threshold=0.1):
+    """The AUC points each error costs: they sum to ``100 - auc(errors, max_threshold)``.
+
+    The exact AUC is ``100 - sum_k 100 * min(e_k, max_threshold) / (max_threshold * K)``, so
+    its gap to 100 splits exactly into the instances' shares (an error of ``max_threshold``
+    or more, ``inf`` included, costs the most, ``100 / K``).
+
+    Args:
+        errors: (K,) float, metres; ``inf`` for a failed estimate; K >= 1.
+        max_threshold: float, metres, > 0 (0.1 for YCB-Video).
+
+    Returns:
+        (K,) float64 AUC points, each in [0, 100 / K].
+
+    """
+    if not np.isfinite(max_threshold) or max_threshold <= 0:
+        raise ValueError(f'max_threshold must be positive and finite, got {max_threshold}')
+    err = _as_errors(errors)
+    if err.size == 0:
+        raise ValueError('errors must hold at least one error')
+    return 100.0 * np.minimum(err, max_threshold) / (max_threshold * err.size)  # (K,)
