@@ -24,6 +24,7 @@
     objects_dir: ''           # BOP models folder (obj_XXXXXX.ply in mm, models_info.json);
                               # object obj_XXXXXX answers to label obj_id above the network's
     # objects: ['bracket:/data/bracket.stl:mm']         # name:path:unit (m | cm | mm)
+    # object_symmetries: ['bracket:half_turn_z']      # name:continuous_x|y|z,half_turn_x|y|z
     # network_off: ['power_drill']                      # network classes posed from meshes
     split_instances: false
     max_segments: 32          # segments estimated per frame; the rest: too_many_segments

@@ -10,6 +10,8 @@ the numpy-style section underlines and second-line summaries instead.
 import os
 from pathlib import Path
 import re
+import subprocess
+import sys
 
 import pytest
 
@@ -21,12 +23,15 @@ LICENSE = '# Licensed under the Apache License, Version 2.0'
 
 
 @pytest.mark.linter
-def test_flake8(monkeypatch):
-    from ament_flake8.main import main_with_errors
-    monkeypatch.chdir(REPO)
+def test_flake8():
+    # In a process of its own: flake8 forks its checkers, and a fork of this process (which
+    # earlier tests left with DDS threads holding locks) can hang forever.
     paths = [p for p in FLAKE8_PATHS if (REPO / p).exists()]
-    rc, errors = main_with_errors(argv=['--linelength', '99', *paths])
-    assert rc == 0, f'{len(errors)} flake8 errors:\n' + '\n'.join(errors)
+    proc = subprocess.run([sys.executable, '-m', 'ament_flake8.main', '--linelength', '99',
+                           *paths], cwd=REPO, capture_output=True, text=True, timeout=600)
+    errors = [line for line in proc.stdout.splitlines() if re.match(r'^\S+\.py:\d+:', line)]
+    assert proc.returncode == 0, f'{len(errors)} flake8 errors:\n' + '\n'.join(
+        errors or [proc.stdout[-2000:], proc.stderr[-2000:]])
 
 
 @pytest.mark.linter

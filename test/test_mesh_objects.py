@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from cloudaae_ros.data.bop_dataset import BopDataset, frame_segments
-from cloudaae_ros.data.mesh_objects import bop_mesh_objects, load_mesh_object, MeshObject
+from cloudaae_ros.data.mesh_objects import (axis_symmetries, bop_mesh_objects, load_mesh_object,
+                                            MeshObject)
 from cloudaae_ros.evaluation.metrics import adds
+from cloudaae_ros.geometry.rotations import geodesic_angle
 from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
 from cloudaae_ros.resources import data_path
 
@@ -50,6 +52,47 @@ def test_bop_mesh_objects_keep_symmetries():
     assert sorted(objects) == [1, 2, 3, 5]
     assert objects[1].name == 'obj_000001' and objects[1].unit == 'mm'
     assert all(o.symmetric is False for o in objects.values())  # models_info lists none
+
+
+def _box_corners():
+    """(8, 3) float64 corners of a 40 x 60 x 100 mm box centred on the origin, mm."""
+    return np.array([[x, y, z] for x in (-20, 20) for y in (-30, 30) for z in (-50, 50)],
+                    float)
+
+
+@pytest.mark.parametrize('specs, turns', [
+    (('half_turn_x', 'half_turn_y'), 3),  # closed: the half turn about z comes too
+    (('half_turn_z', 'half_turn_y', 'half_turn_x', 'half_turn_x'), 3),
+    (('half_turn_z',), 1)])
+def test_axis_symmetries_give_a_closed_group_mapping_the_box_onto_itself(specs, turns):
+    cont, disc = axis_symmetries(specs)
+    assert cont == () and len(disc) == turns
+    corners = _box_corners()
+    rotations = [np.asarray(d).reshape(4, 4) for d in disc]
+    for T in rotations:
+        assert np.allclose(T[:3, 3], 0) and np.allclose(T[3], [0, 0, 0, 1])
+        moved = corners @ T[:3, :3].T  # (8, 3)
+        assert all(np.isclose(moved, c).all(axis=1).any() for c in corners)  # same corners
+        assert geodesic_angle(T[:3, :3], np.eye(3)) == pytest.approx(np.pi)
+        for U in rotations:  # closed under composition (the identity left out)
+            prod = T[:3, :3] @ U[:3, :3]
+            assert np.allclose(prod, np.eye(3)) or any(
+                np.allclose(prod, V[:3, :3]) for V in rotations)
+
+
+def test_axis_symmetries_of_a_can_and_the_refusals():
+    cont, disc = axis_symmetries(['continuous_z', 'half_turn_x', 'half_turn_z'])
+    assert cont == ({'axis': [0.0, 0.0, 1.0], 'offset': [0.0, 0.0, 0.0]},)
+    (flip,) = disc  # the turn about z is in the continuous one; x and y flips are one twin
+    assert np.allclose(np.asarray(flip).reshape(4, 4)[:3, :3], np.diag([1.0, -1.0, -1.0]))
+    assert axis_symmetries([]) == ((), ())
+    with pytest.raises(ValueError, match="unknown symmetry 'flip_z'; known: continuous_x"):
+        axis_symmetries(['flip_z'])
+    with pytest.raises(ValueError, match='at most one continuous symmetry axis, got x, z'):
+        axis_symmetries(['continuous_z', 'continuous_x'])
+    obj = MeshObject('can', DRILL, 'm', *axis_symmetries(['continuous_z']))
+    info = obj.class_info(21)
+    assert obj.symmetric and info.symmetric and np.allclose(info.symmetry_axis(), [0, 0, 1])
 
 
 @pytest.fixture(scope='module')
@@ -113,6 +156,21 @@ def test_a_bad_mesh_leaves_the_objects_in_place(mesh_estimator, tmp_path):
     with pytest.raises(ValueError, match='unique'):
         est.set_objects([MeshObject('power_drill', DRILL, 'm')])  # a network class's name
     assert (est.class_table, est.mesh_objects) == before
+
+
+def test_new_symmetries_of_the_same_object_replace_its_twins(mesh_estimator):
+    est = mesh_estimator
+    mine = est.class_table.id_of('my_drill')
+    assert est.twins(mine).trivial  # cached for the asymmetric drill
+    try:
+        est.set_objects([MeshObject('my_drill', DRILL, 'm',
+                                    *axis_symmetries(['half_turn_z']))])
+        twins = est.twins(mine)
+        assert not twins.trivial and len(twins.rotations) == 2
+        assert est.class_table.classes[mine].symmetric
+    finally:
+        est.set_objects([MeshObject('my_drill', DRILL, 'm')])
+    assert est.twins(mine).trivial
 
 
 def test_an_unchanged_mesh_is_read_once(tmp_path, monkeypatch):

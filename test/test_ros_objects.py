@@ -76,6 +76,37 @@ def test_object_entries_parse_and_refuse():
     assert params.estimator_config().network_off == ('power_drill',)
 
 
+def test_object_symmetries_parse_apply_and_refuse():
+    sym = op.parse_object_symmetries([' pipe : continuous_z, half_turn_x ', 'plate:half_turn_x'])
+    assert sorted(sym) == ['pipe', 'plate']
+    assert sym['pipe'][0][0]['axis'] == [0.0, 0.0, 1.0] and len(sym['pipe'][1]) == 1
+    objects, _ = op.mesh_objects(str(MODELS), [f'pipe:{DRILL}:m', f'bare:{DRILL}:m'],
+                                 ['pipe:continuous_z,half_turn_x'])
+    pipe, bare = objects[-2:]
+    assert pipe.symmetric and pipe.symmetries_continuous == sym['pipe'][0]
+    assert pipe.symmetries_discrete == sym['pipe'][1]
+    assert not bare.symmetric and bare.symmetries_discrete == ()
+    for bad in ('pipe', 'pipe:', ':half_turn_x', 'my pipe:half_turn_x'):
+        with pytest.raises(ParameterError, match="'object_symmetries' entry .* must be "
+                           "'name:spec"):
+            op.parse_object_symmetries([bad])
+    with pytest.raises(ParameterError, match="entry 'pipe:spin_z': unknown symmetry 'spin_z'"):
+        op.parse_object_symmetries(['pipe:spin_z'])
+    with pytest.raises(ParameterError, match='at most one continuous symmetry axis'):
+        op.parse_object_symmetries(['pipe:continuous_x,continuous_y'])
+    with pytest.raises(ParameterError, match="'object_symmetries' names 'pipe' twice"):
+        op.parse_object_symmetries(['pipe:half_turn_x', 'pipe:half_turn_y'])
+    with pytest.raises(ParameterError, match="'nope' is not an 'objects' entry; entries: pipe"):
+        op.mesh_objects('', [f'pipe:{DRILL}:m'], ['nope:half_turn_x'])
+    with pytest.raises(ParameterError, match="'obj_000015' is an objects_dir object; its "
+                       'symmetries come from its models_info.json'):
+        op.mesh_objects(str(MODELS), [], ['obj_000015:half_turn_x'])
+    with pytest.raises(ParameterError, match="'object_symmetries' entry 'x:spin'"):
+        PoseEstimatorParams(object_symmetries=('x:spin',))
+    assert PoseEstimatorParams(object_symmetries=('x:half_turn_y',)).object_symmetries == (
+        'x:half_turn_y',)
+
+
 def test_objects_dir_and_entries_give_the_object_set(tmp_path):
     objects, bop_ids = op.mesh_objects(str(MODELS), [f'my_drill:{DRILL}:m'])
     assert [o.name for o in objects] == ['obj_000001', 'obj_000002', 'obj_000005',
@@ -225,8 +256,15 @@ def test_live_add_replace_refuse_and_remove(make_node, drill_frame, dense_drill,
     (e,) = node.process(*_messages(frame, 10.3, relabel)).estimates
     assert node.estimator.mesh_objects == (MeshObject('my_drill', DRILL, 'm'),)
     assert adds(e.R, e.t, gt.R, gt.t, node.estimator.model_points(21)) < 0.01
+    # symmetries: only for an objects entry; they reach the class table at the next frame
+    res = _set(node, object_symmetries=['other:half_turn_z'])
+    assert not res.successful and "'other' is not an 'objects' entry" in res.reason
+    assert _set(node, object_symmetries=['my_drill:half_turn_z']).successful
+    node.process(*_messages(frame, 10.35, relabel))
+    assert node.estimator.class_table.classes[21].symmetric
+    assert len(node.estimator.mesh_objects[0].symmetries_discrete) == 1
     # remove: the object and its publisher go, the labels are the network's again
-    assert _set(node, objects=[], label_map=[]).successful
+    assert _set(node, objects=[], label_map=[], object_symmetries=[]).successful
     result = node.process(*_messages(frame, 10.4, relabel))
     assert len(result.estimates) == 4 and 'my_drill' not in node.estimator.class_table.names
     assert 'my_drill' not in node.pub_class

@@ -5,7 +5,8 @@
 A :class:`MeshObject` names a mesh (PLY, OBJ or STL), its unit and its symmetries (BOP
 ``models_info.json`` form); :func:`load_mesh_object` checks it and samples its surface.
 :func:`bop_mesh_objects` reads every object of a BOP ``models/`` folder
-(``obj_XXXXXX.ply`` in millimetres, ``models_info.json`` with its ``symmetries_*``).
+(``obj_XXXXXX.ply`` in millimetres, ``models_info.json`` with its ``symmetries_*``);
+:func:`axis_symmetries` writes that form for symmetries about the mesh frame's axes.
 Nothing is written beside the mesh.
 """
 
@@ -20,6 +21,10 @@ from cloudaae_ros.data.object_models import ClassInfo, model_diameter, sample_me
 MESH_SUFFIXES = ('.ply', '.obj', '.stl')
 DIAMETER_RANGE = (0.01, 3.0)  # metres: outside it the unit is probably wrong
 UNITS = {'m': 1.0, 'cm': 0.01, 'mm': 0.001}
+#: symmetries about the mesh frame's axes through its origin: a continuous turn, a half turn
+AXIS_SYMMETRIES = tuple(f'{kind}_{axis}' for kind in ('continuous', 'half_turn')
+                        for axis in 'xyz')
+_AXES = {'x': (1.0, 0.0, 0.0), 'y': (0.0, 1.0, 0.0), 'z': (0.0, 0.0, 1.0)}
 
 
 @dataclass(frozen=True)
@@ -151,3 +156,55 @@ def bop_mesh_objects(models_dir, prefix='obj'):
                                'mm', tuple(entry.get('symmetries_continuous') or ()),
                                tuple(entry.get('symmetries_discrete') or ()))
             for obj_id, entry in sorted(info.items())}
+
+
+def _half_turn(axis):
+    """(3, 3) float64 rotation by pi about a unit axis: 2 a a^T - I."""
+    a = np.asarray(axis, dtype=np.float64)
+    return 2.0 * np.outer(a, a) - np.eye(3)
+
+
+def axis_symmetries(specs):
+    """BOP-form symmetries about the mesh frame's axes through its origin.
+
+    The discrete group is closed (half turns about x and y give the one about z too); with a
+    continuous axis it keeps one transform per twin the turns about that axis do not give
+    (a can's half turns about x and y are one twin).
+
+    Args:
+        specs: iterable of str from :data:`AXIS_SYMMETRIES`, e.g. ('continuous_z',
+            'half_turn_x') for a can, ('half_turn_x', 'half_turn_y') for a box; at most one
+            continuous axis.
+
+    Returns:
+        (symmetries_continuous, symmetries_discrete): tuple of dict ``axis`` / ``offset``
+        (mm, zero) and tuple of 16-float row-major 4x4 transforms (mm, no translation),
+        the identity left out, as ``models_info.json`` holds them.
+
+    Raises:
+        ValueError: an unknown spec, or two continuous axes.
+
+    """
+    specs = tuple(specs)
+    unknown = [s for s in specs if s not in AXIS_SYMMETRIES]
+    if unknown:
+        raise ValueError(f'unknown symmetry {unknown[0]!r}; known: {", ".join(AXIS_SYMMETRIES)}')
+    continuous = sorted({s[-1] for s in specs if s.startswith('continuous_')})
+    if len(continuous) > 1:
+        raise ValueError(f'at most one continuous symmetry axis, got {", ".join(continuous)}')
+    group = [np.eye(3)]
+    for axis in sorted({s[-1] for s in specs if s.startswith('half_turn_')}):
+        step = _half_turn(_AXES[axis])
+        for g in list(group):  # half turns about orthogonal axes commute: one pass closes
+            if not any(np.allclose(step @ g, h) for h in group):
+                group.append(step @ g)
+    if continuous:  # one rotation per coset of the turns about the axis
+        a, kept = np.asarray(_AXES[continuous[0]]), [np.eye(3)]
+        for g in group:
+            if not any(np.allclose(h @ g.T @ a, a) for h in kept):
+                kept.append(g)
+        group = kept
+    discrete = tuple(tuple(np.block([[g, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]])
+                           .ravel().tolist()) for g in group if not np.allclose(g, np.eye(3)))
+    cont = tuple({'axis': list(_AXES[c]), 'offset': [0.0, 0.0, 0.0]} for c in continuous)
+    return cont, discrete

@@ -211,8 +211,9 @@ class Estimator:
         rows = self.class_table.classes[:base] + tuple(
             o.class_info(base + k) for k, o in enumerate(objects))
         table = ClassTable(rows, self.class_table.points_file)  # unique, valid names
-        for key in [k for k in self._grids if k[0] >= base]:
-            del self._grids[key]  # grids of replaced objects
+        for cache in (self._grids, self._twins):
+            for key in [k for k in cache if k[0] >= base]:
+                del cache[key]  # grids and symmetries of replaced objects
         self.class_table, self.mesh_objects = table, objects
         self._models = self._models[:base] + points
         self._index_models()

@@ -2,9 +2,10 @@
 # Licensed under the Apache License, Version 2.0
 """Mesh-only objects of the pose estimator node: parameters to MeshObjects, labels to ids.
 
-Parameters ``objects_dir`` (a BOP models folder), ``objects`` (``name:path:unit`` entries)
-and ``network_off`` (network class names posed from their meshes) give the objects the
-node poses beside the network's classes. Their class ids follow the network's: first the
+Parameters ``objects_dir`` (a BOP models folder), ``objects`` (``name:path:unit`` entries),
+``object_symmetries`` (``name:spec[,spec]`` entries for the ``objects``) and ``network_off``
+(network class names posed from their meshes) give the objects the node poses beside the
+network's classes. Their class ids follow the network's: first the
 folder's objects by obj_id (named ``obj_XXXXXX``), then the entries in order.
 
 Labels of the mask image (:func:`resolve_labels`): without ``label_map`` label L is network
@@ -17,10 +18,12 @@ network class (name the object in ``label_map`` to take it, e.g. '15:obj_000015'
 Nothing here imports rclpy; every refusal is a ParameterError naming the parameter.
 """
 
+import dataclasses
 from pathlib import Path
 import re
 
-from cloudaae_ros.data.mesh_objects import bop_mesh_objects, load_mesh_object, MeshObject, UNITS
+from cloudaae_ros.data.mesh_objects import (AXIS_SYMMETRIES, axis_symmetries, bop_mesh_objects,
+                                            load_mesh_object, MeshObject, UNITS)
 from cloudaae_ros.ros.parameters import ParameterError
 
 #: object names are ROS topic tokens (their poses go to ``pose/<name>``)
@@ -85,12 +88,64 @@ def parse_network_off(entries):
     return names
 
 
-def mesh_objects(objects_dir, entries):
+def parse_object_symmetries(entries):
+    """Parse ``object_symmetries`` entries 'name:spec[,spec...]' (no file is read).
+
+    Args:
+        entries: iterable of str, e.g. ('pipe:continuous_z,half_turn_x',
+            'plate:half_turn_x,half_turn_y'); specs from
+            :data:`cloudaae_ros.data.mesh_objects.AXIS_SYMMETRIES`, about the mesh frame's
+            axes through its origin.
+
+    Returns:
+        dict name -> (symmetries_continuous, symmetries_discrete) in BOP form.
+
+    Raises:
+        ParameterError: an entry is not 'name:spec[,spec]', an unknown spec, two continuous
+            axes, or a name that repeats.
+
+    """
+    out = {}
+    for entry in entries:
+        name, sep, rest = str(entry).partition(':')
+        name = name.strip()
+        specs = tuple(s.strip() for s in rest.split(',') if s.strip())
+        if not sep or not NAME_RE.match(name) or not specs:
+            raise ParameterError(f"parameter 'object_symmetries' entry {entry!r} must be "
+                                 "'name:spec[,spec]', e.g. 'pipe:continuous_z,half_turn_x'; "
+                                 f'specs: {", ".join(AXIS_SYMMETRIES)}')
+        if name in out:
+            raise ParameterError(f"parameter 'object_symmetries' names {name!r} twice")
+        try:
+            out[name] = axis_symmetries(specs)
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'object_symmetries' entry {entry!r}: {exc}") \
+                from None
+    return out
+
+
+def _with_symmetries(listed, symmetries, folder_names):
+    """The ``objects`` entries with their ``object_symmetries`` (checked against the names)."""
+    names = {o.name for o in listed}
+    for name in symmetries:
+        if name in folder_names:
+            raise ParameterError(f"parameter 'object_symmetries': {name!r} is an objects_dir "
+                                 'object; its symmetries come from its models_info.json')
+        if name not in names:
+            raise ParameterError(f"parameter 'object_symmetries': {name!r} is not an "
+                                 f"'objects' entry; entries: {', '.join(sorted(names)) or '-'}")
+    return tuple(dataclasses.replace(o, symmetries_continuous=symmetries[o.name][0],
+                                     symmetries_discrete=symmetries[o.name][1], symmetric=None)
+                 if o.name in symmetries else o for o in listed)
+
+
+def mesh_objects(objects_dir, entries, symmetry_entries=()):
     """Return the node's mesh-only objects (reads ``models_info.json``, no mesh yet).
 
     Args:
         objects_dir: str, a BOP models folder ('' = none).
         entries: ``objects`` entries 'name:path:unit'.
+        symmetry_entries: ``object_symmetries`` entries 'name:spec[,spec]' for ``entries``.
 
     Returns:
         (objects, bop_ids): tuple of MeshObject (the folder's by obj_id, then the
@@ -98,7 +153,7 @@ def mesh_objects(objects_dir, entries):
 
     Raises:
         ParameterError: a missing folder or models_info.json, a bad entry, or a name used
-            twice.
+            twice; a symmetry entry for a name that is not an ``objects`` entry.
 
     """
     folder = {}
@@ -109,11 +164,13 @@ def mesh_objects(objects_dir, entries):
             folder = bop_mesh_objects(objects_dir)
         except (FileNotFoundError, ValueError) as exc:
             raise ParameterError(f"parameter 'objects_dir': {exc}") from None
+    folder_names = {o.name for o in folder.values()}
     listed = parse_object_entries(entries)
-    clash = sorted({o.name for o in folder.values()} & {o.name for o in listed})
+    clash = sorted(folder_names & {o.name for o in listed})
     if clash:
         raise ParameterError(f"parameter 'objects' names {', '.join(clash)}, an object of "
                              'objects_dir already')
+    listed = _with_symmetries(listed, parse_object_symmetries(symmetry_entries), folder_names)
     objects = tuple(folder.values()) + listed
     return objects, {o.name: obj_id for obj_id, o in folder.items()}
 
@@ -248,7 +305,8 @@ def wanted_objects(estimator, params, check=True):
 
     Args:
         estimator: the node's estimator (its network classes and mesh objects now).
-        params: PoseEstimatorParams (objects_dir, objects, network_off).
+        params: PoseEstimatorParams (objects_dir, objects, object_symmetries,
+            network_off).
         check: read every mesh the estimator does not pose yet (as it will).
 
     Returns:
@@ -259,7 +317,8 @@ def wanted_objects(estimator, params, check=True):
             network class, or an estimator that cannot pose mesh-only objects.
 
     """
-    objects, bop_ids = mesh_objects(params.objects_dir, params.objects)
+    objects, bop_ids = mesh_objects(params.objects_dir, params.objects,
+                                    params.object_symmetries)
     network = network_names(estimator)
     check_network_off(params.network_off, network, objects)
     if objects and not hasattr(estimator, 'set_objects'):

@@ -12,7 +12,8 @@ from cloudaae_ros.inference.tracker import TrackerConfig
 from cloudaae_ros.ros import parameters
 from cloudaae_ros.ros.conversions import CAMERA_MATRICES
 from cloudaae_ros.ros.input_qos import INPUT_QOS_CHOICES
-from cloudaae_ros.ros.object_params import parse_network_off, parse_object_entries
+from cloudaae_ros.ros.object_params import (parse_network_off, parse_object_entries,
+                                            parse_object_symmetries)
 from cloudaae_ros.ros.parameters import param, ParameterError
 
 #: floor of ``min_segment_points``: the principal axes (a 3x3 covariance) and the Kabsch fit
@@ -111,6 +112,11 @@ class PoseEstimatorParams:
                            'unit m, cm or mm), e.g. bracket:/data/bracket.stl:mm; labelled by '
                            'label_map. Changeable at run time (add, replace, remove); a bad '
                            'mesh is refused and the current objects stay.')
+    object_symmetries: tuple = param((), "Symmetries of the objects entries, 'name:spec[,spec]' "
+                                     'about the mesh frame axes through its origin; specs '
+                                     'continuous_x|y|z (at most one), half_turn_x|y|z, e.g. '
+                                     'pipe:continuous_z,half_turn_x. Unlisted objects are '
+                                     'asymmetric; objects_dir objects take models_info.json.')
     network_off: tuple = param((), 'Network class names posed from their meshes without the '
                                'network (rotations from the fixed set and principal axes, the '
                                'translation from the segment).')
@@ -211,6 +217,7 @@ class PoseEstimatorParams:
             raise ParameterError(f"parameter 'device': {exc}") from None
         parse_label_map(self.label_map)
         parse_object_entries(self.objects)
+        parse_object_symmetries(self.object_symmetries)
         parse_network_off(self.network_off)
         try:
             self.tracker_config()
