@@ -11,7 +11,7 @@ pose_source:
 training:
   batch_size: 32
   learning_rate: 0.0004   # half the recipe's peak: a gentler restart from the bundled weights
-  max_steps: 68000       # cosine horizon of this stretch; the counters continue from the bundled step
+  max_steps: 88000       # cosine horizon of this stretch; the counters continue from the bundled step
   checkpoint_every: 100
   keep_last: 3
   seed: 0
