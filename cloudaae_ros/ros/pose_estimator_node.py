@@ -24,8 +24,9 @@ or fixed ``sensor_data`` / ``reliable``):
   :mod:`cloudaae_ros.ros.object_params`).
 
 Objects: the network's classes plus mesh-only objects from ``objects_dir`` (a BOP models
-folder) and ``objects`` ('name:path:unit' entries), posed from their meshes without
-training; ``network_off`` poses network classes from their meshes too. A change of these
+folder) and ``objects`` ('name:path:unit' entries, their symmetries in
+``object_symmetries``), posed from their meshes without training; ``network_off`` poses
+network classes from their meshes too. A change of these
 parameters on a running node is checked at once (every new mesh is read; a bad one refuses
 the change with the reason and the node keeps its objects) and applied by the worker before
 the next frame (one 'objects posed:' line; the tracker restarts, ids continue).
