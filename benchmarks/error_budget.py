@@ -9,7 +9,9 @@ network alone and the paper's ICP) on the real YCB-V frames (``--real``, default
 ``../shared/data/ycbv_real_video``, else the 10 bundled ones in ``data/real_video``;
 ground-truth masks) and on ``--rendered`` if given, prints per object:
 
-- the instances and the misses (ADD-S >= 10 % of the diameter, or no estimate);
+- the instances and the misses (ADD-S >= 10 % of the diameter, or no estimate; ADD-S for
+  every object, as the AUC, so an asymmetric object turned onto a look-alike pose can count
+  as a near hit here and still fail ADD(-S));
 - how many misses are turned over: symmetry-aware rotation error above 90 degrees (to the
   nearest symmetry twin of the ground truth, as the class table lists them), the errors a
   refinement with a 1 cm correspondence radius cannot undo;

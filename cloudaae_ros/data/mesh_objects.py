@@ -198,10 +198,10 @@ def axis_symmetries(specs):
         for g in list(group):  # half turns about orthogonal axes commute: one pass closes
             if not any(np.allclose(step @ g, h) for h in group):
                 group.append(step @ g)
-    if continuous:  # one rotation per coset of the turns about the axis
+    if continuous:  # one rotation per left coset g C of the turns C about the axis
         a, kept = np.asarray(_AXES[continuous[0]]), [np.eye(3)]
-        for g in group:
-            if not any(np.allclose(h @ g.T @ a, a) for h in kept):
+        for g in group:  # twins are R g turn (inference.symmetry): g C = h C iff g a = h a
+            if not any(np.allclose(g @ a, h @ a) for h in kept):
                 kept.append(g)
         group = kept
     discrete = tuple(tuple(np.block([[g, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]])
