@@ -38,6 +38,20 @@ def real_frames(path=None):
     return SHARED_REAL if SHARED_REAL.is_dir() else share_directory() / 'data' / 'real_video'
 
 
+def add_set_arguments(p):
+    """Add ``--real`` and ``--rendered``, the BOP test sets a benchmark scores."""
+    p.add_argument('--real', default=None, help='real BOP frames (default: see above)')
+    p.add_argument('--rendered', default=None, help='rendered BOP test set (optional)')
+
+
+def scored_sets(args):
+    """Name -> BOP dataset root of ``--real`` (see :func:`real_frames`) and ``--rendered``."""
+    sets = {'real': real_frames(args.real)}
+    if args.rendered:
+        sets['rendered'] = Path(args.rendered)
+    return sets
+
+
 def dataset_scores(estimator, dataset):
     """(AUC ADD-S, ADD(-S) < 10 %, seconds per image) of ``estimator`` on a BOP test split."""
     from cloudaae_ros.data.bop_dataset import BopDataset
@@ -70,14 +84,10 @@ def main(argv=None):
     p = parser(__doc__)
     p.add_argument('--checkpoints', nargs='+',
                    default=[str(share_directory() / 'models' / 'ycbv_default')])
-    p.add_argument('--real', default=None, help='real BOP frames (default: see above)')
-    p.add_argument('--rendered', default=None, help='rendered BOP test set (optional)')
+    add_set_arguments(p)
     p.add_argument('--per-class', type=int, default=8)
     args = p.parse_args(argv)
-    real = real_frames(args.real)
-    sets = {'real': real}
-    if args.rendered:
-        sets['rendered'] = Path(args.rendered)
+    sets = scored_sets(args)
     spec = load_train_spec(str(config_path('train_ycbv.yaml')))
     val = validation_set(spec, args.per_class, 12345)
     points = stack_model_points(load_object_models(spec.classes), 512)
@@ -95,7 +105,7 @@ def main(argv=None):
         print(f"| {path} | {row['samples']:,} | " + ' | '.join(cells)
               + f" | {row['val_rot_nosym_deg']:.1f} |  ({time.perf_counter() - t0:.0f} s)",
               flush=True)
-    print(f'machine: {machine()}; real frames: {real}')
+    print(f'machine: {machine()}; real frames: {sets["real"]}')
     for row in rows:
         print(result_line(**{k: v for k, v in row.items()}))
     return 0

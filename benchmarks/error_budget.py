@@ -21,12 +21,11 @@ ground-truth masks) and on ``--rendered`` if given, prints per object:
 
 from collections import defaultdict
 import dataclasses
-from pathlib import Path
 import sys
 
 import numpy as np
 
-from benchmarks.campaign import real_frames
+from benchmarks.campaign import add_set_arguments, scored_sets
 from benchmarks.common import machine, parser, result_line
 from cloudaae_ros.evaluation.metrics import auc_losses
 from cloudaae_ros.geometry.rotations import geodesic_angle
@@ -113,12 +112,9 @@ def main(argv=None):
     p.add_argument('--checkpoint', default='', help='checkpoint (default: the bundled model)')
     p.add_argument('--refine', nargs='+', default=['none', 'icp'],
                    help='refinements scored (none, icp, hypotheses)')
-    p.add_argument('--real', default=None, help='real BOP frames (default: see above)')
-    p.add_argument('--rendered', default=None, help='rendered BOP test set (optional)')
+    add_set_arguments(p)
     args = p.parse_args(argv)
-    sets = {'real': real_frames(args.real)}
-    if args.rendered:
-        sets['rendered'] = Path(args.rendered)
+    sets = scored_sets(args)
     config = EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
                              refinement=args.refine[0])
     with Estimator(config) as estimator:

@@ -16,10 +16,9 @@ this process, so only their ratios to the default row's mean anything.
 """
 
 import dataclasses
-from pathlib import Path
 import sys
 
-from benchmarks.campaign import dataset_scores, real_frames
+from benchmarks.campaign import add_set_arguments, dataset_scores, scored_sets
 from benchmarks.common import machine, parser, result_line
 
 
@@ -44,16 +43,12 @@ def main(argv=None):
     p = parser(__doc__)
     p.add_argument('--checkpoint', default='', help='checkpoint (default: the bundled model)')
     p.add_argument('--values', type=int, nargs='+', default=[64, 32, 16, 8, 0])
-    p.add_argument('--real', default=None, help='real BOP frames (default: see above)')
-    p.add_argument('--rendered', default=None, help='rendered BOP test set (optional)')
+    add_set_arguments(p)
     p.add_argument('--no-network', action='store_true', help='mesh-only search (no network)')
     args = p.parse_args(argv)
     if any(v < 0 for v in args.values):
         raise ValueError(f'--values must be >= 0, got {args.values}')
-    real = real_frames(args.real)
-    sets = {'real': real}
-    if args.rendered:
-        sets['rendered'] = Path(args.rendered)
+    sets = scored_sets(args)
     with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device)) as est:
         if args.no_network:
             est = est.reconfigure(dataclasses.replace(est.config, network_off=tuple(
@@ -68,7 +63,7 @@ def main(argv=None):
         cells = [f"{row[f'{n}_auc']:.1f} / {row[f'{n}_acc']:.1f} % | {row[f'{n}_s']:.3f}"
                  for n in sets]
         print(f"| {row['num_hypotheses']} | " + ' | '.join(cells) + ' |')
-    print(f'machine: {machine(args.device)}; real frames: {real}')
+    print(f'machine: {machine(args.device)}; real frames: {sets["real"]}')
     for row in rows:
         print(result_line(network=not args.no_network, **row))
     return 0
