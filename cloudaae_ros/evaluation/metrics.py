@@ -210,6 +210,12 @@ def _as_errors(errors, allow_scalar=False):
     return err
 
 
+def _check_threshold(max_threshold):
+    """Raise ValueError unless the AUC's ``max_threshold`` is positive and finite."""
+    if not np.isfinite(max_threshold) or max_threshold <= 0:
+        raise ValueError(f'max_threshold must be positive and finite, got {max_threshold}')
+
+
 def accuracy_curve(errors, thresholds):
     """Fraction of errors strictly below each threshold.
 
@@ -247,8 +253,7 @@ def auc(errors, max_threshold=0.1, steps=None):
         float in [0, 100].
 
     """
-    if not np.isfinite(max_threshold) or max_threshold <= 0:
-        raise ValueError(f'max_threshold must be positive and finite, got {max_threshold}')
+    _check_threshold(max_threshold)
     err = _as_errors(errors)
     if err.size == 0:
         return 0.0
@@ -276,8 +281,7 @@ def auc_losses(errors, max_threshold=0.1):
         (K,) float64 AUC points, each in [0, 100 / K].
 
     """
-    if not np.isfinite(max_threshold) or max_threshold <= 0:
-        raise ValueError(f'max_threshold must be positive and finite, got {max_threshold}')
+    _check_threshold(max_threshold)
     err = _as_errors(errors)
     if err.size == 0:
         raise ValueError('errors must hold at least one error')
