@@ -33,6 +33,7 @@ from cloudaae_ros.resources import default_checkpoint  # noqa: E402
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
 from cloudaae_ros.ros import detection_conversions as det  # noqa: E402
 from cloudaae_ros.ros.pose_estimator_node import PoseEstimatorNode  # noqa: E402
+from cloudaae_ros.ros.publishing import marker_ids  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TABLE = default_class_table()
@@ -81,12 +82,28 @@ def test_detection_carries_every_field():
     np.testing.assert_allclose(got['box_size'], box[1])
     np.testing.assert_allclose(conv.msg_to_pose(d.bbox.center)[0], e.R, atol=1e-12)
     assert got['id'] == '7'
-    # no track id: the index in the frame; no covariance: the documented large diagonal
+    # no track id: an empty id (an index would name another object in the next frame); no
+    # covariance: the documented large diagonal
     other = det.detection_to_arrays(array.detections[1])
-    assert other['id'] == '1'
+    assert other['id'] == ''
     np.testing.assert_array_equal(other['covariance'], det.unknown_covariance())
     assert np.all(np.diag(other['covariance']) >= 1.0)
     assert not det.estimates_to_detections([], header, lambda c: box).detections
+
+
+def test_detection_and_marker_ids():
+    """Detection ids name objects across messages; marker ids are unique per message."""
+    assert det.detection_id(_estimate(track_id=0)) == '0'
+    assert det.detection_id(_estimate(track_id=12)) == '12'
+    assert det.detection_id(_estimate(track_id=-1)) == ''
+    untracked = [_estimate(track_id=-1) for _ in range(3)]
+    assert marker_ids(untracked) == [0, 1, 2]  # the index in the frame
+    assert marker_ids([_estimate(track_id=i) for i in (5, 1, 3)]) == [5, 1, 3]
+    # an estimate without a track beside tracked ones takes an id no track holds
+    mixed = [_estimate(track_id=0), _estimate(track_id=-1), _estimate(track_id=1),
+             _estimate(track_id=-1)]
+    assert marker_ids(mixed) == [0, 2, 1, 3]
+    assert marker_ids([]) == []
 
 
 def test_label_info_and_vision_info():
@@ -143,13 +160,20 @@ def test_min_score_drops_estimates_from_every_output(monkeypatch):
         assert [e.name for e in result.estimates] == [TABLE.names[2]]
         assert len(sent['poses'][-1].poses) == 1
         (d,) = sent['detections'][-1].detections
-        assert d.results[0].hypothesis.class_id == TABLE.names[2] and d.id == '0'
+        # the double cannot track: no track id, so the id is empty (the marker's is 0)
+        assert d.results[0].hypothesis.class_id == TABLE.names[2] and d.id == ''
         np.testing.assert_allclose([d.bbox.size.x, d.bbox.size.y, d.bbox.size.z],
                                    [0.02, 0.04, 0.08], atol=1e-7)
         assert d.bbox.center.position.z == pytest.approx(1.01)
-        assert len([m for m in sent['markers'][-1].markers if m.ns == 'models']) == 1
+        assert [m.id for m in sent['markers'][-1].markers if m.ns == 'models'] == [0]
         values = {kv.key: kv.value for kv in node.diagnostics().values}
         assert values['rejected_low_score'] == '2' and values['estimates'] == '1'
+        # two estimates: both detection ids empty, the marker ids unique in the frame
+        assert node._on_set_parameters([Parameter('min_score', value=0.15)]).successful
+        assert len(node.process(*_frame(((0, 1), (1, 2), (2, 3)))).estimates) == 2
+        assert [d.id for d in sent['detections'][-1].detections] == ['', '']
+        for ns in ('models', 'labels'):
+            assert [m.id for m in sent['markers'][-1].markers if m.ns == ns] == [0, 1]
         # every estimate below: the frame still gets an (empty) array
         assert node._on_set_parameters([Parameter('min_score', value=1.0)]).successful
         assert not node._on_set_parameters([Parameter('min_score', value=1.5)]).successful

@@ -13,6 +13,10 @@ estimator with ``covariance`` off, or a test double) gets :func:`unknown_covaria
 diagonal of :data:`UNKNOWN_TRANSLATION_VARIANCE` (1 m^2) and
 :data:`UNKNOWN_ROTATION_VARIANCE` (pi^2 / 3 rad^2, the variance of an angle uniform over a
 turn), i.e. "nothing known" at the scale of a table-top scene.
+
+A detection's ``id`` names the same object from message to message, as vision_msgs asks:
+the estimate's track id with tracking, and empty without it (an index in the frame would
+name a different object from frame to frame; vision_msgs allows an empty id).
 """
 
 import numpy as np
@@ -114,7 +118,7 @@ def estimate_to_detection(estimate, header, box, detection_id):
         header: std_msgs/Header of the input frame (stamp and frame_id copied).
         box: (centre, size) of the class's model, (3,) and (3,) metres, object frame (see
             :func:`points_to_box`).
-        detection_id: str, the object's id (its track id, or its index in the frame).
+        detection_id: str, the object's id across messages (see :func:`detection_id`).
 
     Returns:
         vision_msgs/Detection3D with one result.
@@ -130,9 +134,17 @@ def estimate_to_detection(estimate, header, box, detection_id):
                        id=str(detection_id))
 
 
-def detection_id(estimate, index):
-    """Return an estimate's detection id: its track id, or ``index`` without tracking."""
-    return str(estimate.track_id if estimate.track_id >= 0 else index)
+def detection_id(estimate):
+    """Return an estimate's detection id: its track id, or '' without one (see module doc).
+
+    Args:
+        estimate: PoseEstimate (``track_id``: int, -1 without tracking).
+
+    Returns:
+        str, e.g. '3', or ''.
+
+    """
+    return str(estimate.track_id) if estimate.track_id >= 0 else ''
 
 
 def estimates_to_detections(estimates, header, boxes):
@@ -148,8 +160,8 @@ def estimates_to_detections(estimates, header, boxes):
 
     """
     return Detection3DArray(header=header, detections=[
-        estimate_to_detection(e, header, boxes(e.class_id), detection_id(e, i))
-        for i, e in enumerate(estimates)])
+        estimate_to_detection(e, header, boxes(e.class_id), detection_id(e))
+        for e in estimates])
 
 
 def detection_to_arrays(detection):

@@ -48,8 +48,8 @@ outputs are published only while active, see :mod:`cloudaae_ros.ros.publishing`)
 
 - ``detections`` (vision_msgs/Detection3DArray): one Detection3D per estimate (class name,
   verification score, pose with its 6x6 covariance, the model's box at the pose, id = the
-  track id, or the index in the frame without tracking); an empty array for a frame
-  without estimate (:mod:`cloudaae_ros.ros.detection_conversions`).
+  track id, or empty without tracking); an empty array for a frame without estimate
+  (:mod:`cloudaae_ros.ros.detection_conversions`).
 - ``detection_info`` (vision_msgs/VisionInfo) and ``label_info`` (vision_msgs/LabelInfo:
   class id -> name, threshold = ``min_score``), latched (reliable, transient local, depth
   1): published when configured and again when the class table, ``min_score`` or

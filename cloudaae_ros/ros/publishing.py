@@ -31,6 +31,35 @@ LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def marker_ids(estimates):
+    """Return the RViz marker id of each estimate of one frame, unique within the frame.
+
+    RViz keys a marker by (ns, id) and each MarkerArray starts with a DELETEALL, so an id
+    need only be unique within its message. A tracked estimate gets its track id (the
+    object keeps its marker id across frames); one without a track id gets the smallest
+    id >= 0 not taken in this frame, i.e. its index in the frame without tracking (an index
+    names no object across frames: the detections' id is empty then).
+
+    Args:
+        estimates: sequence of PoseEstimate (``track_id``: int, -1 without tracking).
+
+    Returns:
+        list of int, one per estimate, in order, all different.
+
+    """
+    taken = {e.track_id for e in estimates if e.track_id >= 0}
+    ids, free = [], 0
+    for e in estimates:
+        if e.track_id >= 0:
+            ids.append(int(e.track_id))
+            continue
+        while free in taken:
+            free += 1
+        ids.append(free)
+        taken.add(free)
+    return ids
+
+
 class PoseOutputs:
     """Publishers and per-class caches of the pose estimator's outputs (see module doc).
 
@@ -141,8 +170,7 @@ class PoseOutputs:
             estimator: the estimator that made the estimates (model points, boxes).
             header: std_msgs/Header of the depth image (stamp and frame_id are copied).
             estimates: list of PoseEstimate (already gated by ``min_score``).
-            markers: also publish the MarkerArray (marker ids: the track ids when tracking,
-                else the estimate's position).
+            markers: also publish the MarkerArray (marker ids: see :func:`marker_ids`).
             overlay: callable () -> (H, W, 3) uint8 BGR image, called only while the overlay
                 topic has a subscriber, or None.
 
@@ -168,9 +196,7 @@ class PoseOutputs:
 
     def _marker_array(self, estimator, header, estimates):
         array = MarkerArray(markers=[marker_conv.delete_all_marker(header)])
-        for i, e in enumerate(estimates):
-            # the track id names the object across frames (ns models and labels each)
-            marker_id = e.track_id if e.track_id >= 0 else i
+        for e, marker_id in zip(estimates, marker_ids(estimates)):
             array.markers.append(marker_conv.model_marker(
                 self.marker_points(estimator, e.class_id), e.R, e.t, header, marker_id,
                 e.class_id))
