@@ -33,7 +33,7 @@ def main(argv=None):
         parser = argparse.ArgumentParser(prog='python -m cloudaae_ros')
         parser.add_argument('command', choices=sorted(COMMANDS))
         lines = '\n'.join(f'  {k:15s} {v[1]}' for k, v in COMMANDS.items())
-        parser.epilog = 'commands:\n' + lines
+        parser.epilog = 'commands (each answers --help):\n' + lines
         parser.formatter_class = argparse.RawDescriptionHelpFormatter
         if not argv or argv[0] in ('-h', '--help'):
             parser.print_help()

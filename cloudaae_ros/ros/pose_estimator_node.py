@@ -92,11 +92,13 @@ from cloudaae_ros.evaluation.overlay import draw_overlay, OverlayPose
 from cloudaae_ros.inference.estimator import Estimator
 from cloudaae_ros.inference.segmentation import any_depth_in_range, labels_to_segments
 from cloudaae_ros.model.checkpoint import CheckpointError
+from cloudaae_ros.resources import config_path
 from cloudaae_ros.ros import marker_conversions as marker_conv
 from cloudaae_ros.ros import object_params, parameters
 from cloudaae_ros.ros.diagnostics import diagnostic_array, PipelineStats
 from cloudaae_ros.ros.input_checks import BAD_KINDS  # noqa: F401 - re-exported
 from cloudaae_ros.ros.input_qos import use_node_transport
+from cloudaae_ros.ros.node_help import usage
 from cloudaae_ros.ros.node_inputs import FrameInputs, INPUTS  # noqa: F401 - re-exported
 from cloudaae_ros.ros.node_parameters import ParameterChanges
 from cloudaae_ros.ros.node_tracking import FrameTracking
@@ -502,7 +504,9 @@ def main(args=None):
     """
     use_node_transport(os.environ)
     return run_node('pose_estimator', PoseEstimatorNode, startup_errors=(StartupError,),
-                    args=args)
+                    args=args, usage=usage('pose_estimator', __doc__, PoseEstimatorParams,
+                                           config_path('pose_estimator.yaml'),
+                                           'cloudaae_ros.ros.pose_estimator_node'))
 
 
 if __name__ == '__main__':

@@ -2,16 +2,21 @@
 # Licensed under the Apache License, Version 2.0
 """Start and stop a node process: ``rclpy.init`` with one-line errors and the main loop.
 
-Every node's ``main()`` is :func:`run_node`: ``cannot start: ...`` in one line and exit
-status 1 for malformed ``--ros-args`` or a refused start-up, Ctrl-C and external shutdown
-end it quietly, and the node is destroyed and the context shut down in every case (the
-Jazzy form of ros2/demos' ``with rclpy.init(args=args):``).
+Every node's ``main()`` is :func:`run_node`: ``-h`` / ``--help`` prints the node's usage
+and exits 0 before anything of ROS starts (:mod:`cloudaae_ros.ros.node_help`),
+``cannot start: ...`` in one line and exit status 1 for malformed ``--ros-args`` or a
+refused start-up, Ctrl-C and external shutdown end it quietly, and the node is destroyed
+and the context shut down in every case (the Jazzy form of ros2/demos' ``with
+rclpy.init(args=args):``).
 """
 
 import re
+import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+
+from cloudaae_ros.ros.node_help import help_requested
 
 
 def rcl_error_text(exc):
@@ -51,7 +56,8 @@ def init_ros(node_name, args=None):
     return True
 
 
-def run_node(name, make_node, spin=rclpy.spin, startup_errors=(), args=None, finish=None):
+def run_node(name, make_node, spin=rclpy.spin, startup_errors=(), args=None, finish=None,
+             usage=None):
     """Initialise rclpy, build a node, spin it until shut down, then clean up.
 
     Args:
@@ -63,11 +69,17 @@ def run_node(name, make_node, spin=rclpy.spin, startup_errors=(), args=None, fin
         args: command-line arguments for rclpy (None: sys.argv).
         finish: callable node -> int exit status, run before the node is destroyed (e.g. to
             wait for a worker), or None (status 0).
+        usage: str printed instead of running when the arguments ask for ``--help`` (see
+            :func:`cloudaae_ros.ros.node_help.usage`), or None.
 
     Returns:
-        int exit status: 0, 1 when it could not start, or what ``finish`` returned.
+        int exit status: 0 (also after the usage), 1 when it could not start, or what
+        ``finish`` returned.
 
     """
+    if usage is not None and help_requested(list(sys.argv if args is None else args)):
+        print(usage, end='')
+        return 0
     if not init_ros(name, args):
         return 1
     node = None

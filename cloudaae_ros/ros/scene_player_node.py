@@ -32,9 +32,10 @@ from std_msgs.msg import Header, String
 
 from cloudaae_ros.data.bop_dataset import BopDataset, class_id_to_obj_id
 from cloudaae_ros.data.object_models import default_class_table
-from cloudaae_ros.resources import data_path
+from cloudaae_ros.resources import config_path, data_path
 from cloudaae_ros.ros import parameters
 from cloudaae_ros.ros.conversions import frame_to_messages, pose_to_msg
+from cloudaae_ros.ros.node_help import usage
 from cloudaae_ros.ros.parameters import param
 from cloudaae_ros.ros.runtime import run_node
 
@@ -206,7 +207,10 @@ def main(args=None):
     """Run the scene player node until shut down (or done, with exit_when_done)."""
     return run_node('scene_player', ScenePlayerNode,
                     spin=lambda node: rclpy.spin_until_future_complete(node, node.done),
-                    startup_errors=(OSError, ValueError), args=args)
+                    startup_errors=(OSError, ValueError), args=args,
+                    usage=usage('scene_player', __doc__, ScenePlayerParams,
+                                config_path('scene_player.yaml'),
+                                'cloudaae_ros.ros.scene_player_node'))
 
 
 if __name__ == '__main__':

@@ -17,6 +17,7 @@ from rclpy.node import Node
 
 from cloudaae_ros.resources import config_path
 from cloudaae_ros.ros.diagnostics import diagnostic_array, diagnostic_status
+from cloudaae_ros.ros.node_help import usage
 from cloudaae_ros.ros.parameters import check_fields, declare, param, ParameterError
 from cloudaae_ros.ros.runtime import run_node
 
@@ -117,7 +118,9 @@ def main(args=None):
     """Run the node (Jazzy form); Ctrl-C writes a final checkpoint."""
     return run_node('trainer', TrainerNode, spin=_spin,
                     startup_errors=(ValueError, FileNotFoundError), args=args,
-                    finish=_finish)
+                    finish=_finish,
+                    usage=usage('trainer', __doc__, TrainerParams,
+                                module='cloudaae_ros.ros.trainer_node'))
 
 
 if __name__ == '__main__':
