@@ -13,5 +13,7 @@
     max_frames: 0             # 0 = all; read-only
     start_delay: 0.0          # seconds before the first frame; read-only
     exit_when_done: false     # with loop false: exit after the last frame; read-only
-    wait_for_subscribers: false  # hold the first frame until all outputs are subscribed
+    wait_for_inputs: true     # first frame waits for depth/camera_info/mask subscribers; read-only
+    wait_for_subscribers: false  # also wait for ground_truth/* subscribers; read-only
+    wait_timeout: 30.0        # seconds the first frame waits at most (0 = no limit); read-only
     cache_frames: 32          # frames kept in memory after their first read (0 = none); read-only

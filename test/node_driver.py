@@ -105,13 +105,15 @@ class Driver:
 
     """
 
-    def __init__(self, name='overload_driver', qos=10):
+    def __init__(self, name='overload_driver', qos=10, inputs=True):
         """Create the node on a fresh context and spin it on a daemon thread.
 
         Args:
             name: str, node name.
             qos: QoSProfile (or history depth) of the depth, camera_info and mask
                 publishers; 10 = reliable, keep last 10 (the rclpy default).
+            inputs: False for no depth, camera_info and mask publishers (another process
+                sends the frames, e.g. a scene_player; :meth:`send` is then unusable).
 
         """
         self.ctx = rclpy.Context()
@@ -122,7 +124,7 @@ class Driver:
         self.node.create_subscription(PoseArray, 'poses', self._on_poses, 100)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
         self.pubs = {k: self.node.create_publisher(t, k, qos) for k, t in (
-            ('depth', Image), ('camera_info', CameraInfo), ('mask', Image))}
+            ('depth', Image), ('camera_info', CameraInfo), ('mask', Image)) if inputs}
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
@@ -149,7 +151,7 @@ class Driver:
         return wait_locked(self.lock, predicate, timeout)
 
     def wait_for_estimator(self, timeout=60.0):
-        """Wait until the estimator subscribes and reports; return True when it does."""
+        """Wait until the estimator reports (and subscribes to the inputs); return True then."""
         return self.wait(lambda: self.diagnostics and all(
             p.get_subscription_count() > 0 for p in self.pubs.values()), timeout)
 

@@ -16,16 +16,28 @@ Topics (all messages of one frame share one header: stamp = publish time, frame_
   "scene_id", "im_id", "obj_ids": [...], "classes": [...]}`` naming the objects of
   ``ground_truth/poses`` in the same order (class '' when the obj_id is not in the table).
 
+The first frame waits (``wait_for_inputs``, default on) until the estimator's inputs,
+``depth``, ``camera_info`` and ``mask``, each have a subscriber matched and settled: every
+subscriber on them reliable (as an ``input_qos auto`` estimator becomes once it follows
+this player's reliable publishers, replacing its best-effort subscription) and unchanged
+for :data:`SETTLED_RELIABLE_S`, or unchanged for :data:`SETTLED_OTHER_S` while one stays
+best effort. So a player started beside a running estimator delivers every frame: no
+frame goes out before discovery, or into a subscription about to be replaced. The ground
+truth is not waited for unless ``wait_for_subscribers``; after ``wait_timeout`` seconds
+the player plays anyway, with a warning naming the topics still waiting.
+
 Parameters: see :class:`ScenePlayerParams` and ``config/scene_player.yaml``.
 """
 
 from dataclasses import dataclass
 import json
+import time
 
 import rclpy
 from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.qos import ReliabilityPolicy
 from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header, String
@@ -38,6 +50,59 @@ from cloudaae_ros.ros.conversions import frame_to_messages, pose_to_msg
 from cloudaae_ros.ros.node_help import usage
 from cloudaae_ros.ros.parameters import param
 from cloudaae_ros.ros.runtime import run_node
+
+
+#: waited topics whose subscribers are all reliable and matched release the first frame
+#: once unchanged this long, s (the graph and the match counts catch up)
+SETTLED_RELIABLE_S = 0.5
+#: with a subscriber that stays best effort (or is not matched), once unchanged this long, s
+#: (longer than an ``input_qos auto`` estimator takes to replace it by a reliable one)
+SETTLED_OTHER_S = 3.0
+#: seconds between looks at the subscribers while the first frame waits
+WAIT_PERIOD = 0.1
+
+
+def topic_state(matched, endpoints):
+    """Summarise the subscribers of one topic for :func:`subscribers_settled`.
+
+    Args:
+        matched: int, subscriptions matched by the topic's publisher
+            (``get_subscription_count``).
+        endpoints: iterable of rclpy TopicEndpointInfo, the topic's subscriptions in the
+            graph (``get_subscriptions_info_by_topic``).
+
+    Returns:
+        (matched, gids, reliable): int, sorted tuple of the endpoint gids, bool (every
+        subscriber reliable).
+
+    """
+    endpoints = list(endpoints)
+    gids = tuple(sorted(tuple(e.endpoint_gid) for e in endpoints))
+    reliable = all(e.qos_profile.reliability == ReliabilityPolicy.RELIABLE for e in endpoints)
+    return int(matched), gids, reliable
+
+
+def subscribers_settled(states, unchanged_s):
+    """Return True when the waited topics may get the first frame.
+
+    Args:
+        states: list of :func:`topic_state` tuples, one per waited topic.
+        unchanged_s: float, seconds for which ``states`` have not changed.
+
+    Returns:
+        bool: every topic has a matched subscriber, and the states are unchanged for
+        :data:`SETTLED_RELIABLE_S` (all reliable and matched) or :data:`SETTLED_OTHER_S`.
+
+    Raises:
+        ValueError: a negative ``unchanged_s``.
+
+    """
+    if unchanged_s < 0:
+        raise ValueError(f'unchanged_s must be >= 0, got {unchanged_s}')
+    if any(matched < 1 for matched, _, _ in states):
+        return False
+    final = all(reliable and matched >= len(gids) for matched, gids, reliable in states)
+    return unchanged_s >= (SETTLED_RELIABLE_S if final else SETTLED_OTHER_S)
 
 
 @dataclass(frozen=True)
@@ -61,9 +126,15 @@ class ScenePlayerParams:
                                range=(0.0, 3600.0), read_only=True)
     exit_when_done: bool = param(False, 'Exit after the last frame when loop is false.',
                                  read_only=True)
-    wait_for_subscribers: bool = param(False, 'Hold the first frame until every output '
-                                       'topic (depth, camera_info, mask, ground_truth/*) has '
-                                       'a matched subscriber.', read_only=True)
+    wait_for_inputs: bool = param(True, "Hold the first frame until the estimator's inputs "
+                                  '(depth, camera_info, mask) each have a matched, settled '
+                                  'subscriber (not the ground truth).', read_only=True)
+    wait_for_subscribers: bool = param(False, 'Also hold the first frame for subscribers on '
+                                       'ground_truth/poses and ground_truth/labels (a '
+                                       'recorder of the ground truth).', read_only=True)
+    wait_timeout: float = param(30.0, 'Seconds the first frame waits for subscribers at most, '
+                                'then the player plays anyway with a warning (0 = no limit), '
+                                's.', range=(0.0, 3600.0), read_only=True)
     cache_frames: int = param(32, 'Frames kept in memory after their first read, so a loop '
                               'does not decode PNGs again (0 = none).', range=(0, 100000),
                               read_only=True)
@@ -110,21 +181,73 @@ class ScenePlayerNode(Node):
         self.index = 0
         self.published = 0
         self._finishing = False
-        self._start_timer = None
+        self._start_timer = self._wait_timer = None
+        self._wait = None  # while the first frame waits: [start, states, unchanged since]
         self.timer = None
-        if self.params.start_delay > 0:
-            self._start_timer = self.create_timer(self.params.start_delay, self._start)
-        else:
-            self._start()
         self.get_logger().info(
             f'playing {len(self.frame_ids)} frames of {root}/{self.params.split} at '
             f'{self.params.rate_hz} Hz, depth {self.params.depth_encoding}, frame '
             f'{self.params.frame_id!r}, loop={self.params.loop}')
+        if self.params.start_delay > 0:
+            self._start_timer = self.create_timer(self.params.start_delay, self._start)
+        else:
+            self._start()
 
     def _start(self):
         if self._start_timer is not None:
             self._start_timer.cancel()
+        if not self._waited():
+            self._play()
+            return
+        names = ', '.join(topic for topic, _ in self._waited())
+        limit = f'{self.params.wait_timeout:g} s' if self.params.wait_timeout else 'no limit'
+        self.get_logger().info(f'first frame waits for subscribers on {names} '
+                               f'(wait_timeout {limit})')
+        now = time.monotonic()
+        self._wait = [now, None, now]
+        self._wait_timer = self.create_timer(WAIT_PERIOD, self._check_subscribers)
+
+    def _play(self):
         self.timer = self.create_timer(1.0 / self.params.rate_hz, self._tick)
+
+    def _waited(self):
+        """Return the (topic, publisher) pairs the first frame waits for."""
+        pubs = [('depth', self.pub_depth), ('camera_info', self.pub_info),
+                ('mask', self.pub_mask)] if self.params.wait_for_inputs else []
+        if self.params.wait_for_subscribers:
+            pubs += [('ground_truth/poses', self.pub_gt),
+                     ('ground_truth/labels', self.pub_labels)]
+        return pubs
+
+    def _check_subscribers(self):
+        """Release the first frame once the waited subscribers settle, or at the timeout."""
+        now = time.monotonic()
+        start, before, since = self._wait
+        waited = self._waited()
+        try:
+            states = [topic_state(pub.get_subscription_count(),
+                                  self.get_subscriptions_info_by_topic(pub.topic_name))
+                      for _, pub in waited]
+        except RuntimeError:  # rcl error while shutting down: look again next time
+            return
+        if states != before:
+            self._wait[1:] = [states, now]
+            since = now
+        if subscribers_settled(states, now - since):
+            counts = ', '.join(f'{topic} {s[0]}' for (topic, _), s in zip(waited, states))
+            self.get_logger().info(f'subscribers matched after {now - start:.1f} s ({counts}): '
+                                   'playing')
+        elif self.params.wait_timeout and now - start >= self.params.wait_timeout:
+            missing = [topic for (topic, _), s in zip(waited, states) if s[0] < 1]
+            self.get_logger().warning(
+                f'after {self.params.wait_timeout:g} s (wait_timeout) '
+                + (f'no subscriber on {", ".join(missing)}' if missing
+                   else 'the subscribers have not settled') + ': playing anyway')
+        else:
+            return
+        self._wait_timer.cancel()
+        self._wait = None
+        self._play()
 
     def _on_set_parameters(self, params):
         try:
@@ -133,15 +256,7 @@ class ScenePlayerNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
-    def _subscribed(self):
-        """Return True when every output publisher has a matched subscription."""
-        pubs = (self.pub_depth, self.pub_info, self.pub_mask, self.pub_gt, self.pub_labels)
-        return all(p.get_subscription_count() > 0 for p in pubs)
-
     def _tick(self):
-        if self.published == 0 and self.params.wait_for_subscribers and \
-                not self._subscribed():
-            return
         if self._finishing:
             self.timer.cancel()
             self.get_logger().info(f'done: published {self.published} frames')
