@@ -285,3 +285,22 @@ def refine_pose_naive(model_points, observed, R, t, config):
     inl = dist < last
     rmse = float(np.sqrt(np.mean(dist[inl] ** 2))) if inl.any() else 0.0
     return R, t, float(inl.mean()), rmse
+
+
+def nearest_distances_naive(points, reference):
+    """Point-by-point reference of ``class_matching.nearest_distances`` ((N,) metres)."""
+    pts = np.asarray(points, dtype=np.float64)
+    ref = np.asarray(reference, dtype=np.float64)
+    out = np.empty(len(pts))
+    for i, p in enumerate(pts):
+        best = np.inf
+        for r in ref:
+            best = min(best, float(np.sqrt(((p - r) ** 2).sum())))
+        out[i] = best
+    return out
+
+
+def surface_gap_naive(a, b, percentile=95.0):
+    """Reference of ``class_matching.surface_gap``: the larger directed percentile gap."""
+    return max(float(np.percentile(nearest_distances_naive(a, b), percentile)),
+               float(np.percentile(nearest_distances_naive(b, a), percentile)))

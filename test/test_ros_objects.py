@@ -10,7 +10,9 @@ label image gives the drill its whole visible mask; in frame 0 another object's 
 the power drill (obj 15) relabelled to a value no network class has is posed as 'my_drill'
 (its YCB-V mesh, subdivided to over 50k triangles) once a parameter change adds it; a bad
 mesh is refused and the objects stay; removal takes the object and its publisher away. A
-BOP models folder at start-up labels its objects by obj_id above the network's labels.
+BOP models folder at start-up labels its objects by obj_id: an object whose mesh is a
+network class's model (the drill as obj 40) answers with that class, another (the drill
+moved 30 mm in its frame, as obj 1) with itself, mesh-only, though 1 is a network label.
 """
 
 import json
@@ -139,7 +141,7 @@ def test_bad_meshes_are_refused_naming_the_parameter(tmp_path):
             op.check_objects((obj,), NETWORK)
     missing = MeshObject('obj_000007', str(tmp_path / 'obj_000007.ply'))
     with pytest.raises(ParameterError, match="'objects_dir': object obj_000007"):
-        op.check_objects((missing,), NETWORK, bop_ids={'obj_000007': 7})
+        op.check_objects((missing,), NETWORK, folder_names={'obj_000007': 7})
     op.check_objects((missing,), NETWORK, known=(missing,))  # posed already: not read again
     op.check_objects((MeshObject('my_drill', DRILL, 'm'),), NETWORK)
     with pytest.raises(ParameterError, match="'network_off': 'nope' is not a network class"):
@@ -151,23 +153,87 @@ def test_bad_meshes_are_refused_naming_the_parameter(tmp_path):
 
 def test_labels_network_first_then_obj_id_then_label_map():
     names = NETWORK + ('obj_000015', 'obj_000040', 'bracket')
-    bop = {'obj_000015': 15, 'obj_000040': 40}
+    # objects_dir: obj 15 and 40 are mesh-only, obj 3's mesh is network class 7's model
+    folder = {15: 'obj_000015', 40: 'obj_000040', 3: 'class_7'}
+    default = {k: k - 1 for k in range(1, 22)}
     assert op.resolve_labels({}, NETWORK, 21) is None  # today's default: label L = class L-1
-    labels = op.resolve_labels({}, names, 21, bop)
-    # network labels 1..21 stay; obj 15 collides (the network wins), obj 40 by its obj_id;
-    # 'bracket' has no label until label_map gives it one
-    assert labels == {**{k: k - 1 for k in range(1, 22)}, 40: 22}
-    assert op.unlabelled(labels, names, 21) == ['obj_000015', 'bracket']
-    labels = op.resolve_labels({15: 'obj_000015', 50: 'bracket', 40: 'class_0'}, names, 21,
-                               bop)
-    assert labels == {15: 21, 50: 23, 40: 0}  # label_map wins; unlisted network labels go
+    assert op.resolve_labels({}, NETWORK, 21, {4: 'class_3'}) is None  # the default again
+    assert op.resolve_labels({}, NETWORK, 21, {3: 'class_7'}) == {**default, 3: 7}
+    labels = op.resolve_labels({}, names, 21, folder)
+    # obj 15 takes label 15 from network class 14 (a mesh-only object, whatever its number),
+    # obj 3 answers with network class 7; 'bracket' has no label until label_map gives one
+    assert labels == {**default, 3: 7, 15: 21, 40: 22}
+    assert op.unlabelled(labels, names, 21) == ['bracket']
+    labels = op.resolve_labels({15: 'class_0', 50: 'bracket', 40: 'obj_000015'}, names, 21,
+                               folder)
+    assert labels == {3: 7, 15: 0, 50: 23, 40: 21}  # label_map wins; unlisted network labels go
     assert op.resolve_labels({7: 'bracket'}, names, 21, {}) == {7: 23}
     with pytest.raises(ParameterError, match="'label_map': unknown class 'nope'"):
-        op.resolve_labels({1: 'nope'}, names, 21, bop)
+        op.resolve_labels({1: 'nope'}, names, 21, folder)
     line = op.describe(names, 21, ('class_2',), labels)
-    assert line == ('objects posed: 20 network classes, from their meshes: class_2; mesh only: '
-                    'obj_000015 (label 15), obj_000040 (no label: add '
-                    "'L:obj_000040' to label_map), bracket (label 50)")
+    assert line == ('objects posed: 20 network classes, from their meshes: class_2 (by label: '
+                    '3 -> class_7, 15 -> class_0); mesh only: obj_000015 (label 40), '
+                    "obj_000040 (no label: add 'L:obj_000040' to label_map), bracket (label 50)")
+
+
+class _ClassesOnly:
+    """The parts of an Estimator that wanted_objects reads: the bundled classes' models."""
+
+    def __init__(self):
+        from cloudaae_ros.data.object_models import default_class_table, load_object_models
+        self.class_table = default_class_table()
+        self.network_classes = len(self.class_table)
+        self.mesh_objects = ()
+        self._points = [m.points for m in load_object_models(self.class_table)]
+
+    def model_points(self, class_id):
+        return self._points[class_id]
+
+    def set_objects(self, objects):
+        raise AssertionError('not called here')
+
+
+def _write_shape(path, name='hook'):
+    """Write composite shape ``name`` as a PLY in millimetres (a BOP model); return path."""
+    import open3d as o3d
+    from cloudaae_ros.data.composite_shapes import shape_mesh
+    vertices, triangles = shape_mesh(name)
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices * 1000.0),
+                                     o3d.utility.Vector3iVector(triangles))
+    o3d.io.write_triangle_mesh(str(path), mesh)
+    return str(path)
+
+
+def test_objects_dir_objects_are_network_classes_by_their_mesh_not_their_obj_id(
+        tmp_path, monkeypatch):
+    info = json.loads((MODELS / 'models_info.json').read_text())
+    models = tmp_path / 'models'
+    models.mkdir()
+    _write_shape(models / 'obj_000001.ply')  # not a YCB-V object, numbered 1
+    shutil.copy(MODELS / 'obj_000015.ply', models / 'obj_000002.ply')  # the drill as obj 2
+    shutil.copy(MODELS / 'obj_000013.ply', models / 'obj_000003.ply')  # the bowl as obj 3
+    (models / 'models_info.json').write_text(json.dumps({'1': info['1'], '2': info['15'],
+                                                         '3': info['13']}))
+    monkeypatch.setattr(op, '_warned', set())
+    warnings, estimator = [], _ClassesOnly()
+    params = PoseEstimatorParams(objects_dir=str(models), objects=(f'my_drill:{DRILL}:m',))
+    objects, folder = op.wanted_objects(estimator, params, warn=warnings.append)
+    assert [o.name for o in objects] == ['obj_000001', 'my_drill']  # the entry stays mesh-only
+    assert folder == {1: 'obj_000001', 2: 'power_drill', 3: 'bowl'}
+    labels = op.estimator_labels(estimator, {}, folder, objects)
+    assert labels == {**{k: k - 1 for k in range(1, 22)}, 1: 21, 2: 14, 3: 12}
+    # the bowl's models_info.json lists no symmetry, the class a continuous one: warned once
+    (text,) = warnings
+    assert text == ('obj_000003 is network class bowl by its mesh, but its symmetries (none) '
+                    "differ from the class's (continuous about (0, 0, 1)); using the class "
+                    "bowl's")
+    op.wanted_objects(estimator, params, check=False, warn=warnings.append)
+    assert len(warnings) == 1
+    labels = op.estimator_labels(estimator, {2: 'obj_000001'}, folder, objects)
+    assert labels == {1: 21, 2: 21, 3: 12}  # label_map still overrides
+    shutil.copy(DRILL, models / 'obj_000003.ply')  # a metre mesh in a millimetre folder
+    with pytest.raises(ParameterError, match="'objects_dir': object obj_000003: .* wrong unit"):
+        op.wanted_objects(estimator, params, check=False)
 
 
 # -- in process ---------------------------------------------------------------------------------
@@ -289,41 +355,53 @@ def test_network_off_live(make_node, drill_frame, capfd):
     assert 'from their meshes: power_drill' in capfd.readouterr().err
 
 
+#: the drill moved by this in its own frame (mm): the same shape, not the network's model
+SHIFT_MM = np.array([30.0, 0.0, 0.0])
+
+
 @pytest.fixture
-def drill_as_obj_40(tmp_path):
-    """A BOP models folder: the drill as obj 40 (above the network labels), obj 5 (not)."""
+def drill_folder(tmp_path):
+    """A BOP models folder: the drill as obj 40, the moved drill as obj 1, the mustard as 5."""
+    import open3d as o3d
     models = tmp_path / 'models'
     models.mkdir()
     info = json.loads((MODELS / 'models_info.json').read_text())
-    (models / 'models_info.json').write_text(json.dumps({'40': info['15'], '5': info['5']}))
+    (models / 'models_info.json').write_text(json.dumps({'40': info['15'], '1': info['15'],
+                                                         '5': info['5']}))
     shutil.copy(MODELS / 'obj_000015.ply', models / 'obj_000040.ply')
     shutil.copy(MODELS / 'obj_000005.ply', models / 'obj_000005.ply')
+    mesh = o3d.io.read_triangle_mesh(str(MODELS / 'obj_000015.ply')).translate(SHIFT_MM)
+    o3d.io.write_triangle_mesh(str(models / 'obj_000001.ply'), mesh)
     return str(models)
 
 
 @needs_model
-def test_objects_dir_labels_by_obj_id_at_start_up(make_node, drill_frame, drill_as_obj_40):
+def test_objects_dir_labels_by_obj_id_at_start_up(make_node, drill_frame, drill_folder):
     frame, gt = drill_frame
-    node = make_node(objects_dir=drill_as_obj_40)
-    assert list(node.estimator.class_table.names[21:]) == ['obj_000005', 'obj_000040']
-    assert {'obj_000005', 'obj_000040'} <= set(node.pub_class)
-    # network labels 1..21 stay the network's (obj 5 collides: mustard_bottle keeps label 5)
-    assert node._label_ids == {**{k: k - 1 for k in range(1, 22)}, 40: 22}
+    node = make_node(objects_dir=drill_folder)
+    # obj 40 is the drill's network class, obj 5 the mustard's; the moved drill is mesh-only
+    assert list(node.estimator.class_table.names[21:]) == ['obj_000001']
+    assert 'obj_000001' in node.pub_class and 'obj_000040' not in node.pub_class
+    assert node._label_ids == {**{k: k - 1 for k in range(1, 22)}, 1: 21, 40: 14}
     only_drill = {g.obj_id: 0 for g in frame.gts if g.obj_id != 15}
     (e,) = node.process(*_messages(frame, 5.0, {**only_drill, 15: 40})).estimates
-    assert e.name == 'obj_000040'
+    assert e.name == 'power_drill' and node.estimator.uses_network(e.class_id)
     assert adds(e.R, e.t, gt.R, gt.t, node.estimator.model_points(e.class_id)) < 0.01
+    (e,) = node.process(*_messages(frame, 5.1, {**only_drill, 15: 1})).estimates
+    assert e.name == 'obj_000001' and not node.estimator.uses_network(e.class_id)
+    t_moved = gt.t - gt.R @ SHIFT_MM / 1000.0  # the moved mesh's frame in the camera
+    assert adds(e.R, e.t, gt.R, t_moved, node.estimator.model_points(e.class_id)) < 0.01
 
 
 @needs_model
-def test_network_classes_posed_beside_mesh_objects(make_node, drill_frame, drill_as_obj_40):
+def test_network_classes_posed_beside_mesh_objects(make_node, drill_frame, drill_folder):
     frame, _gt = drill_frame
-    node = make_node(objects_dir=drill_as_obj_40)
+    node = make_node(objects_dir=drill_folder)
     node._bad = lambda kind, text: (_ for _ in ()).throw(ValueError(text))  # fail loudly
-    result = node.process(*_messages(frame, 5.0, {15: 40}))
+    result = node.process(*_messages(frame, 5.0, {1: 0, 15: 1}))  # no can; the drill as 1
     network = node.estimator.class_table.names
     assert sorted(e.name for e in result.estimates) == sorted(
-        ['obj_000040'] + [network[g.obj_id - 1] for g in frame.gts if g.obj_id != 15])
+        ['obj_000001'] + [network[g.obj_id - 1] for g in frame.gts if g.obj_id not in (1, 15)])
 
 
 def test_a_bad_mesh_stops_start_up(make_node, tmp_path):

@@ -47,9 +47,9 @@ def build_parser():
                    'scene stream with --sequence (stamps im_id / rate; default: 30)')
     p.add_argument('--objects', default=None, metavar='DIR', help='a BOP models folder '
                    '(obj_XXXXXX.ply in mm, models_info.json with its symmetries): its objects '
-                   'are posed from their meshes, without training; obj_ids that are network '
-                   'classes (obj_id - 1 < 21 for the bundled model) keep the network unless '
-                   '--no-network')
+                   'are posed from their meshes, without training, except those whose mesh is a '
+                   "network class's own model (matched by surface, whatever the obj_id), "
+                   'which keep the network unless --no-network')
     p.add_argument('--no-network', action='store_true', help='pose every object from its '
                    'mesh, the network classes too (to compare with the network)')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
@@ -144,22 +144,50 @@ def main(argv=None):
 
 
 def _objects(estimator, args):
-    """Add the mesh-only objects of --objects / --no-network; return obj_id -> class or None."""
+    """Add the mesh-only objects of --objects / --no-network; return obj_id -> class or None.
+
+    An object keeps the network only when its mesh is a network class's own model
+    (``data.class_matching``), whatever its obj_id; with --no-network none does. A matched
+    object whose models_info.json symmetries differ from its class's is warned about on
+    stderr (the class's are used; with --no-network the object's own).
+    """
     from dataclasses import replace
+    from cloudaae_ros.data.class_matching import match_network_classes, symmetry_warning
     from cloudaae_ros.data.mesh_objects import bop_mesh_objects
+    network = estimator.network_classes
     if args.no_network:
         estimator.reconfigure(replace(estimator.config, network_off=tuple(
-            estimator.class_table.names[:estimator.network_classes])))
+            estimator.class_table.names[:network])))
     if not args.objects:
         return None
     objects = bop_mesh_objects(args.objects)
-    keep = {} if args.no_network else {k: k - 1 for k in objects
-                                       if k - 1 < estimator.network_classes}
+    matches = match_network_classes(objects, estimator.class_table.classes[:network],
+                                    [estimator.model_points(c) for c in range(network)])
+    keep = {} if args.no_network else {k: m.class_id for k, m in matches.items()
+                                       if m.class_id is not None}
     mesh = {k: o for k, o in objects.items() if k not in keep}
     ids = estimator.set_objects(list(mesh.values()))
-    print(f'{len(mesh)} mesh-only objects from {args.objects}, {len(keep)} network classes',
-          file=sys.stderr)
+    for match in matches.values():
+        text = symmetry_warning(match, 'object' if args.no_network else 'class')
+        if text:
+            print(f'warning: {text}' + (' (--no-network)' if args.no_network else ''),
+                  file=sys.stderr)
+    print(_objects_line(args, objects, matches, keep), file=sys.stderr)
     return {**keep, **dict(zip(mesh, ids))}
+
+
+def _objects_line(args, objects, matches, keep):
+    """The log line of --objects: which objects use the network, which are mesh-only."""
+    if args.no_network:
+        named = [f'{o.name} ({matches[k].info.name}\'s model)' if matches[k].info else o.name
+                 for k, o in objects.items()]
+        return (f'{len(objects)} objects of {args.objects}, all from their meshes '
+                f'(--no-network): {", ".join(named)}')
+    network = [f'{objects[k].name} -> {matches[k].info.name} (network)' for k in keep]
+    mesh = [o.name for k, o in objects.items() if k not in keep]
+    return (f'{len(objects)} objects of {args.objects}: '
+            f'{", ".join(network) or "none uses the network"}; '
+            f'mesh only: {", ".join(mesh) or "none"}')
 
 
 def _frames(records):

@@ -4,7 +4,8 @@
 
 Object models and their class table, pose sources, on-line synthesis of training segments,
 the worker batch stream that feeds training, BOP dataset reading, and rendered BOP test
-sets (ray-cast scenes written in the BOP layout).
+sets (ray-cast scenes written in the BOP layout); mesh-only objects and which of them are
+a network's classes (matched by their surface, not their obj_id).
 """
 
 from cloudaae_ros.data.object_models import (ClassInfo, ClassTable, load_class_table,  # noqa: F401
@@ -31,3 +32,11 @@ from cloudaae_ros.data.scene_rendering import (RenderConfig, load_meshes,  # noq
                                                YCBV_K)
 
 from cloudaae_ros.data.bop_rendering import (write_models, render_bop_dataset)  # noqa: F401
+
+from cloudaae_ros.data.mesh_objects import (MeshObject, load_mesh_object,  # noqa: F401
+                                            bop_mesh_objects, axis_symmetries, AXIS_SYMMETRIES)
+
+from cloudaae_ros.data.class_matching import (ClassMatch, match_network_classes,  # noqa: F401
+                                              nearest_distances, surface_gap, symmetries_agree,
+                                              describe_symmetries, symmetry_warning,
+                                              MATCH_TOLERANCE, DIAMETER_TOLERANCE)

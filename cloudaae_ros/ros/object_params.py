@@ -5,15 +5,20 @@
 Parameters ``objects_dir`` (a BOP models folder), ``objects`` (``name:path:unit`` entries),
 ``object_symmetries`` (``name:spec[,spec]`` entries for the ``objects``) and ``network_off``
 (network class names posed from their meshes) give the objects the node poses beside the
-network's classes. Their class ids follow the network's: first the
-folder's objects by obj_id (named ``obj_XXXXXX``), then the entries in order.
+network's classes. An ``objects_dir`` object whose mesh is a network class's own model
+(:func:`cloudaae_ros.data.class_matching.match_network_classes`: the surface, not the
+obj_id, decides; every BOP dataset numbers from 1) is that network class; the others are
+mesh-only. The mesh-only objects' class ids follow the network's: first the folder's by
+obj_id (named ``obj_XXXXXX``), then the entries in order.
 
 Labels of the mask image (:func:`resolve_labels`): without ``label_map`` label L is network
-class L - 1 (L = 1 .. the network's classes). An ``objects_dir`` object answers to the label
-equal to its BOP obj_id when that label is above the network's labels and ``label_map``
-does not list it; an obj_id that collides with a network label leaves that label to the
-network class (name the object in ``label_map`` to take it, e.g. '15:obj_000015'). An
-``objects`` entry answers only to the labels ``label_map`` gives it.
+class L - 1 (L = 1 .. the network's classes). Every ``objects_dir`` object answers to the
+label equal to its BOP obj_id unless ``label_map`` lists that label: with its network class
+when its mesh matched one, else as the mesh-only object, also when the obj_id is a network
+label (that label then no longer means network class L - 1). Labels the folder does not
+use keep the default. An ``objects`` entry answers only to the labels ``label_map`` gives
+it. A matched object whose ``models_info.json`` symmetries differ from its class's is
+warned about once (the class's are used).
 
 Nothing here imports rclpy; every refusal is a ParameterError naming the parameter.
 """
@@ -21,13 +26,16 @@ Nothing here imports rclpy; every refusal is a ParameterError naming the paramet
 import dataclasses
 from pathlib import Path
 import re
+import sys
 
+from cloudaae_ros.data.class_matching import match_network_classes, symmetry_warning
 from cloudaae_ros.data.mesh_objects import (AXIS_SYMMETRIES, axis_symmetries, bop_mesh_objects,
                                             load_mesh_object, MeshObject, UNITS)
 from cloudaae_ros.ros.parameters import ParameterError
 
 #: object names are ROS topic tokens (their poses go to ``pose/<name>``)
 NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
+_warned = set()  # warnings given once per process (the node checks its objects often)
 
 
 def parse_object_entries(entries):
@@ -175,25 +183,24 @@ def mesh_objects(objects_dir, entries, symmetry_entries=()):
     return objects, {o.name: obj_id for obj_id, o in folder.items()}
 
 
-def check_objects(objects, network_names, known=(), bop_ids=None):
+def check_objects(objects, network_names, known=(), folder_names=()):
     """Read and check every mesh not in ``known`` (as the estimator will).
 
     Args:
         objects: tuple of MeshObject.
         network_names: sequence of str, the network's class names (class ids 0..C-1).
         known: MeshObjects already checked (and posed): not read again.
-        bop_ids: dict name -> obj_id of the objects_dir objects (their errors name that
-            parameter), or None.
+        folder_names: names of the objects_dir objects (their errors name that
+            parameter), e.g. the dict name -> obj_id of :func:`mesh_objects`.
 
     Raises:
         ParameterError: a name taken by a network class, or a missing, unreadable, empty,
             flat or wrongly scaled mesh (the message names the parameter and the object).
 
     """
-    bop_ids = bop_ids or {}
     network = set(network_names)
     for obj in objects:
-        where = 'objects_dir' if obj.name in bop_ids else 'objects'
+        where = 'objects_dir' if obj.name in folder_names else 'objects'
         if obj.name in network:
             raise ParameterError(f"parameter {where!r}: object {obj.name!r} has the name of a "
                                  'network class')
@@ -227,36 +234,39 @@ def check_network_off(names, network_names, objects=()):
                                  f'known: {", ".join(network_names)}')
 
 
-def resolve_labels(label_map, class_names, network_classes, bop_ids=None):
+def resolve_labels(label_map, class_names, network_classes, folder_labels=None):
     """Map label values to class ids (see the module docstring for the rules).
 
     Args:
         label_map: dict label -> class name (``label_map`` parsed).
         class_names: sequence of str, every class in class id order (network, then mesh).
         network_classes: int, the network's classes (ids 0 .. network_classes - 1).
-        bop_ids: dict object name -> BOP obj_id of the objects_dir objects, or None.
+        folder_labels: dict BOP obj_id -> class name of the objects_dir objects (a network
+            class's name for those whose mesh is its model, see :func:`wanted_objects`),
+            or None.
 
     Returns:
-        dict label -> class id; or None when there is neither a label map nor a mesh-only
-        object (label L is class L - 1).
+        dict label -> class id; or None when the labels are the default (no label map,
+        no mesh-only object, no folder label other than L -> class L - 1).
 
     Raises:
         ParameterError: ``label_map`` names an unknown class.
 
     """
     names = list(class_names)
-    if not label_map and len(names) == network_classes:
-        return None
     ids = {name: i for i, name in enumerate(names)}
-    out = {} if label_map else {label: label - 1 for label in range(1, network_classes + 1)}
-    for name, obj_id in (bop_ids or {}).items():
-        if name in ids and obj_id > network_classes and obj_id not in (label_map or {}):
+    default = {label: label - 1 for label in range(1, network_classes + 1)}
+    out = {} if label_map else dict(default)
+    for obj_id, name in sorted((folder_labels or {}).items()):
+        if name in ids and obj_id not in (label_map or {}):
             out[obj_id] = ids[name]
     for label, name in (label_map or {}).items():
         if name not in ids:
             raise ParameterError(f"parameter 'label_map': unknown class {name!r}; known: "
                                  f'{", ".join(names)}')
         out[label] = ids[name]
+    if not label_map and len(names) == network_classes and out == default:
+        return None
     return out
 
 
@@ -277,7 +287,9 @@ def describe(class_names, network_classes, network_off, labels):
         labels: dict label -> class id, or None (label L is class L - 1).
 
     Returns:
-        str.
+        str: the network classes (and labels other than L -> class L - 1 that reach them,
+        e.g. an objects_dir object matched to one), then the mesh-only objects and their
+        labels.
 
     """
     names = list(class_names)
@@ -287,9 +299,13 @@ def describe(class_names, network_classes, network_off, labels):
     mesh = [f'{name} (label {"/".join(by_id[i])})' if i in by_id else
             f"{name} (no label: add 'L:{name}' to label_map)"
             for i, name in enumerate(names) if i >= network_classes]
+    moved = [f'{label} -> {names[i]}' for label, i in sorted((labels or {}).items())
+             if i < network_classes and label != i + 1]
     text = f'objects posed: {network_classes - len(network_off)} network classes'
     if network_off:
         text += f', from their meshes: {", ".join(network_off)}'
+    if moved:
+        text += f' (by label: {", ".join(moved)})'
     return text + (f'; mesh only: {", ".join(mesh)}' if mesh else '; no mesh-only objects')
 
 
@@ -300,17 +316,23 @@ def network_names(estimator):
     return table.names[:getattr(estimator, 'network_classes', len(table))]
 
 
-def wanted_objects(estimator, params, check=True):
+def wanted_objects(estimator, params, check=True, warn=None):
     """Return the mesh-only objects ``params`` ask of ``estimator``, checked.
 
     Args:
         estimator: the node's estimator (its network classes and mesh objects now).
         params: PoseEstimatorParams (objects_dir, objects, object_symmetries,
             network_off).
-        check: read every mesh the estimator does not pose yet (as it will).
+        check: read every mesh the estimator does not pose yet (as it will); the
+            objects_dir meshes are read anyway (to match them to the network classes).
+        warn: callable(str) for the symmetry warnings (e.g. the node logger's
+            ``warning``; default: a line on stderr); each text is given once per process.
 
     Returns:
-        (objects, bop_ids): tuple of MeshObject, dict name -> BOP obj_id.
+        (objects, folder_labels): tuple of MeshObject to pose from their meshes (the
+        folder's whose mesh is no network class's model, by obj_id, then the entries), and
+        dict BOP obj_id -> class name of every objects_dir object (the network class's
+        name where its mesh is that class's model), for :func:`estimator_labels`.
 
     Raises:
         ParameterError: a bad folder, entry or mesh, a network_off name that is not a
@@ -321,21 +343,59 @@ def wanted_objects(estimator, params, check=True):
                                     params.object_symmetries)
     network = network_names(estimator)
     check_network_off(params.network_off, network, objects)
+    matched = network_matches(estimator, [o for o in objects if o.name in bop_ids], warn)
+    objects = tuple(o for o in objects if o.name not in matched)
     if objects and not hasattr(estimator, 'set_objects'):
         raise ParameterError(f"parameters 'objects_dir' / 'objects': "
                              f'{type(estimator).__name__} cannot pose mesh-only objects')
     if check:
         check_objects(objects, network, getattr(estimator, 'mesh_objects', ()), bop_ids)
-    return objects, bop_ids
+    return objects, {obj_id: matched.get(name, name) for name, obj_id in bop_ids.items()}
 
 
-def estimator_labels(estimator, label_map, bop_ids, objects=None):
+def network_matches(estimator, objects, warn=None):
+    """Return name -> network class name of the objects whose mesh is that class's model.
+
+    Args:
+        estimator: has ``class_table``, ``network_classes`` and ``model_points(c)`` (an
+            estimator without ``model_points`` matches nothing).
+        objects: sequence of MeshObject (the objects_dir ones).
+        warn: callable(str), see :func:`wanted_objects`.
+
+    Raises:
+        ParameterError: a missing or bad mesh (naming ``objects_dir``).
+
+    """
+    count = getattr(estimator, 'network_classes', len(estimator.class_table))
+    if not objects or not hasattr(estimator, 'model_points'):
+        return {}
+    try:
+        matches = match_network_classes({o.name: o for o in objects},
+                                        estimator.class_table.classes[:count],
+                                        [estimator.model_points(c) for c in range(count)])
+    except (FileNotFoundError, ValueError) as exc:
+        raise ParameterError(f"parameter 'objects_dir': {exc}") from None
+    for match in matches.values():
+        text = symmetry_warning(match, 'class')
+        if text and text not in _warned:
+            _warned.add(text)
+            (warn or _stderr)(text)
+    return {name: m.info.name for name, m in matches.items() if m.info is not None}
+
+
+def _stderr(text):
+    """Print a warning line on stderr."""
+    print(f'warning: {text}', file=sys.stderr, flush=True)
+
+
+def estimator_labels(estimator, label_map, folder_labels, objects=None):
     """Return label -> class id for ``estimator`` (None: label L is class L - 1).
 
     Args:
         estimator: the node's estimator.
         label_map: dict label -> class name (``label_map`` parsed).
-        bop_ids: dict objects_dir object name -> BOP obj_id.
+        folder_labels: dict BOP obj_id -> class name of the objects_dir objects (from
+            :func:`wanted_objects`).
         objects: the mesh-only objects to resolve against (default: the estimator's now).
 
     Raises:
@@ -345,7 +405,7 @@ def estimator_labels(estimator, label_map, bop_ids, objects=None):
     names = list(estimator.class_table.names) if objects is None else \
         list(network_names(estimator)) + [o.name for o in objects]
     network = getattr(estimator, 'network_classes', len(estimator.class_table))
-    return resolve_labels(label_map, names, network, bop_ids)
+    return resolve_labels(label_map, names, network, folder_labels)
 
 
 def describe_estimator(estimator, network_off, labels):

@@ -102,12 +102,14 @@ class PoseEstimatorParams:
                                choices=CAMERA_MATRICES)
     label_map: tuple = param((), "Label image values to class names, entries 'L:class_name'; "
                              'labels not listed are ignored (an objects_dir object still '
-                             'answers to its obj_id above the network labels). Empty: label L '
-                             'is class L - 1 for the network classes.')
+                             'answers to its obj_id). Empty: label L is class L - 1 for the '
+                             'network classes, except the obj_ids of objects_dir.')
     objects_dir: str = param('', 'BOP models folder (obj_XXXXXX.ply in mm + models_info.json '
-                             'with its symmetries) whose objects are posed from their meshes, '
-                             'named obj_XXXXXX, label = obj_id when above the network labels '
-                             "and not in label_map; '' = none. Changeable at run time.")
+                             'with its symmetries); label = obj_id unless in label_map. An '
+                             "object whose mesh is a network class's own model is that class "
+                             '(matched by surface, not by obj_id); the others are posed from '
+                             "their meshes, named obj_XXXXXX; '' = none. Changeable at run "
+                             'time.')
     objects: tuple = param((), "Mesh-only objects, entries 'name:path:unit' (PLY, OBJ or STL; "
                            'unit m, cm or mm), e.g. bracket:/data/bracket.stl:mm; labelled by '
                            'label_map. Changeable at run time (add, replace, remove); a bad '
