@@ -30,6 +30,7 @@ from reference_ops import edge_conv_naive
 from cloudaae_ros.geometry.backprojection import prepare_segment
 from cloudaae_ros.data.bop_dataset import BopDataset, frame_segments
 from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
+from cloudaae_ros.model.device import synchronize
 from cloudaae_ros.geometry.icp import refine_pose, refine_pose_open3d
 from cloudaae_ros.data.bop_rendering import render_bop_dataset
 from cloudaae_ros.data.composite_shapes import shape_mesh, SHAPES
@@ -53,6 +54,37 @@ def naive_forward(net, x):
     h = net.point_bn(h.reshape(-1, h.shape[-1])).reshape(h.shape)
     z = torch.relu(h).mean(1)
     return net._heads(z, x)  # the pose heads, as Estimator.predict (no decoder)
+
+
+def forward_costs(est, class_id, segment, repeats):
+    """Seconds of one network pass at batch 1: ``Estimator.predict`` and the reference.
+
+    ``predict`` returns host arrays (it waits for the device); the gather-based reference
+    returns device tensors, so each of its runs ends with a synchronisation: on a GPU the
+    clock would otherwise stop at the last kernel launch.
+
+    Args:
+        est: Estimator.
+        class_id: class of ``segment``.
+        segment: PreparedSegment (``points`` (n, 3) float32 metres).
+        repeats: timed runs of each (after 3 warm-up runs).
+
+    Returns:
+        (predict seconds, reference seconds), medians.
+
+    """
+    points = segment.points
+    forward = timed(lambda: est.predict(points[None], [class_id]), repeats, warmup=3)
+    one_hot = np.eye(est.network_classes, dtype=np.float32)[[class_id] * len(points)]
+    x = torch.from_numpy(np.concatenate([points - points.mean(0), one_hot], 1)[None]).to(
+        est.device)
+
+    def reference():
+        naive_forward(est.net, x)
+        synchronize(est.device)
+    with torch.no_grad():
+        naive = timed(reference, repeats, warmup=3)
+    return forward, naive
 
 
 def refinement_costs(est, frame, segs, prepared, repeats):
@@ -130,13 +162,7 @@ def main(argv=None):
     cfg = replace(est.config.segment, n=est.num_points)
     prepared = [(c, prepare_segment(frame.depth_raw, frame.K, m, cfg, rng,
                                     depth_scale=frame.depth_scale)) for c, m in segs]
-    c0, s0 = prepared[0]
-    forward = timed(lambda: est.predict(s0.points[None], [c0]), args.repeats * 4, warmup=3)
-    x = torch.from_numpy(np.concatenate([s0.points - s0.points.mean(0), np.eye(
-        len(est.class_table), dtype=np.float32)[[c0] * len(s0.points)]], 1)[None]).to(
-        est.device)
-    with torch.no_grad():
-        naive = timed(lambda: naive_forward(est.net, x), args.repeats * 4, warmup=3)
+    forward, naive = forward_costs(est, *prepared[0], args.repeats * 4)
     R, t = est.predict(np.stack([s.points for _, s in prepared]), [c for c, _ in prepared])
 
     def icp(fn):

@@ -2,7 +2,8 @@
 # Licensed under the Apache License, Version 2.0
 """Benchmark: does the bfloat16 point layer (``precision: bf16``) hold accuracy?
 
-Three checks, fp32 against bf16, in one process on the same data:
+Three checks, fp32 against bf16, in one process on the same data, on ``--device`` (default
+cpu; bf16 is a CPU path, so on a GPU both are fp32):
 
 1. gradients of one training step of the bundled model on one batch: cosine similarity
    and relative norm difference of the whole gradient vector;
@@ -37,6 +38,11 @@ def held_out(trainer, seed, batches):
             for i in range(batches)]
 
 
+def _host(tensor):
+    """A tensor on any device as a numpy array (a CUDA tensor is copied to the host first)."""
+    return tensor.detach().cpu().numpy()
+
+
 def score(trainer, batches, bf16):
     """Median symmetric rotation error (deg), mean translation error (mm), Chamfer."""
     net = trainer.net
@@ -47,13 +53,13 @@ def score(trainer, batches, bf16):
         for batch in batches:
             inputs, target, R, t_res = batch_to_tensors(batch, trainer.device)
             out = net(inputs)
-            ids = torch.from_numpy(batch.class_ids)
+            ids = torch.from_numpy(batch.class_ids).to(trainer.device)
             angle, _ = symmetry_match(out['rotation'], R, ids, trainer.symmetries)
-            rot.append(np.degrees(angle.numpy()))
-            trans.append((out['translation'] - t_res).norm(dim=1).numpy() * 1e3)
+            rot.append(np.degrees(_host(angle)))
+            trans.append(_host((out['translation'] - t_res).norm(dim=1)) * 1e3)
             d = torch.cdist(out['reconstruction'], target)
-            cham.append((d.min(2).values.mean(1) + d.min(1).values.mean(1)).numpy())
-            preds.append((out['rotation'].numpy(), out['translation'].numpy()))
+            cham.append(_host(d.min(2).values.mean(1) + d.min(1).values.mean(1)))
+            preds.append((_host(out['rotation']), _host(out['translation'])))
     rot, trans, cham = (np.concatenate(v) for v in (rot, trans, cham))
     return {'rot_deg': float(np.median(rot)), 'trans_mm': float(trans.mean()),
             'chamfer_mm': float(cham.mean() * 1e3)}, preds
@@ -67,7 +73,7 @@ def gradient_vector(trainer, batch, bf16):
     trainer.opt.zero_grad(set_to_none=True)
     from cloudaae_ros.model.losses import total_loss
     inputs, target, R, t_res = batch_to_tensors(batch, trainer.device)
-    ids = torch.from_numpy(batch.class_ids)
+    ids = torch.from_numpy(batch.class_ids).to(trainer.device)
     loss, _ = total_loss(trainer.net(inputs), target, R, t_res, trainer.spec.loss, ids,
                          trainer.symmetries)
     loss.backward()
@@ -100,11 +106,15 @@ def main(argv=None):
     p.add_argument('--val-batches', type=int, default=16)
     args = p.parse_args(argv)
     bundled = str(share_directory() / 'models' / 'ycbv_default')
-    base = {'init_from': bundled, 'workers': 1, 'checkpoint_every': 1000000}
+    base = {'init_from': bundled, 'workers': 1, 'checkpoint_every': 1000000,
+            'device': args.device}
     with tempfile.TemporaryDirectory(prefix='cloudaae_precision_') as root:
         ref = Trainer(load_train_spec(str(config_path('train_ycbv.yaml')),
                                       {**base, 'precision': 'fp32'}), root + '/ref',
                       log=lambda *_: None)
+        if ref.device.type != 'cpu':
+            print(f'note: the bf16 point layer is a CPU path; on {ref.device} both runs are '
+                  f'fp32 (compare with --device cpu)')
         val = held_out(ref, args.val_seed, args.val_batches)
         g32, g16 = (gradient_vector(ref, val[0], bf16) for bf16 in (False, True))
         cosine = float(torch.nn.functional.cosine_similarity(g32.double(), g16.double(), dim=0))

@@ -10,6 +10,7 @@ from torch import nn
 
 from cloudaae_ros.model import checkpoint as ckpt
 from cloudaae_ros.model.checkpoint import CheckpointError
+from fake_cuda import fake_cuda
 
 
 class _Payload:
@@ -164,8 +165,39 @@ def test_bad_config(tmp_path):
 def test_apply_weights_mismatch():
     weights = _model().state_dict()
     other = nn.Sequential(nn.Linear(4, 3))
-    with pytest.raises(CheckpointError, match='my.ckpt does not match the network'):
+    with pytest.raises(CheckpointError, match=r'my.ckpt does not match the network: '
+                                              r'unexpected 1\.bias, .* \.\.\.; shape 0\.bias: '
+                                              r'\(8,\) for \(3,\)'):
         ckpt.apply_weights(other, weights, source='my.ckpt')
+    fewer = {k: v for k, v in weights.items() if k != '3.bias'}
+    with pytest.raises(CheckpointError, match=r'checkpoint does not match the network: missing '
+                                              r'3\.bias$'):
+        ckpt.apply_weights(_model(), fewer)
+
+
+def test_a_device_failure_while_loading_is_not_called_corruption(tmp_path, monkeypatch):
+    target = ckpt.save_checkpoint(tmp_path / 'ckpt-00000001', _model(), {'step': 1})
+    oom = torch.OutOfMemoryError('CUDA out of memory. Tried to allocate 20.00 MiB')
+    with fake_cuda(monkeypatch) as cuda:
+        weights = ckpt.load_weights(target, 'cuda')
+        assert weights and all(v.is_cuda for v in weights.values())
+        cuda.fail_on_move = oom
+        with pytest.raises(RuntimeError, match=r'model\.safetensors were read but cannot be put '
+                                               r'on cuda: OutOfMemoryError: CUDA out of '
+                                               r'memory') as info:
+            ckpt.load_weights(target, 'cuda')
+        assert not isinstance(info.value, CheckpointError) and info.value.__cause__ is oom
+        cuda.fail_on_move = None
+        net = _model(seed=5).to('cuda')
+        cuda.fail_on_move = oom
+        with pytest.raises(RuntimeError, match='my.ckpt: the weights match the network but '
+                                               'could not be copied into it on cuda:0') as info:
+            ckpt.apply_weights(net, ckpt.load_weights(target), source='my.ckpt')
+        assert not isinstance(info.value, CheckpointError)
+    weights = target / ckpt.WEIGHTS
+    weights.write_bytes(weights.read_bytes()[:50])  # still corruption, on any device
+    with pytest.raises(CheckpointError, match=r'corrupt or truncated .*model\.safetensors'):
+        ckpt.load_weights(target, 'cuda')
 
 
 def test_list_and_prune_keep_the_last_k(tmp_path):

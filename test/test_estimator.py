@@ -96,8 +96,10 @@ def test_cuda_request_falls_back_to_cpu():
 def test_cuda_matches_cpu(estimator, ycbv_points):
     gpu = Estimator(EstimatorConfig(device='cuda'))
     pts = ycbv_points[1][None, :256] + [0, 0, 0.8]
-    np.testing.assert_allclose(gpu.predict(pts, [1])[1], estimator.predict(pts, [1])[1],
-                               atol=1e-4)
+    (R_gpu, t_gpu), (R_cpu, t_cpu) = gpu.predict(pts, [1]), estimator.predict(pts, [1])
+    # The CPU's fused layers sum in another order than the GPU's: rotations agree to 1e-3.
+    np.testing.assert_allclose(R_gpu, R_cpu, atol=1e-3)
+    np.testing.assert_allclose(t_gpu, t_cpu, atol=1e-4)
 
 
 def test_errors(estimator, tmp_path, ycbv_points):

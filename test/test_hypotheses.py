@@ -254,6 +254,8 @@ def test_cuda_search_matches_cpu(ycbv_points, rng, frame):
     est = Estimator(EstimatorConfig(device='cuda'))
     segments = frame_segments(frame)
     res = est.estimate_frame(frame.depth_raw, frame.K, segments, depth_scale=frame.depth_scale)
+    assert not res.rejected, res.rejected  # a device failure is a search_error, not a pass
+    assert [e.segment_index for e in res.estimates] == list(range(len(segments)))
     for e in res.estimates:
         gt = frame.gts[e.segment_index]
         pts = est.model_points(e.class_id)

@@ -294,6 +294,19 @@ def test_cli_help_lists_commands():
     assert train.returncode == 0 and '--resume' in train.stdout
 
 
+def test_cli_train_device_takes_cuda_n_and_refuses_other_names(capsys):
+    from cloudaae_ros.commands.train import build_parser
+    parser = build_parser()
+    for name in ('auto', 'cpu', 'cuda', 'cuda:0', 'cuda:3'):
+        assert parser.parse_args(['--output', 'x', '--device', name]).device == name
+    assert parser.parse_args(['--output', 'x']).device is None  # the YAML's
+    for name in ('cuda:x', 'gpu', 'cuda:'):
+        with pytest.raises(SystemExit):
+            parser.parse_args(['--output', 'x', '--device', name])
+        assert f"device must be auto, cpu, cuda or cuda:N, got '{name}'" in \
+            capsys.readouterr().err
+
+
 def test_cli_missing_config_is_one_error_line(tmp_path):
     result = _cli('train', '--config', tmp_path / 'missing.yaml', '--output', tmp_path / 'x')
     assert result.returncode == 2
@@ -451,7 +464,7 @@ def test_compile_wraps_the_ddp_module_not_the_bare_network(tiny, monkeypatch):
     # Compiling first and wrapping the bare network in DDP afterwards dropped the compiled
     # graph under DDP; the step must call compile(DDP(net)).
     class FakeDDP(torch.nn.Module):
-        def __init__(self, module):
+        def __init__(self, module, **kwargs):
             super().__init__()
             self.module = module
 

@@ -9,6 +9,16 @@ import signal
 from cloudaae_ros.resources import config_path
 
 
+def _device(name):
+    """Argument type of ``--device``: auto, cpu, cuda or cuda:N (as the training config)."""
+    from cloudaae_ros.model.device import resolve_device
+    try:
+        resolve_device(name, check_only=True)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return name
+
+
 def build_parser():
     """Return the argument parser."""
     p = argparse.ArgumentParser(prog='python -m cloudaae_ros train',
@@ -16,7 +26,8 @@ def build_parser():
     p.add_argument('--config', default=str(config_path('train_ycbv.yaml')),
                    help='training YAML (default: config/train_ycbv.yaml)')
     p.add_argument('--output', required=True, help='run directory for checkpoints and logs')
-    p.add_argument('--device', choices=['auto', 'cpu', 'cuda'], default=None)
+    p.add_argument('--device', type=_device, default=None,
+                   help='auto, cpu, cuda or cuda:N (default from the YAML)')
     p.add_argument('--max-steps', type=int, default=None)
     p.add_argument('--batch-size', type=int, default=None)
     p.add_argument('--checkpoint-every', type=int, default=None)

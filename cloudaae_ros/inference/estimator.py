@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 import torch
 
 from cloudaae_ros.model import checkpoint as ckpt
-from cloudaae_ros.model.device import resolve_device
+from cloudaae_ros.model.device import resolve_device, synchronize
 from cloudaae_ros.geometry.backprojection import (
     depth_to_metres, prepare_segment, SegmentConfig, SegmentRejected)
 from cloudaae_ros.geometry.icp import IcpConfig, refine_pose
@@ -39,7 +39,7 @@ from cloudaae_ros.inference.symmetry import SymmetryTwins
 from cloudaae_ros.inference.hypotheses import (
     HypothesisConfig, HypothesisSearch, segment_start)
 from cloudaae_ros.inference.segment_search import alternative_poses, attempt as _attempt, \
-    search_isolated
+    ErrorLog, raise_if_all_failed, search_isolated
 from cloudaae_ros.inference.results import FrameResult, PoseEstimate, PreparedFrame  # noqa: F401
 from cloudaae_ros.inference.verification import FrameTensors
 from cloudaae_ros.model.kernels import warm_up as warm_up_kernels
@@ -117,6 +117,8 @@ class Estimator:
         Raises:
             FileNotFoundError: the checkpoint is missing.
             CheckpointError: the checkpoint is corrupt or does not match its config.
+            RuntimeError (or TypeError): on a GPU, the warm-up failed: the device cannot
+                run the network or the search (the real error, at start-up).
 
         """
         if not isinstance(config, EstimatorConfig):
@@ -135,6 +137,7 @@ class Estimator:
         self.net.to(self.device).eval()
         if self.device.type == 'cpu':
             warm_up_kernels()  # the network's CPU kernels compile now, not on a frame
+        self.errors = ErrorLog()  # search errors (not the segments' fault), one log per type
         self.checkpoint_dir = directory
         self.meta = meta
         self.network_classes = len(self.class_table)  # classes the network was trained on
@@ -150,6 +153,10 @@ class Estimator:
         threads = config.threads or os.cpu_count() or 1
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix='estimator') \
             if threads > 1 else None
+        if self.device.type != 'cpu':  # a GPU loads kernels on first use: now, not on a frame
+            self.net.warm_up()
+            self.search.warm_up()
+            synchronize(self.device)
 
     def reconfigure(self, config):
         """Apply a new EstimatorConfig without reloading when checkpoint and device agree.
@@ -303,9 +310,14 @@ class Estimator:
 
         Returns:
             FrameResult: estimates (``segment_index`` = position in ``segments``),
-            rejected as (position, SegmentRejected with reason 'non_finite' or
-            'estimation_failed'), timings with ``network``, ``hypotheses`` and ``icp``
-            seconds.
+            rejected as (position, SegmentRejected with reason 'non_finite',
+            'estimation_failed' or 'search_error': a failure not of the segment, see
+            ``inference.segment_search``), timings with ``network``, ``hypotheses`` and
+            ``icp`` seconds.
+
+        Raises:
+            SearchError: every segment failed with the same search error (e.g. CUDA out of
+                memory); its ``__cause__`` is the error.
 
         """
         if not segments:
@@ -330,6 +342,7 @@ class Estimator:
                                       [i for i in range(len(segments)) if i not in failed],
                                       alternatives=alternatives)
         failed.update(late)
+        raise_if_all_failed(failed, len(segments))
         out = [replace(e, R_network=R[e.segment_index], t_network=t[e.segment_index])
                for e in out]
         return FrameResult(out, sorted(failed.items()),
@@ -354,8 +367,8 @@ class Estimator:
 
         """
         refined = self._map(lambda i: _attempt(
-            lambda: self.refine(observed[i][0], observed[i][1], R0[i], t0[i], i, icp), 'ICP'),
-            rows)
+            lambda: self.refine(observed[i][0], observed[i][1], R0[i], t0[i], i, icp), 'ICP',
+            self.errors, len(observed[i][1])), rows)
         out, failed = [], {}
         for i, est in zip(rows, refined):
             if isinstance(est, SegmentRejected):
@@ -416,7 +429,8 @@ class Estimator:
         """See :func:`inference.segment_search.search_isolated` (alternatives per row)."""
         return search_isolated(search, observed, R, t, frame, R_out, t_out, failed, rows,
                                lambda c, Rc, tc, sc: alternative_poses(
-                                   self.twins(c), Rc, tc, sc, ALTERNATIVE_MARGIN, SAME_POSE))
+                                   self.twins(c), Rc, tc, sc, ALTERNATIVE_MARGIN, SAME_POSE),
+                               self.errors)
 
     def _final_scores(self, observed, estimates, frame):
         """Rescore the final poses against the frame."""

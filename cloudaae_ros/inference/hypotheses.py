@@ -267,6 +267,18 @@ class HypothesisSearch:
             if self.device.type == 'cpu':
                 cm.grid
 
+    def warm_up(self):
+        """Search once for class 0's model seen at 0.8 m (on a GPU: every kernel loads now).
+
+        Returns:
+            (R (1, K, 3, 3), t (1, K, 3) metres, score (1, K)) of :meth:`search_candidates`.
+
+        """
+        cm = self.class_model(0)
+        t = np.array([[0.0, 0.0, 0.8]])
+        segment = subsample_evenly(cm.points, self.config.fine_points) + t.astype(np.float32)
+        return self.search_candidates([(0, segment)], np.eye(3)[None], t, None)
+
     def hypotheses(self, class_id, segment, R_net, t_net):
         """All starting poses of one segment.
 

@@ -7,7 +7,25 @@ if it raises, over each segment alone, rejecting only those that fail;
 :func:`attempt` wraps one segment's step the same way; :func:`alternative_poses` picks
 the search's poses that verify as well as the best but are another pose (for the
 covariance).
+
+Which failures are the segment's. An exception that a segment's own data can cause
+(:data:`SEGMENT_ERRORS`: ``ValueError``, which includes ``SegmentRejected`` and numpy's
+``LinAlgError``; ``LookupError``, e.g. an index past a short segment; ``ArithmeticError``;
+torch's ``LinAlgError``, an ill-conditioned fit) rejects that segment as
+``estimation_failed``. Any other exception is not about the segment but about the machine
+(:func:`is_search_error`): ``RuntimeError`` and so ``torch.OutOfMemoryError``, device
+mismatches, CUDA and accelerator errors and ``NotImplementedError`` (a kernel missing for
+the device); ``TypeError`` (e.g. ``.numpy()`` of a CUDA tensor); ``MemoryError``,
+``OSError``, ``AttributeError``. Such a segment is rejected as ``search_error``
+(:class:`SearchFailure`, the exception kept as ``cause``); the first error of each
+exception type is logged per :class:`ErrorLog` (the estimator keeps one) with its stage,
+message and traceback (logger ``cloudaae_ros.inference.segment_search``; later ones are
+only counted); and when every segment of a call fails with the same exception type,
+:func:`raise_if_all_failed` raises :class:`SearchError` from it.
 """
+
+import logging
+import threading
 
 import numpy as np
 import torch
@@ -16,13 +34,117 @@ from cloudaae_ros.geometry.backprojection import SegmentRejected
 from cloudaae_ros.geometry.rotations import geodesic_angle
 from cloudaae_ros.inference.results import PoseEstimate
 
+LOGGER = logging.getLogger(__name__)
+SEARCH_ERROR = 'search_error'
+SEGMENT_ERRORS = (ValueError, LookupError, ArithmeticError, torch.linalg.LinAlgError)
+
+
+def is_search_error(exc):
+    """True if ``exc`` is not about the segment (torch, CUDA, memory; see the module)."""
+    return isinstance(exc, Exception) and not isinstance(exc, SEGMENT_ERRORS)
+
+
+class SearchFailure(SegmentRejected):
+    """A segment rejected for a failure that is not its own (reason ``search_error``).
+
+    Attributes:
+        reason: ``'search_error'``.
+        count: points of the segment.
+        stage: the step that failed ('search', 'ICP', ...).
+        cause: the exception.
+
+    """
+
+    def __init__(self, count, stage, cause):
+        """Record ``cause`` of ``stage`` on a segment of ``count`` points."""
+        # Not through SegmentRejected.__init__: geometry.backprojection.REASONS lists the
+        # reasons of back-projection and of the segment itself, not this one.
+        ValueError.__init__(self, f'{SEARCH_ERROR}: {stage} failed: '
+                                  f'{type(cause).__name__}: {cause}')
+        self.reason, self.count, self.stage, self.cause = SEARCH_ERROR, int(count), stage, cause
+
+
+class SearchError(RuntimeError):
+    """Every segment of a call failed with the same search error (``__cause__`` holds it)."""
+
+
+class ErrorLog:
+    """Log the first search error of each exception type; thread-safe."""
+
+    def __init__(self, logger=LOGGER):
+        """Log to ``logger`` (a logging.Logger)."""
+        self.logger = logger
+        self._seen = set()
+        self._lock = threading.Lock()
+
+    def report(self, stage, exc):
+        """Log ``exc`` raised by ``stage`` at WARNING with its traceback, if its type is new.
+
+        Returns:
+            True when it was logged.
+
+        """
+        key = type(exc)
+        with self._lock:
+            if key in self._seen:
+                return False
+            self._seen.add(key)
+        self.logger.warning('%s failed, not because of the segment: %s: %s (logged once '
+                            'per exception type; the segments count as %s)', stage,
+                            type(exc).__name__, exc, SEARCH_ERROR, exc_info=exc)
+        return True
+
+
+_DEFAULT_LOG = ErrorLog()
+
+
+def rejection(exc, stage, count, errors=None):
+    """Return the SegmentRejected of a segment whose ``stage`` raised ``exc``.
+
+    Args:
+        exc: the exception.
+        stage: str naming the step.
+        count: points of the segment.
+        errors: ErrorLog that logs a search error (None: the module's).
+
+    Returns:
+        SearchFailure (logged) for a search error, else SegmentRejected
+        ('estimation_failed').
+
+    """
+    if is_search_error(exc):
+        (errors or _DEFAULT_LOG).report(stage, exc)
+        return SearchFailure(count, stage, exc)
+    return SegmentRejected('estimation_failed', count,
+                           f'{stage} failed: {type(exc).__name__}: {exc}')
+
+
+def raise_if_all_failed(failed, total):
+    """Raise SearchError when all ``total`` segments failed with one kind of search error.
+
+    Args:
+        failed: dict position -> SegmentRejected of the failed segments.
+        total: segments of the call.
+
+    Raises:
+        SearchError: from the first segment's cause, naming its type and message.
+
+    """
+    causes = [f.cause for f in failed.values() if isinstance(f, SearchFailure)]
+    if total < 1 or len(causes) != total or len({type(c) for c in causes}) != 1:
+        return
+    first = causes[0]
+    raise SearchError(f'every segment ({total}) failed with {type(first).__name__}: {first} '
+                      f'(not a fault of the segments: torch, the device or memory)') from first
+
 
 def _subset(frame, rows):
     """Return the frame tensors restricted to the masks of ``rows``, or None."""
     return None if frame is None else frame.subset(rows)
 
 
-def search_isolated(search, observed, R, t, frame, R_out, t_out, failed, good, alternatives_of):
+def search_isolated(search, observed, R, t, frame, R_out, t_out, failed, good, alternatives_of,
+                    errors=None):
     """Search the segments ``good`` at once; on an error, one segment at a time.
 
     Args:
@@ -33,9 +155,12 @@ def search_isolated(search, observed, R, t, frame, R_out, t_out, failed, good, a
         failed: dict position -> SegmentRejected, added to in place.
         good: positions to search.
         alternatives_of: callable(class_id, R (K, 3, 3), t (K, 3), score (K,)) -> list.
+        errors: ErrorLog of the search errors (None: the module's).
 
     Writes the best poses into ``R_out`` (S, 3, 3) and ``t_out`` (S, 3) in place and adds
-    the segments that fail alone to ``failed`` (dict position -> SegmentRejected).
+    the segments that fail alone to ``failed`` (dict position -> SegmentRejected,
+    a SearchFailure for a search error). A search error of the batched search is logged even
+    when every segment then succeeds alone.
 
     Returns:
         dict position -> list of (R, t) alternatives (see :meth:`finish_poses`).
@@ -45,11 +170,14 @@ def search_isolated(search, observed, R, t, frame, R_out, t_out, failed, good, a
         try:
             groups = [(good, search.search_candidates(
                 [observed[i] for i in good], R[good], t[good], _subset(frame, good)))]
-        except Exception:  # noqa: BLE001 (one bad segment must not lose the frame)
+        except Exception as exc:  # noqa: BLE001 (one bad segment must not lose the frame)
+            if is_search_error(exc):
+                (errors or _DEFAULT_LOG).report('batched search', exc)
             groups = []
             for i in good:
                 res = attempt(lambda: search.search_candidates(
-                    [observed[i]], R[[i]], t[[i]], _subset(frame, [i])), 'search')
+                    [observed[i]], R[[i]], t[[i]], _subset(frame, [i])), 'search',
+                    errors, len(observed[i][1]))
                 if isinstance(res, SegmentRejected):
                     failed[i] = res
                 else:
@@ -90,14 +218,25 @@ def alternative_poses(twins, R, t, score, margin, same_pose):
     return out
 
 
-def attempt(fn, stage):
-    """Return fn() or, if it raises or returns a non-finite pose, a SegmentRejected."""
+def attempt(fn, stage, errors=None, count=0):
+    """Return fn() or, if it raises or returns a non-finite pose, a SegmentRejected.
+
+    Args:
+        fn: callable of the segment's step.
+        stage: str naming the step (in the rejection's message).
+        errors: ErrorLog of the search errors (None: the module's).
+        count: points of the segment (the rejection's ``count``).
+
+    Returns:
+        fn's result; or :func:`rejection` of its exception (a SearchFailure for a search
+        error, else 'estimation_failed'); or SegmentRejected('non_finite').
+
+    """
     try:
         out = fn()
-    except Exception as exc:  # noqa: BLE001 (isolate one segment's failure)
-        return SegmentRejected('estimation_failed', 0,
-                               f'{stage} failed: {type(exc).__name__}: {exc}')
+    except Exception as exc:  # noqa: BLE001 (isolate one segment's failure; classified)
+        return rejection(exc, stage, count, errors)
     if isinstance(out, PoseEstimate) and not (np.all(np.isfinite(out.R))
                                               and np.all(np.isfinite(out.t))):
-        return SegmentRejected('non_finite', 0, f'{stage} returned a non-finite pose')
+        return SegmentRejected('non_finite', count, f'{stage} returned a non-finite pose')
     return out

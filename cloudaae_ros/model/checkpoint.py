@@ -116,16 +116,35 @@ def read_config(directory):
 def load_weights(directory, device='cpu'):
     """Read ``model.safetensors`` of a checkpoint directory (no pickle involved).
 
+    The file is parsed on the CPU, then the tensors are put on ``device``: a file that
+    cannot be parsed is a bad checkpoint; weights that were read but do not fit on the
+    device (out of memory, a CUDA error) are the device's failure and say so.
+
     Returns:
         dict name -> tensor on ``device``.
+
+    Raises:
+        CheckpointError: the file is missing, unreadable, corrupt, truncated or not
+            safetensors.
+        RuntimeError: the weights could not be put on ``device`` (the cause attached).
 
     """
     file = Path(directory) / WEIGHTS
     try:
-        return load_file(str(file), device=str(device))
-    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        weights = load_file(str(file), device='cpu')
+    except OSError as exc:
+        raise CheckpointError(f'cannot read checkpoint weights {file}: {exc}') from exc
+    except (SafetensorError, ValueError) as exc:
         raise CheckpointError(f'corrupt or truncated checkpoint weights {file}: {exc}') \
             from exc
+    device = torch.device(device)
+    if device.type == 'cpu':
+        return weights
+    try:
+        return {name: value.to(device) for name, value in weights.items()}
+    except Exception as exc:  # noqa: BLE001 - the file is read: what fails now is the device
+        raise RuntimeError(f'checkpoint weights {file} were read but cannot be put on '
+                           f'{device}: {type(exc).__name__}: {exc}') from exc
 
 
 def load_training_state(directory):
@@ -141,11 +160,29 @@ def load_training_state(directory):
 
 
 def apply_weights(model, weights, source='checkpoint'):
-    """Load ``weights`` into ``model`` strictly, with a clear error on mismatch."""
+    """Load ``weights`` into ``model`` strictly.
+
+    Raises:
+        CheckpointError: names or shapes differ from the network's ("does not match").
+        RuntimeError: they match, but copying them into the network failed (its device).
+
+    """
+    own = model.state_dict()
+    missing = sorted(set(own) - set(weights))
+    unexpected = sorted(set(weights) - set(own))
+    shapes = [f'{k}: {tuple(weights[k].shape)} for {tuple(own[k].shape)}' for k in sorted(own)
+              if k in weights and tuple(weights[k].shape) != tuple(own[k].shape)]
+    if missing or unexpected or shapes:
+        problems = [f'{label} {", ".join(items[:5])}{" ..." if len(items) > 5 else ""}'
+                    for label, items in (('missing', missing), ('unexpected', unexpected),
+                                         ('shape', shapes)) if items]
+        raise CheckpointError(f'{source} does not match the network: {"; ".join(problems)}')
     try:
         model.load_state_dict(weights, strict=True)
     except RuntimeError as exc:
-        raise CheckpointError(f'{source} does not match the network: {exc}') from exc
+        device = next(iter(own.values())).device if own else 'cpu'
+        raise RuntimeError(f'{source}: the weights match the network but could not be copied '
+                           f'into it on {device}: {exc}') from exc
 
 
 def write_latest(run_dir, name):

@@ -26,6 +26,17 @@ def resolve_device(name, check_only=False):
     return torch.device(name)
 
 
+def synchronize(device):
+    """Wait until the work queued on ``device`` is done (a CUDA device; nothing on the CPU).
+
+    GPU kernels run asynchronously: a timing or a warm-up that does not wait measures, or
+    finishes, only the launches.
+    """
+    device = torch.device(device)
+    if device.type == 'cuda':
+        torch.cuda.synchronize(device)
+
+
 # glibc mallopt parameters (malloc.h)
 _M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
 _HEAP_SETTINGS = ((_M_MMAP_THRESHOLD, 1 << 30), (_M_TRIM_THRESHOLD, (1 << 31) - 1),

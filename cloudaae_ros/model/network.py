@@ -335,6 +335,27 @@ class CloudAAE(nn.Module):
         R = self._to_matrix(raw.detach().double()).cpu().numpy()
         return torch.from_numpy(matrix_to_axis_angle(R)).to(raw), translation
 
+    def warm_up(self):
+        """Run the pose heads once on a small input on the network's device (no gradient).
+
+        On a GPU the first call of every kernel loads it and the first product creates the
+        BLAS handle; the estimator calls this at start-up so that no frame waits for them.
+        The batch-norm statistics are not changed (eval mode for the call).
+        """
+        device = next(self.parameters()).device
+        n = self.config.n_points
+        x = torch.zeros((1, n, 3 + self.config.num_classes), device=device)
+        ramp = torch.linspace(-0.05, 0.05, n, device=device)
+        x[0, :, 0], x[0, :, 1], x[0, :, 2] = ramp, ramp.flip(0) ** 2, ramp ** 3
+        x[0, :, 3] = 1.0  # one-hot of class 0
+        training = self.training
+        self.eval()
+        try:
+            with torch.no_grad():
+                self.predict_pose_matrix(x)
+        finally:
+            self.train(training)
+
     def predict_pose_matrix(self, x):
         """Pose heads only, the rotation as a matrix: what the estimator calls.
 

@@ -89,11 +89,9 @@ class Trainer:
         self.spec, self.output_dir, self.log = spec, Path(output_dir), log
         self.rank, self.world, local = distributed_context()
         self.device = resolve_device(spec.train.device)
-        if self.device.type == 'cuda' and self.world > 1:
-            self.device = torch.device('cuda', local)
-        if self.world > 1 and not torch.distributed.is_initialized():
-            torch.distributed.init_process_group(
-                'nccl' if self.device.type == 'cuda' else 'gloo')
+        self._owns_group = False
+        if self.world > 1:
+            self._join_group(local)
         keep_freed_memory()
         threads = training_threads(spec.train, self.device,
                                    int(os.environ.get('LOCAL_WORLD_SIZE', '1')))
@@ -129,6 +127,27 @@ class Trainer:
         self.last_terms = {}
         self.data_wait = 0.0
 
+    def _join_group(self, local):
+        """Join torchrun's process group (one GPU per process: cuda:LOCAL_RANK).
+
+        NCCL binds each rank to the current CUDA device, so the device is set before the
+        group is made (otherwise every rank of a machine starts on GPU 0). The group is
+        destroyed by :meth:`close` when this trainer made it.
+        """
+        if self.device.type == 'cuda':
+            self.device = torch.device('cuda', local)
+            torch.cuda.set_device(self.device)
+        if not torch.distributed.is_initialized():
+            torch.distributed.init_process_group(
+                'nccl' if self.device.type == 'cuda' else 'gloo')
+            self._owns_group = True
+
+    def close(self):
+        """Destroy the process group this trainer made (:meth:`run` ends with this)."""
+        if self._owns_group and torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+        self._owns_group = False
+
     def _wrap_model(self):
         """Return the module the step calls: DDP first (when world > 1), then compiled.
 
@@ -136,8 +155,10 @@ class Trainer:
         gradient hooks and the compiled graph.
         """
         model = self.net
-        if self.world > 1:
-            model = torch.nn.parallel.DistributedDataParallel(model)
+        if self.world > 1:  # on CUDA: the one device of this rank, gradients stay on it
+            ids = [self.device.index] if self.device.type == 'cuda' else None
+            model = torch.nn.parallel.DistributedDataParallel(
+                model, device_ids=ids, output_device=ids[0] if ids else None)
         return torch.compile(model) if self.spec.train.compile else model
 
     def _resume(self):
@@ -208,7 +229,7 @@ class Trainer:
         return terms
 
     def run(self, progress=True, on_step=None):
-        """Train until ``max_steps``, early stop, or :meth:`request_stop`.
+        """Train until ``max_steps``, early stop, or :meth:`request_stop`; then :meth:`close`.
 
         Args:
             progress: show a tqdm bar (rank 0).
@@ -250,6 +271,7 @@ class Trainer:
                 bar.close()
             if writer is not None:
                 writer.close()
+            self.close()
         return {'steps': self.step, 'samples': self.samples, 'reason': reason,
                 'seconds': time.perf_counter() - start, 'terms': self.last_terms,
                 'checkpoint': str(self.last_checkpoint), 'samples_per_s': rate}
