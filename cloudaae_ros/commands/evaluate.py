@@ -52,8 +52,29 @@ def build_parser():
                    'which keep the network unless --no-network')
     p.add_argument('--no-network', action='store_true', help='pose every object from its '
                    'mesh, the network classes too (to compare with the network)')
+    p.add_argument('--mask-every', type=int, default=1, metavar='N', help='masks on every '
+                   "N-th image of a scene only (the first included); the others are depth-only "
+                   'frames, answered by the tracks (default: 1, every image)')
+    p.add_argument('--mask-drop', type=float, default=0.0, metavar='P', help='drop each mask '
+                   'with probability P (default: 0)')
+    p.add_argument('--mask-noise', action='store_true', help="spoil each mask as a "
+                   "segmentation network's are (boundary moved by up to 4 px, ragged edges, 10 "
+                   '%% bleeding a blob of background, 5 %% missing; evaluation.mask_schedule)')
+    p.add_argument('--seed', type=int, default=0, help='seed of --mask-drop and --mask-noise '
+                   '(default: 0)')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     return p
+
+
+def _mask_schedule(args):
+    """Return the MaskSchedule of --mask-every / --mask-drop / --mask-noise / --seed."""
+    from cloudaae_ros.evaluation.mask_schedule import MaskNoise, MaskSchedule
+    if args.mask_every < 1:
+        raise ValueError(f'--mask-every must be >= 1, got {args.mask_every}')
+    if not 0 <= args.mask_drop < 1:
+        raise ValueError(f'--mask-drop must be in [0, 1), got {args.mask_drop}')
+    return MaskSchedule(args.mask_every, args.mask_drop,
+                        MaskNoise() if args.mask_noise else None, args.seed)
 
 
 def _outputs(args):
@@ -84,6 +105,8 @@ def _meta(args, estimator, result):
     return {'dataset': str(Path(args.dataset).resolve()), 'split': args.split,
             'checkpoint': str(Path(estimator.checkpoint_dir).resolve()),
             'refine': args.refine, 'sequence': args.sequence,
+            'mask_every': args.mask_every, 'mask_drop': args.mask_drop,
+            'mask_noise': args.mask_noise, 'seed': args.seed,
             'objects': args.objects, 'no_network': args.no_network,
             'device': str(estimator.device), 'frames': result.frames,
             'seconds': result.seconds, 'seconds_per_image': mean_time,
@@ -109,13 +132,15 @@ def main(argv=None):
         raise ValueError(f'--refine must be one of {", ".join(REFINEMENTS)}, got '
                          f'{args.refine!r}')
     out, plot, summary = _outputs(args)
+    masks = _mask_schedule(args)
     dataset = BopDataset(args.dataset, args.split)
     tracking = TrackerConfig() if args.sequence else None
     with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
                                    refinement=args.refine)) as estimator:
         classes = _objects(estimator, args)
         result = ev.evaluate_dataset(dataset, estimator, args.max_frames,
-                                     _progress(args.quiet), tracking, args.frame_rate, classes)
+                                     _progress(args.quiet), tracking, args.frame_rate, classes,
+                                     masks)
     table = result.table()
     per_object, pooled = ev.summarize_tracks(ev.tracks_from_records(result.records))
     if pooled.pairs:

@@ -27,7 +27,9 @@ from typing import NamedTuple
 import numpy as np
 
 from cloudaae_ros.data.bop_dataset import obj_id_to_class_id
+from cloudaae_ros.evaluation.mask_schedule import MaskSchedule
 from cloudaae_ros.evaluation.metrics import accuracy_curve, add, adds, auc, is_correct
+from cloudaae_ros.inference.results import FrameResult
 
 BOP_HEADER = ('scene_id', 'im_id', 'obj_id', 'score', 'R', 't', 'time')
 MAX_THRESHOLD = 0.1  # metres, the YCB-V AUC range
@@ -108,9 +110,16 @@ class EvaluationResult:
         return score_records(self.records, self.diameters, self.symmetric, self.names)
 
 
-def _frame_records(frame, result, seconds, points, symmetric, class_of):
-    """Return the records of one frame (estimates matched to gts by segment index)."""
-    by_index = {e.segment_index: e for e in result.estimates}
+def _frame_records(frame, result, seconds, points, symmetric, class_of, rows=None):
+    """Return the records of one frame.
+
+    Estimates answer gts by segment index (``rows[i]``: the gt of segment i; None: the
+    identity); a depth-only estimate (``segment_index`` -1) answers the unanswered gt of
+    its class nearest its translation.
+    """
+    rows = range(len(frame.gts)) if rows is None else rows
+    by_index = {rows[e.segment_index]: e for e in result.estimates if e.segment_index >= 0}
+    by_index.update(_match_depth_only(frame, result, by_index, class_of))
     out = []
     for i, gt in enumerate(frame.gts):
         est, pts = by_index.get(i), points[gt.obj_id]
@@ -124,6 +133,24 @@ def _frame_records(frame, result, seconds, points, symmetric, class_of):
                               class_of(gt.obj_id), R, t,
                               gt.R, gt.t, score, seconds, e_add, e_adds,
                               symmetric[gt.obj_id], gt.gt_index))
+    return out
+
+
+def _match_depth_only(frame, result, answered, class_of):
+    """Return gt index -> depth-only estimate, per class by nearest translation."""
+    from scipy.optimize import linear_sum_assignment
+    extra = [e for e in result.estimates if e.segment_index < 0]
+    out = {}
+    for c in {e.class_id for e in extra}:
+        ests = [e for e in extra if e.class_id == c]
+        gts = [i for i, g in enumerate(frame.gts) if i not in answered and
+               class_of(g.obj_id) == c]
+        if not gts:
+            continue
+        cost = np.array([[np.linalg.norm(np.asarray(e.t).reshape(3) - frame.gts[i].t)
+                          for i in gts] for e in ests])  # (E, G) metres
+        for a, b in zip(*linear_sum_assignment(cost)):
+            out[gts[b]] = ests[a]
     return out
 
 
@@ -165,7 +192,7 @@ def _fill_object_tables(dataset, estimator, obj_ids, tables, class_of):
 
 
 def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, tracking=None,
-                     frame_rate=30.0, classes=None):
+                     frame_rate=30.0, classes=None, masks=None):
     """Estimate every ground-truth instance of a BOP split and compute its errors.
 
     Args:
@@ -179,6 +206,8 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
         frame_rate: float > 0, images per second of a scene's stream (tracking only).
         classes: dict obj_id -> estimator class id (e.g. mesh-only objects added with
             ``Estimator.set_objects``), or None: obj_id k is class k - 1.
+        masks: ``evaluation.mask_schedule.MaskSchedule`` (masks on some images only,
+            dropped, spoilt), or None: every ground-truth mask of every image.
 
     Returns:
         :class:`EvaluationResult`.
@@ -196,27 +225,34 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
     if not frame_rate > 0:
         raise ValueError(f'frame_rate must be > 0 images per second, got {frame_rate}')
     class_of = obj_id_to_class_id if classes is None else _class_lookup(classes)
+    masks = MaskSchedule() if masks is None else masks
+    draws = np.random.default_rng(masks.seed)
     start = time.perf_counter()
     tables = ObjectTables({}, {}, {}, {})
     records, done = [], 0
-    tracker, scene = None, None
+    tracker, scene, position = None, None, 0
     for frame in dataset.frames():
         _fill_object_tables(dataset, estimator, [g.obj_id for g in frame.gts], tables,
                             class_of)
-        segments = [(class_of(g.obj_id), g.mask_visib) for g in frame.gts]
+        position = position + 1 if frame.scene_id == scene else 0
+        segments, rows = masks.segments([(class_of(g.obj_id), g.mask_visib)
+                                         for g in frame.gts], position, draws)
         if tracking is not None and frame.scene_id != scene:
             from cloudaae_ros.inference.tracker import Tracker
-            tracker, scene = Tracker(estimator, tracking), frame.scene_id  # a new stream
+            tracker = Tracker(estimator, tracking)  # a new stream
+        scene = frame.scene_id
         t0 = time.perf_counter()
-        if tracker is None:
+        if tracker is not None:
+            result = tracker.update(frame.depth_raw, frame.K, segments,
+                                    frame.im_id / frame_rate, depth_scale=frame.depth_scale)
+        elif segments:
             result = estimator.estimate_frame(frame.depth_raw, frame.K, segments,
                                               depth_scale=frame.depth_scale)
         else:
-            result = tracker.update(frame.depth_raw, frame.K, segments,
-                                    frame.im_id / frame_rate, depth_scale=frame.depth_scale)
+            result = FrameResult([], [], {})  # no mask: nothing to estimate
         seconds = time.perf_counter() - t0
         records += _frame_records(frame, result, seconds, tables.points, tables.symmetric,
-                                  class_of)
+                                  class_of, rows)
         done += 1
         if progress is not None:
             progress(done, total)

@@ -23,171 +23,41 @@ Each frame (:meth:`Tracker.update`):
    again on every frame until decided), at once when it beats it by more than
    ``switch_margin``, or when the track's pose fails: the track keeps the hypothesis that
    verifies best over time, not on one frame.
-5. **Report** for classes with listed symmetries the twin nearest the previous estimate;
-   tracks are confirmed after ``confirm_hits`` hits, dropped after ``max_misses`` misses
-   (an unconfirmed one after its first miss) or ``max_age`` seconds unseen; at most
-   ``max_tracks`` live at once, and each keeps ``history`` scores: memory is bounded.
+5. **Depth only** (``depth_only``) for a live track without a segment (a frame without
+   masks, ``segments=None``, or a mask frame that misses it): its segment is cut from the
+   depth image around its predicted pose (``inference.predicted_segments``: the posed
+   model's visible silhouette, grown; depth near the predicted surface; minus the
+   frame's masks, the other tracks' pixels and the plane it stands on), the cheap path
+   runs on it, the segment is cut again tightly around the refined pose, refined and
+   verified as in 3. A pose that fails is not reported: the track coasts on its
+   prediction for at most ``max_unmasked`` seconds, then is dropped. Tracks start only
+   from masks; a late mask (:meth:`Tracker.correct`) starts or corrects tracks as of its
+   own stamp.
+6. **Report** for classes with listed symmetries the twin nearest the previous estimate;
+   tracks are confirmed after ``confirm_hits`` hits, dropped after ``max_misses`` mask
+   frames without a pose (an unconfirmed one after its first) or ``max_age`` seconds
+   unseen; at most ``max_tracks`` live at once, and each keeps ``history`` scores and
+   64 poses: memory is bounded. With ``defer_research`` the scheduled searches of 4 are
+   left for :meth:`Tracker.take_deferred` (another thread), not run in the frame.
 """
 
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 import math
 import time
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from cloudaae_ros.geometry.rotations import (axis_angle_to_matrix, geodesic_angle,
-                                             matrix_to_axis_angle)
+from cloudaae_ros.geometry.backprojection import depth_to_metres
+from cloudaae_ros.geometry.rotations import geodesic_angle, matrix_to_axis_angle
+from cloudaae_ros.inference.predicted_segments import predicted_segments
+from cloudaae_ros.inference.tracks import (  # noqa: F401
+    box_iou, carry_correction, DeferredSearch, mask_box, past_view, Track, TrackerConfig,
+    TrackingResult)
 
 _NO_MATCH = 1e9  # cost of a gated-out pair
 SAME_POSE = np.radians(15.0)  # a searched pose this near the track's is the track's pose
-
-
-@dataclass(frozen=True)
-class TrackerConfig:
-    """Tracker knobs (see the module docstring).
-
-    Attributes:
-        gate_distance: metres, largest distance of a segment's centroid from a track's
-            predicted centroid.
-        confirm_hits: hits before a track is confirmed.
-        max_misses: consecutive frames without its object before a track is dropped.
-        max_age: seconds without a hit before a track is dropped.
-        reset_gap: seconds; a longer gap between frames, or a stamp going back, resets.
-        min_score: the cheap path's verification score must reach this.
-        score_drop: and must not fall more than this below the median of the track's
-            recent scores.
-        research_period: frames between full searches of a track (0 = only on failure).
-        twin_margin: candidates scoring within this of the best are alike (twins).
-        switch_votes: consecutive full searches a different pose must win to replace the
-            track's pose.
-        switch_margin: a different pose that beats the track's by more than this (a
-            clearly better fit, not a twin) replaces it on one search.
-        history: scores kept per track.
-        max_tracks: most tracks kept at once (the longest unseen are dropped first).
-        velocity: predict with the track's constant velocity (False: its last pose).
-        max_angular_speed: rad/s; a faster apparent turn between two estimates (a jump, not
-            motion) gives no velocity.
-        max_speed: m/s; likewise for the translation.
-        birth_hypotheses: fixed rotations of the search that starts a track (0 = as the
-            estimator's search): a new track can pay for a wider search.
-        birth_survivors: survivors of that search.
-        track_icp_iterations: iterations of the paper's ICP on the cheap path (its start
-            is already aligned by the search's ICP stages; 0 = none).
-
-    """
-
-    gate_distance: float = 0.1
-    confirm_hits: int = 2
-    max_misses: int = 5
-    max_age: float = 1.0
-    reset_gap: float = 2.0
-    min_score: float = 0.3
-    score_drop: float = 0.15
-    research_period: int = 20
-    twin_margin: float = 0.05
-    switch_votes: int = 2
-    switch_margin: float = 0.15
-    history: int = 8
-    max_tracks: int = 64
-    velocity: bool = True
-    max_angular_speed: float = 3.0
-    max_speed: float = 2.0
-    birth_hypotheses: int = 256
-    birth_survivors: int = 64
-    track_icp_iterations: int = 3
-
-    def __post_init__(self):
-        """Validate ranges."""
-        for name in ('confirm_hits', 'max_misses', 'research_period', 'switch_votes',
-                     'history', 'max_tracks', 'birth_hypotheses', 'birth_survivors',
-                     'track_icp_iterations'):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise TypeError(f'TrackerConfig.{name} must be an int, got {value!r}')
-        for name in ('confirm_hits', 'switch_votes', 'history', 'max_tracks'):
-            if getattr(self, name) < 1:
-                raise ValueError(f'TrackerConfig.{name} must be >= 1, got {getattr(self, name)}')
-        for name in ('max_misses', 'research_period', 'birth_hypotheses', 'birth_survivors',
-                     'track_icp_iterations'):
-            if getattr(self, name) < 0:
-                raise ValueError(f'TrackerConfig.{name} must be >= 0, got {getattr(self, name)}')
-        for name in ('gate_distance', 'max_age', 'reset_gap', 'max_angular_speed', 'max_speed'):
-            if not getattr(self, name) > 0:
-                raise ValueError(f'TrackerConfig.{name} must be > 0, got {getattr(self, name)}')
-        for name in ('min_score', 'score_drop', 'twin_margin', 'switch_margin'):
-            if not 0 <= getattr(self, name) <= 1:
-                raise ValueError(f'TrackerConfig.{name} must be in [0, 1], got '
-                                 f'{getattr(self, name)}')
-
-
-@dataclass
-class Track:
-    """One tracked object (mutable state of the tracker).
-
-    Attributes:
-        track_id: stable int id, unique while the tracker lives (resets included).
-        class_id: class index.
-        R: (3, 3) float64 rotation; t: (3,) float64 translation, metres, at ``stamp``.
-        score: last verification score.
-        stamp: seconds of the last hit.
-        centre: (3,) float64, metres, centroid of the last observed segment.
-        hits, misses: counts (misses are consecutive).
-        confirmed: True after ``confirm_hits`` hits.
-        scores: deque of recent scores.
-        velocity: (angular (3,) rad/s, linear (3,) m/s) or None.
-        since_search: frames since the last full search.
-        votes: consecutive searches a different pose won.
-        box: (4,) int mask bounding box (x0, y0, x1, y1) of the last hit, pixels.
-
-    """
-
-    track_id: int
-    class_id: int
-    R: np.ndarray
-    t: np.ndarray
-    score: float
-    stamp: float
-    centre: np.ndarray
-    box: np.ndarray
-    hits: int = 1
-    misses: int = 0
-    confirmed: bool = False
-    scores: deque = field(default_factory=deque)
-    velocity: tuple = None
-    since_search: int = 0
-    votes: int = 0
-
-    def predict(self, stamp, use_velocity=True):
-        """Return the (R (3, 3), t (3,) metres) expected at ``stamp`` seconds."""
-        if not use_velocity or self.velocity is None:
-            return self.R, self.t
-        dt = stamp - self.stamp
-        w, v = self.velocity
-        return axis_angle_to_matrix(w * dt) @ self.R, self.t + v * dt
-
-
-@dataclass(frozen=True)
-class TrackingResult:
-    """One frame's tracked estimates.
-
-    Attributes:
-        estimates: list of PoseEstimate with ``track_id`` set, in segment order.
-        rejected: list of (segment position, SegmentRejected).
-        reset: True when this frame reset the tracks (stamp jump or gap).
-        timings: dict of seconds: ``prepare``, ``tracked``, ``search``, ``total``.
-        searched: number of segments that went through the full search.
-        tracked: number that only took the cheap path.
-
-    """
-
-    estimates: list
-    rejected: list
-    reset: bool
-    timings: dict
-    searched: int
-    tracked: int
 
 
 class Tracker:
@@ -216,6 +86,8 @@ class Tracker:
         self._next_id = int(first_id)
         self._last_stamp = None
         self._frame = 0
+        self._mask_frames = 0  # mask frames seen: the full-search schedule counts these
+        self._deferred = None  # DeferredSearch of the last update (defer_research)
         base = estimator.search.config
         self._birth = None if not config.birth_hypotheses else estimator.make_search(
             replace(base, num_hypotheses=config.birth_hypotheses,
@@ -237,7 +109,9 @@ class Tracker:
         Args:
             depth: (H, W) uint16 (with ``depth_scale``) or float32 metres.
             K: (3, 3) float intrinsics, pixels.
-            segments: list of (class_id, (H, W) bool mask).
+            segments: list of (class_id, (H, W) bool mask): a mask frame (an empty list
+                says no object is segmented); or None: a depth-only frame (no mask came):
+                only the live tracks are updated, no track starts and none counts a miss.
             stamp: float seconds of the frame (e.g. its header stamp).
             depth_scale: metres per unit of integer depth.
             rng: numpy.random.Generator for resampling (default seeded with 0).
@@ -254,31 +128,202 @@ class Tracker:
             0 <= stamp - self._last_stamp <= self.config.reset_gap)
         if reset:
             self.reset()
+        masked = segments is not None
+        segments = [] if segments is None else segments
         prepared = self.estimator.prepare_frame(depth, K, segments, depth_scale, rng)
         t1 = time.perf_counter()
         self._expire(stamp)
         pairs = self.associate(prepared, stamp)
-        estimates, rejected, search, t2 = self._estimate(prepared, pairs, stamp)
-        self._last_stamp = stamp
+        estimates, rejected, search, t2 = self._estimate(prepared, pairs, stamp, masked)
         estimates = [replace(e, segment_index=prepared.index[e.segment_index])
                      for e in estimates]
+        hit = {e.track_id for e in estimates}
+        claimed = np.zeros(np.shape(depth), bool)
+        for _class_id, mask in segments:
+            claimed |= np.asarray(mask, bool)
+        waiting = [tr for tr in self.tracks if tr.track_id not in hit]
+        extra = self._depth_only(depth, K, depth_scale, waiting, claimed, stamp, rng)
+        hit |= {e.track_id for e in extra}
+        dropped = self._miss([tr for tr in self.tracks if tr.track_id not in hit], stamp,
+                             masked)
+        self._last_stamp = stamp
+        self._frame += 1
+        self._mask_frames += int(masked)
         rejected = prepared.rejected + [(prepared.index[k], exc) for k, exc in rejected]
         t3 = time.perf_counter()
         return TrackingResult(
-            sorted(estimates, key=lambda e: e.segment_index), sorted(rejected, key=lambda r: r[0]),
-            reset, {'prepare': t1 - t0, 'tracked': t2 - t1, 'search': t3 - t2, 'total': t3 - t0},
-            search, len(prepared.segments) - search)
+            sorted(estimates + extra, key=lambda e: e.segment_index),
+            sorted(rejected, key=lambda r: r[0]), reset,
+            {'prepare': t1 - t0, 'tracked': t2 - t1, 'search': t3 - t2, 'total': t3 - t0},
+            search, len(prepared.segments) - search, len(waiting), len(extra),
+            len(waiting) - len(extra) - dropped, dropped)
+
+    def correct(self, depth, K, segments, stamp, depth_scale=None, rng=None):
+        """Use a late mask: start or correct tracks as of its own (earlier) stamp.
+
+        A mask that arrives after the tracks have been updated on later (depth-only)
+        frames: its segments are matched with the tracks as they were at ``stamp`` (their
+        recent poses), searched, and a matched track's correction (the decided pose
+        against its pose then, in the object frame) is carried to its current pose; an
+        unmatched segment starts a track as of ``stamp``. No miss is counted and the
+        newest stamp stays as it was. A mask no later than the newest frame is a plain
+        :meth:`update`; one more than ``max_mask_delay`` older is ignored.
+
+        Args:
+            depth, K, segments, stamp, depth_scale, rng: as :meth:`update` (``segments`` a
+                list; the depth image of the mask's own frame).
+
+        Returns:
+            TrackingResult with ``late`` True (for the record: its estimates are as of
+            ``stamp``, not to be published after later frames).
+
+        """
+        stamp = float(stamp)
+        if self._last_stamp is None or stamp >= self._last_stamp:
+            return self.update(depth, K, list(segments), stamp, depth_scale, rng)
+        t0 = time.perf_counter()
+        if self._last_stamp - stamp > self.config.max_mask_delay:
+            return TrackingResult([], [], False, {'total': 0.0}, 0, 0, late=True)
+        prepared = self.estimator.prepare_frame(depth, K, list(segments), depth_scale, rng)
+        views = [(past_view(tr, stamp), tr) for tr in self.tracks]  # the tracks then
+        views = [(v, tr) for v, tr in views if v is not None]
+        live = {id(v): tr for v, tr in views}
+        pairs = self.associate(prepared, stamp, [v for v, _tr in views])
+        observed = [(c, o) for c, _s, o in prepared.segments]
+        cheap = self._track_poses(observed, prepared.tensors, sorted(pairs), pairs, stamp) \
+            if pairs else {}
+        found = self.estimator.estimate_segments(prepared.segments, prepared.tensors)
+        found = {e.segment_index: e for e in found.estimates}
+        out = []
+        for k in range(len(observed)):
+            view = pairs.get(k)
+            e = self._decide(view, cheap.get(k), found.get(k), True)
+            if e is None:
+                continue
+            if view is None:
+                centre, box = prepared.segments[k][2].mean(axis=0), mask_box(prepared.masks[k])
+                track = self._new_track(e, stamp, centre, box)
+            else:
+                track = live[id(view)]
+                R, t = self._twin(e, view.R)
+                carry_correction(track, view, R, t)
+                e = replace(e, R=R, t=t)
+            out.append(replace(e, track_id=track.track_id,
+                               segment_index=prepared.index[k]))
+        return TrackingResult(out, prepared.rejected, False,
+                              {'total': time.perf_counter() - t0}, len(observed), 0,
+                              late=True)
+
+    def take_deferred(self):
+        """Return the scheduled full searches the last update left out, or None.
+
+        With ``defer_research`` the scheduled searches of tracked objects (every
+        ``research_period`` frames, and a pending challenger's) are not run inside
+        :meth:`update`, so a frame costs the same whichever tracks are due: the last mask
+        frame's due segments wait here (a newer frame's replace them) for
+        :meth:`run_deferred`, e.g. on another thread, and :meth:`apply_deferred`.
+        """
+        job, self._deferred = self._deferred, None
+        return job
+
+    def run_deferred(self, job):
+        """Run a DeferredSearch's full searches (the heavy part; no tracker state is used).
+
+        Returns:
+            list, one per searched segment, of PoseEstimate or None (rejected).
+
+        """
+        result = self.estimator.estimate_segments(job.segments, job.tensors)
+        found = {e.segment_index: e for e in result.estimates}
+        return [found.get(k) for k in range(len(job.segments))]
+
+    def apply_deferred(self, job, found):
+        """Decide each searched track as :meth:`update` would, as of the job's stamp.
+
+        A search whose pose wins (see the module docstring) replaces the track's pose as
+        of then; the correction is carried to the track's current pose. Tracks that are
+        gone are skipped.
+
+        Args:
+            job: DeferredSearch.
+            found: the list :meth:`run_deferred` returned.
+
+        Returns:
+            int, the tracks whose pose the searches replaced.
+
+        """
+        live = {tr.track_id: tr for tr in self.tracks}
+        changed = 0
+        for track_id, cheap, e in zip(job.track_ids, job.cheap, found):
+            track = live.get(track_id)
+            if track is None:
+                continue
+            track.since_search = 0
+            decided = self._decide(track, cheap, e, True)
+            if decided is e and e is not None:
+                view = replace(track, R=np.asarray(cheap.R), t=np.asarray(cheap.t))
+                carry_correction(track, view, *self._twin(e, cheap.R))
+                changed += 1
+        return changed
+
+    def _depth_only(self, depth, K, depth_scale, tracks, claimed, stamp, rng):
+        """Depth-only updates of ``tracks``; return the verified estimates (index -1).
+
+        Two cuts: the wide one around the predicted pose takes the cheap path; the tight one
+        around the refined pose (``segment.tight()``) is refined again and verified.
+        """
+        if not self.config.depth_only or not tracks:
+            return []
+        est, seg = self.estimator, self.config.segment
+        metres = depth_to_metres(depth, depth_scale)  # (H, W)
+        near, far = est.config.segment.depth_range
+        metres[(metres < near) | (metres > far)] = 0.0
+        poses = [tr.predict(stamp, self.config.velocity) for tr in tracks]
+        prepared, owners = self._cut(metres, K, tracks, poses, claimed, seg, rng)
+        if not owners:
+            return []
+        observed = [(c, o) for c, _s, o in prepared.segments]
+        cheap = self._track_poses(observed, prepared.tensors, sorted(owners), owners, stamp)
+        moved = {id(owners[j]): (e.R, e.t) for j, e in cheap.items()}
+        tracks = [tr for tr in tracks if id(tr) in moved]
+        prepared, owners = self._cut(metres, K, tracks, [moved[id(tr)] for tr in tracks],
+                                     claimed, seg.tight(), rng)
+        if not owners:
+            return []
+        rows = sorted(owners)
+        observed = [(c, o) for c, _s, o in prepared.segments]
+        R0 = np.stack([moved[id(owners[j])][0] for j in rows])  # (S, 3, 3)
+        t0 = np.stack([moved[id(owners[j])][1] for j in rows])  # (S, 3)
+        icp = replace(est.config.icp, iterations=self.config.track_icp_iterations)
+        final, _failed = est.finish_poses(observed, R0, t0, prepared.tensors, rows, icp)
+        return [replace(self._commit(e.segment_index, e, owners[e.segment_index], prepared,
+                                     stamp, False), segment_index=-1)
+                for e in final if self._holds(owners[e.segment_index], e)]
+
+    def _cut(self, metres, K, tracks, poses, claimed, config, rng):
+        """Cut and prepare the tracks' segments at ``poses``; return (prepared, owners)."""
+        est = self.estimator
+        masks = predicted_segments(metres, K, [(est.model_points(tr.class_id), R, t)
+                                               for tr, (R, t) in zip(tracks, poses)],
+                                   claimed, config)
+        rows = [k for k, m in enumerate(masks) if m is not None]
+        if not rows:
+            return None, {}
+        prepared = est.prepare_frame(metres, K, [(tracks[k].class_id, masks[k]) for k in rows],
+                                     None, rng)
+        return prepared, {j: tracks[rows[i]] for j, i in enumerate(prepared.index)}
 
     def _expire(self, stamp):
         cfg = self.config
         self.tracks = [tr for tr in self.tracks if stamp - tr.stamp <= cfg.max_age]
 
-    def associate(self, prepared, stamp):
+    def associate(self, prepared, stamp, tracks=None):
         """Match the segments of a frame with the live tracks.
 
         Args:
             prepared: inference.estimator.PreparedFrame of the frame.
             stamp: float seconds of the frame.
+            tracks: list of Track to match (default: the live tracks).
 
         Returns:
             dict position in ``prepared.segments`` -> Track, for the matched segments.
@@ -286,38 +331,46 @@ class Tracker:
         """
         pairs = {}
         classes = {c for c, _s, _o in prepared.segments}
+        live = self.tracks if tracks is None else tracks
         for c in classes:
             rows = [k for k, s in enumerate(prepared.segments) if s[0] == c]
-            tracks = [tr for tr in self.tracks if tr.class_id == c]
+            tracks = [tr for tr in live if tr.class_id == c]
             if not tracks:
                 continue
             cost = np.full((len(rows), len(tracks)), _NO_MATCH)
             for a, k in enumerate(rows):
                 centre = prepared.segments[k][2].mean(axis=0)  # (3,)
-                box = _box(prepared.masks[k])
+                box = mask_box(prepared.masks[k])
                 for b, tr in enumerate(tracks):
                     _R, t_pred = tr.predict(stamp, self.config.velocity)
                     dist = np.linalg.norm(centre - (tr.centre + t_pred - tr.t))
                     if dist <= self.config.gate_distance:
-                        overlap = _iou(box, tr.box) if len(rows) > 1 else 1.0
+                        overlap = box_iou(box, tr.box) if len(rows) > 1 else 1.0
                         cost[a, b] = dist / self.config.gate_distance + (1.0 - overlap)
             ra, rb = linear_sum_assignment(cost)
             pairs.update({rows[a]: tracks[b] for a, b in zip(ra, rb)
                           if cost[a, b] < _NO_MATCH})
         return pairs
 
-    def _estimate(self, prepared, pairs, stamp):
+    def _estimate(self, prepared, pairs, stamp, masked=True):
         """Cheap path for matched tracks, full search for the rest; update the tracks."""
         est = self.estimator
         observed = [(c, o) for c, _s, o in prepared.segments]
         cheap = {}
-        due = {k for k, tr in pairs.items() if self._due(tr)}
+        due = {k for k, tr in pairs.items() if masked and self._due(tr)}
         rows = sorted(pairs)
         if rows:
             cheap = self._track_poses(observed, prepared.tensors, rows, pairs, stamp)
         t_cheap = time.perf_counter()
-        search = [k for k in range(len(observed))
-                  if k not in pairs or k in due or not self._holds(pairs[k], cheap.get(k))]
+        defer = self.config.defer_research
+        search = [k for k in range(len(observed)) if k not in pairs or (k in due and not defer)
+                  or not self._holds(pairs[k], cheap.get(k))]
+        if defer and any(k not in search for k in due):
+            rows = [k for k in sorted(due) if k not in search]
+            self._deferred = DeferredSearch([prepared.segments[k] for k in rows],
+                                            _subset(prepared.tensors, rows),
+                                            [pairs[k].track_id for k in rows],
+                                            [cheap[k] for k in rows], stamp)
         found, rejected = {}, {}
         for rows, wide in (([k for k in search if k not in pairs], self._birth),
                            ([k for k in search if k in pairs], None)):
@@ -328,23 +381,20 @@ class Tracker:
             found.update({rows[e.segment_index]: replace(e, segment_index=rows[e.segment_index])
                           for e in result.estimates})
             rejected.update({rows[k]: exc for k, exc in result.rejected})
-        out, hit = [], set()
+        out = []
         for k in range(len(observed)):
             e = self._decide(pairs.get(k), cheap.get(k), found.get(k), k in search)
             if e is None:
                 continue
             out.append(self._commit(k, e, pairs.get(k), prepared, stamp, k in search))
-            hit.add(out[-1].track_id)
             rejected.pop(k, None)
-        self._miss([tr for tr in self.tracks if tr.track_id not in hit])
-        self._frame += 1
         return out, sorted(rejected.items()), len(search), t_cheap
 
     def _due(self, track):
         period = self.config.research_period
         if track.votes:
             return True  # a challenger is pending: decide on the next frames
-        return period > 0 and (self._frame + track.track_id) % period == 0  # staggered
+        return period > 0 and (self._mask_frames + track.track_id) % period == 0  # staggered
 
     def _holds(self, track, estimate):
         if estimate is None:
@@ -398,7 +448,7 @@ class Tracker:
         """Update (or create) the track of segment ``k``; return the reported estimate."""
         cfg = self.config
         centre = prepared.segments[k][2].mean(axis=0)
-        box = _box(prepared.masks[k])
+        box = mask_box(prepared.masks[k])
         if track is None:
             track = self._new_track(estimate, stamp, centre, box)
         else:
@@ -420,6 +470,7 @@ class Tracker:
             track.since_search = 0 if searched else track.since_search + 1
         track.score = estimate.score
         track.scores.append(estimate.score)
+        track.poses.append((stamp, np.array(track.R), np.array(track.t)))
         return replace(estimate, track_id=track.track_id)
 
     def _new_track(self, estimate, stamp, centre, box):
@@ -434,29 +485,18 @@ class Tracker:
         self.tracks.append(track)
         return track
 
-    def _miss(self, missed):
+    def _miss(self, missed, stamp, masked):
+        """Count the misses of tracks without a pose this frame; return how many dropped."""
         cfg = self.config
         for tr in missed:
-            tr.misses += 1
-            tr.velocity = None
+            tr.misses += int(masked)  # a depth-only frame says nothing of the masks
+            if not cfg.depth_only:
+                tr.velocity = None  # (a coasting track keeps predicting with its velocity)
+        before = len(self.tracks)
         self.tracks = [tr for tr in self.tracks
-                       if tr.misses <= (cfg.max_misses if tr.confirmed else 0)]
-
-
-def _box(mask):
-    """(4,) int bounding box (x0, y0, x1, y1) of a (H, W) bool mask, pixels."""
-    ys = np.flatnonzero(mask.any(axis=1))
-    xs = np.flatnonzero(mask.any(axis=0))
-    return np.array([xs[0], ys[0], xs[-1] + 1, ys[-1] + 1])
-
-
-def _iou(a, b):
-    """Intersection over union of two (4,) boxes."""
-    w = max(0, min(a[2], b[2]) - max(a[0], b[0]))
-    h = max(0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = w * h
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
+                       if tr.misses <= (cfg.max_misses if tr.confirmed else 0) and
+                       (not cfg.depth_only or stamp - tr.stamp <= cfg.max_unmasked)]
+        return before - len(self.tracks)
 
 
 def _subset(frame, rows):
