@@ -270,7 +270,8 @@ def carry_correction(track, view, R, t):
     Args:
         track: the live Track (changed in place).
         view: the Track as it was then (:func:`past_view`).
-        R: (3, 3) float decided rotation then; t: (3,) float metres.
+        R: (3, 3) float decided rotation then.
+        t: (3,) float decided translation then, metres.
 
     """
     motion = np.asarray(track.R) @ np.asarray(view.R).T  # (3, 3) camera frame, then -> now
