@@ -80,7 +80,10 @@ def _front_points(u, v, z, shape):
     """(P,) bool: the points on the surface facing the camera (a coarse z-buffer).
 
     Args:
-        u, v: (P,) int pixel columns and rows in a crop of ``shape`` (h, w); z: (P,) metres.
+        u: (P,) int pixel columns in the crop.
+        v: (P,) int pixel rows in the crop.
+        z: (P,) float32 depths, metres.
+        shape: (h, w) of the crop.
 
     """
     cells = (shape[0] // _CELL_PX + 1, shape[1] // _CELL_PX + 1)
