@@ -53,6 +53,16 @@
     tracking_birth_hypotheses: 256    # rotations of a new track's search (0 = num_hypotheses)
     tracking_birth_survivors: 64      # survivors of that search (0 = all)
     tracking_track_icp_iterations: 3  # paper's ICP iterations on the cheap path, 0 .. 100
+    tracking_depth_only: true         # tracks update from the depth image when no mask came
+    tracking_max_unmasked: 0.5        # seconds a track coasts unpublished, then is dropped
+    tracking_max_mask_delay: 1.0      # seconds; older late masks are ignored
+    tracking_segment_dilation_px: 4   # pixels the predicted silhouette is grown by
+    tracking_segment_depth_band: 0.02     # metres around the predicted surface
+    tracking_segment_min_pixels: 50       # fewer: no depth-only segment
+    tracking_segment_verify_dilation_px: 1  # the tight second cut, pixels
+    tracking_segment_verify_band: 0.01    # metres, its depth band
+    tracking_segment_support_distance: 0.005  # metres; the table plane is cut off (0 = keep)
+    tracking_defer_research: true     # scheduled full searches on their own thread
     min_score: 0.0            # estimates scoring below are dropped from every output; 0 .. 1
     autostart: true           # configure + activate at start-up; false: wait unconfigured
                               # for a lifecycle manager (read-only)

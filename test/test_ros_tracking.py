@@ -31,7 +31,8 @@ from cloudaae_ros.inference.tracker import TrackerConfig  # noqa: E402
 from cloudaae_ros.ros import parameters  # noqa: E402
 from cloudaae_ros.ros.parameters import ParameterError  # noqa: E402
 from cloudaae_ros.ros.pose_estimator_node import PoseEstimatorParams  # noqa: E402
-from cloudaae_ros.ros.pose_estimator_params import TRACKING_PREFIX  # noqa: E402
+from cloudaae_ros.ros.pose_estimator_params import (  # noqa: E402
+    NODE_TRACKER_DEFAULTS, NODE_TRACKING, TRACKING_PREFIX)
 
 REPO = Path(__file__).resolve().parents[1]
 TABLE = default_class_table()
@@ -44,9 +45,10 @@ def test_every_tracker_field_is_a_parameter_with_its_default():
     fields = {f.name: f for f in parameters.parameter_fields(PoseEstimatorParams)}
     tracking = {name[len(TRACKING_PREFIX):] for name in fields
                 if name.startswith(TRACKING_PREFIX)}
-    assert tracking == {f.name for f in dataclasses.fields(TrackerConfig)}
+    assert tracking == {f.name for f in dataclasses.fields(TrackerConfig)} | set(NODE_TRACKING)
     assert fields['tracking'].default is True
-    assert PoseEstimatorParams().tracker_config() == TrackerConfig()
+    assert PoseEstimatorParams().tracker_config() == dataclasses.replace(
+        TrackerConfig(), **NODE_TRACKER_DEFAULTS)  # the node runs deferred searches itself
     for name in tracking:
         f = fields[TRACKING_PREFIX + name]
         desc = parameters.descriptor(f)

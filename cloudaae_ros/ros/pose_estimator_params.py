@@ -23,6 +23,11 @@ from cloudaae_ros.ros.parameters import param, ParameterError
 MIN_SEGMENT_POINTS = 10
 #: prefix of the node parameters that map to TrackerConfig fields (tracking_<field>)
 TRACKING_PREFIX = 'tracking_'
+#: ``tracking_<name>`` parameters of the node itself (not TrackerConfig fields)
+NODE_TRACKING = ()
+#: TrackerConfig fields whose node default differs from the library's (the node has a thread
+#: for the deferred searches; a plain loop over frames does not)
+NODE_TRACKER_DEFAULTS = {'defer_research': True}
 
 
 def parse_label_map(entries):
@@ -197,6 +202,48 @@ class PoseEstimatorParams:
     tracking_track_icp_iterations: int = param(TrackerConfig.track_icp_iterations, 'Iterations '
                                                "of the paper's ICP on the cheap path, after the "
                                                "search's ICP stages (0 = none).", range=(0, 100))
+    tracking_depth_only: bool = param(TrackerConfig.depth_only, 'A live track without a '
+                                      'segment in a frame (a depth frame without its mask, or '
+                                      'a mask that misses it) takes its segment from the depth '
+                                      'image around its predicted pose and the cheap path; '
+                                      'its pose is published only when it verifies. The node '
+                                      'answers depth frames without waiting for their mask '
+                                      'while tracks exist.')
+    tracking_max_unmasked: float = param(TrackerConfig.max_unmasked, 'Seconds (stamp time) a '
+                                         'track whose depth-only updates fail is kept, '
+                                         'unpublished, after its last verified pose; then it '
+                                         'is dropped, s.', range=(0.01, 600.0))
+    tracking_max_mask_delay: float = param(TrackerConfig.max_mask_delay, 'A late mask (its '
+                                           'depth frame was answered without it) starts or '
+                                           'corrects tracks as of its own stamp, unless it is '
+                                           'more than this behind the newest frame, s.',
+                                           range=(0.01, 600.0))
+    tracking_segment_dilation_px: int = param(TrackerConfig.segment_dilation_px, 'Pixels the '
+                                              "predicted silhouette of a track's model is "
+                                              'grown by for its depth-only segment.',
+                                              range=(0, 100))
+    tracking_segment_depth_band: float = param(TrackerConfig.segment_depth_band, 'A measured '
+                                               'pixel belongs to the depth-only segment when its '
+                                               'depth is within this of the predicted surface, '
+                                               'm.', range=(0.0005, 0.5))
+    tracking_segment_min_pixels: int = param(TrackerConfig.segment_min_pixels, 'Fewer pixels: '
+                                             'no depth-only segment (the object left, is hidden '
+                                             'or the prediction is off).', range=(1, 1000000))
+    tracking_segment_verify_dilation_px: int = param(
+        TrackerConfig.segment_verify_dilation_px, 'Dilation of the second, tight cut around '
+        'the refined pose that a depth-only pose is refined again on and verified against, '
+        'pixels.', range=(0, 100))
+    tracking_segment_verify_band: float = param(TrackerConfig.segment_verify_band, 'Depth band '
+                                                'of that second cut, m.', range=(0.0005, 0.5))
+    tracking_segment_support_distance: float = param(
+        TrackerConfig.segment_support_distance, 'When most of the ring around the silhouette '
+        'is one plane (the table), the pixels within this of the plane or behind it are the '
+        'support, not the object (0 = keep them), m.', range=(0.0, 0.1))
+    tracking_defer_research: bool = param(
+        NODE_TRACKER_DEFAULTS['defer_research'], 'Run the scheduled full searches of tracked '
+        'objects (tracking_research_period) on a thread of their own, beside the frames, and '
+        'apply them to the tracks when done, so that a frame costs the same whichever tracks '
+        "are due (false: inside the frame, the library's default).")
     min_score: float = param(0.0, 'Estimates whose verification score is below this are '
                              'dropped from every output (poses, pose/<class>, detections, '
                              'markers, overlay) and counted (rejected_low_score); '
