@@ -4,7 +4,8 @@
 
 ADD, ADD-S, ADD(-S), accuracy curves and AUC (bop_toolkit argument order), BOP19 CSV, the
 temporal measures of a sequence (motion-compensated rotation change, flips, jitter), and
-the overlay (posed models drawn on the depth colour map) of the node and ``visualize``.
+the overlay (posed models drawn on the depth colour map) of the node and ``visualize``, and
+the mask schedules (masks on some images, dropped, spoilt as a segmentation network's).
 """
 
 from cloudaae_ros.evaluation.metrics import (add, adds, add_or_adds, add_batch,  # noqa: F401
@@ -16,6 +17,9 @@ from cloudaae_ros.evaluation.dataset_evaluation import (EvalRecord, ObjectTables
                                                         BopCsvRow, read_bop_csv, plot_curves,
                                                         write_summary, BOP_HEADER, MAX_THRESHOLD,
                                                         FRACTION)
+
+from cloudaae_ros.evaluation.mask_schedule import (MaskNoise, MaskSchedule,  # noqa: F401
+                                                   perturb_mask)
 
 from cloudaae_ros.evaluation.overlay import (OverlayPose, class_rgb, class_bgr,  # noqa: F401
                                              depth_colormap, draw_overlay, PALETTE, OUTLINE_BGR,

@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 
 DEPTH_RANGE = (0.1, 5.0)  # metres: the default valid depth (near, far)
 REASONS = frozenset({'size_mismatch', 'empty_mask', 'no_valid_depth', 'too_few_points',
-                     'non_finite', 'degenerate', 'estimation_failed'})
+                     'non_finite', 'degenerate', 'estimation_failed', 'search_error'})
 MIN_POINTS_FLOOR = 10  # points: principal axes, Kabsch and the search need a spread cloud
 MIN_SPREAD = 0.001  # metres: a segment thinner than this about its second axis is a line
 

@@ -4,7 +4,8 @@
 
 Label image -> segments, back-projection, the batched network pass, refinement (the
 paper's ICP, or rotation hypotheses with batched coarse ICP and verification against the
-depth frame) and the confidence score.
+depth frame), the confidence score, and tracking across a stream (with depth-only updates
+from segments cut around the predicted poses).
 """
 
 from cloudaae_ros.inference.segmentation import (  # noqa: F401
@@ -21,3 +22,11 @@ from cloudaae_ros.inference.estimator import (  # noqa: F401
 
 from cloudaae_ros.inference.covariance import (  # noqa: F401
     CovarianceConfig, pose_covariance)
+
+from cloudaae_ros.inference.segment_search import SearchError, SearchFailure  # noqa: F401
+
+from cloudaae_ros.inference.predicted_segments import (  # noqa: F401
+    PredictedSegmentConfig, predicted_depth, predicted_segments)
+
+from cloudaae_ros.inference.tracker import (  # noqa: F401
+    DeferredSearch, Track, Tracker, TrackerConfig, TrackingResult)

@@ -57,11 +57,8 @@ class SearchFailure(SegmentRejected):
 
     def __init__(self, count, stage, cause):
         """Record ``cause`` of ``stage`` on a segment of ``count`` points."""
-        # Not through SegmentRejected.__init__: geometry.backprojection.REASONS lists the
-        # reasons of back-projection and of the segment itself, not this one.
-        ValueError.__init__(self, f'{SEARCH_ERROR}: {stage} failed: '
-                                  f'{type(cause).__name__}: {cause}')
-        self.reason, self.count, self.stage, self.cause = SEARCH_ERROR, int(count), stage, cause
+        super().__init__(SEARCH_ERROR, count, f'{stage} failed: {type(cause).__name__}: {cause}')
+        self.stage, self.cause = stage, cause
 
 
 class SearchError(RuntimeError):
