@@ -9,6 +9,10 @@ VISION_STAMP := $(VENV)/.vision_msgs
 VISION_SRC := interfaces/vision_msgs
 VISION_MARK := $(VENV)/share/vision_msgs/built_by_cloudaae_ros
 VISION_BUILD := $(VENV)/build/vision_msgs
+TF2_STAMP := $(VENV)/.tf2_msgs
+TF2_SRC := interfaces/tf2_msgs
+TF2_MARK := $(VENV)/share/tf2_msgs/built_by_cloudaae_ros
+TF2_BUILD := $(VENV)/build/tf2_msgs
 
 .PHONY: all setup test demo benchmarks clean
 
@@ -56,7 +60,29 @@ $(VISION_STAMP): $(STAMP) $(VISION_SRC)/CMakeLists.txt $(VISION_SRC)/package.xml
 	fi
 	@touch $@
 
-setup: $(STAMP) $(VISION_STAMP)
+# tf2_msgs (Jazzy's TFMessage and the rest, for /tf): the same as vision_msgs, from
+# interfaces/tf2_msgs where `import tf2_msgs.msg` fails.
+$(TF2_STAMP): $(STAMP) $(TF2_SRC)/CMakeLists.txt $(TF2_SRC)/package.xml \
+		$(TF2_SRC)/requirements-build.txt $(wildcard $(TF2_SRC)/msg/*.msg) \
+		$(wildcard $(TF2_SRC)/srv/*.srv) $(wildcard $(TF2_SRC)/action/*.action)
+	@if [ ! -f $(TF2_MARK) ] && $(PY) -c "import tf2_msgs.msg" 2>/dev/null; then \
+	  echo "tf2_msgs: using the installed package"; \
+	else \
+	  echo "tf2_msgs: building $(TF2_SRC) into $(VENV)" && \
+	  $(PY) -m pip install -q -r $(TF2_SRC)/requirements-build.txt && \
+	  rm -rf $(TF2_BUILD) && \
+	  cmake -S $(TF2_SRC) -B $(TF2_BUILD) -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF \
+	    -DCMAKE_INSTALL_PREFIX=$(abspath $(VENV)) -DCMAKE_PREFIX_PATH=$(abspath $(VENV)) \
+	    -DPython3_EXECUTABLE=$(abspath $(PY)) > $(VENV)/tf2_msgs_cmake.log && \
+	  cmake --build $(TF2_BUILD) -j$$(nproc) > $(VENV)/tf2_msgs_build.log && \
+	  cmake --install $(TF2_BUILD) > $(VENV)/tf2_msgs_install.log && \
+	  touch $(TF2_MARK) && \
+	  $(PY) -c "import tf2_msgs.msg; tf2_msgs.msg.TFMessage()" || \
+	  { echo "tf2_msgs build failed: see $(VENV)/tf2_msgs_*.log"; exit 1; }; \
+	fi
+	@touch $@
+
+setup: $(STAMP) $(VISION_STAMP) $(TF2_STAMP)
 
 test: setup
 	$(PY) -m pytest -q test
