@@ -3,6 +3,7 @@
 """The README's main job: ``python -m cloudaae_ros demo`` answers every demo object over DDS."""
 
 import os
+from pathlib import Path
 import random
 import re
 import subprocess
@@ -29,6 +30,13 @@ def test_demo_answers_every_object(tmp_path):
     assert surface, out
     # the default pipeline (hypotheses) puts the surface of most demo objects in place
     assert int(surface.group(1)) >= 18, out
+    # the summary is the last line, and it is the one the README promises (deterministic)
+    assert out.strip().splitlines()[-1].startswith('summary: '), out
+    readme = (Path(__file__).resolve().parents[1] / 'README.md').read_text()
+    promised = re.search(r'ends with `(ADD-S < 10% diameter: \d+/24, ADD\(-S\) < 10%\s+'
+                         r'diameter: \d+/24)`', readme)
+    assert promised, 'the README names the summary make demo ends with'
+    assert ' '.join(promised.group(1).split()) == surface.group(0), (promised.group(1), out)
     assert 'Traceback' not in run.stderr
     # the node's overlay topic, one PNG per frame, named by scene and image
     assert f'overlays: 6 PNGs in {tmp_path / "overlays"}' in out, out

@@ -5,8 +5,11 @@
 ``python -m cloudaae_ros demo`` (``make demo``) starts the pose estimator with the bundled
 model, waits until it subscribes, starts the scene player on the bundled demo scenes,
 listens to ``pose/<class_name>``, ``ground_truth/*`` and ``overlay``, prints every object's
-estimated pose with its ADD(-S) error, then a summary line, writes each frame's overlay
-(the node's ``overlay`` topic) as a PNG and names their folder last, and exits.
+estimated pose with its ADD(-S) error, writes each frame's overlay (the node's ``overlay``
+topic) as a PNG and names their folder, and ends with the summary line. The estimates are
+deterministic: the same summary every run as long as every frame reaches the estimator
+(the player waits for its subscribers; a frame lost on the way is named in the summary's
+"objects answered").
 """
 
 import argparse
@@ -214,24 +217,23 @@ def main(argv=None):
     answered, total, errors = score(listener, models, table)
     listener.destroy_node()
     rclpy.try_shutdown()
-    code = _summary(answered, total, errors, len(listener.truth), args.refine)
     print(f'overlays: {listener.name_overlays()} PNGs in {overlay_dir}')
-    return code
+    return _summary(answered, total, errors, len(listener.truth), args.refine)  # the last line
 
 
 def _summary(answered, total, errors, frames, refinement=EstimatorConfig.refinement):
     correct = sum(e < 0.1 * d for e, _, d in errors)
     surface = sum(s < 0.1 * d for _, s, d in errors)
     mean_mm = np.mean([e for e, _, _ in errors]) * 1000 if errors else float('nan')
+    if surface > correct:
+        print('(ADD-S counts a pose right when the surface is in place; ADD also needs the '
+              "turn about a can's axis or a box's half-turn flip, which depth alone cannot "
+              'see: README, model card)')
     print(f'summary: {frames} frames, {answered}/{total} objects answered, '
           f'ADD-S < 10% diameter: {surface}/{total}, '
           f'ADD(-S) < 10% diameter: {correct}/{total} '
           f'({100.0 * correct / max(total, 1):.1f}%), mean ADD(-S) {mean_mm:.1f} mm, '
           f'refinement {refinement}')
-    if surface > correct:
-        print('  (ADD-S counts a pose right when the surface is in place; ADD also needs the '
-              "turn about a can's axis or a box's half-turn flip, which depth alone cannot "
-              'see: README, model card)')
     return 0 if frames > 0 and answered == total else 1
 
 
