@@ -8,6 +8,8 @@ helpers; tests never import benchmarks).
 
 
 from contextlib import contextmanager
+import dataclasses
+import json
 import os
 from pathlib import Path
 import random
@@ -75,6 +77,64 @@ def sequence_frames(frame_id='sequence_cam', depth_encoding='16UC1'):
              len(frame.gts)) for frame in dataset.frames()]
 
 
+def sequence_without(obj_id, indices, frame_id='sequence_cam'):
+    """Frames of the bundled sequence with one object taken off the table.
+
+    Where the object was seen, the depth becomes what is behind it (the table and the
+    other objects, ray-cast from the bundled meshes at the scene's ground-truth poses,
+    noiseless), and the object leaves the label image: as if it had been lifted away.
+
+    Args:
+        obj_id: int, BOP obj_id of the object (e.g. 2, the cracker box).
+        indices: iterable of int, the frames (positions in the sequence) wanted.
+        frame_id: str, frame_id of the headers.
+
+    Returns:
+        dict position -> (depth, camera_info, mask, number of objects), as
+        :func:`sequence_frames`.
+
+    """
+    from cloudaae_ros.data.scene_rendering import load_meshes, render_frame, RenderConfig
+    root = Path(data_path('demo_sequence'))
+    cams = json.loads((root / 'test' / '000000' / 'scene_camera.json').read_text())
+    frames = list(BopDataset(root, 'test').frames())
+    meshes = load_meshes()
+    out = {}
+    for k in indices:
+        frame = frames[k]
+        cam = cams[str(frame.im_id)]
+        R = np.reshape(cam['cam_R_w2c'], (3, 3))
+        t = np.asarray(cam['cam_t_w2c'], np.float64) / 1000.0  # metres
+        half = RenderConfig.table_size / 2  # the table quad of bop_rendering, world z = 0
+        quad = np.array([[-half, -half, 0], [half, -half, 0], [half, half, 0],
+                         [-half, half, 0]]) @ R.T + t
+        table = (quad, np.array([[0, 1, 2], [0, 2, 3]]))
+        gone = [g for g in frame.gts if g.obj_id == obj_id]
+        kept = [g for g in frame.gts if g.obj_id != obj_id]
+        if not gone:
+            raise ValueError(f'obj_id {obj_id} is not in frame {frame.im_id}')
+        poses = [np.block([[g.R, g.t.reshape(3, 1)], [np.zeros((1, 3)), np.ones((1, 1))]])
+                 for g in kept]
+        behind = render_frame([meshes[g.obj_id - 1] for g in kept], poses, frame.K,
+                              RenderConfig(width=frame.depth.shape[1],
+                                           height=frame.depth.shape[0]),
+                              np.random.default_rng(0), [table])['depth_clean_m']
+        raw, where = frame.depth_raw.copy(), gone[0].mask_visib
+        raw[where] = np.round(behind[where] / frame.depth_scale).astype(raw.dtype)
+        frame = dataclasses.replace(frame, depth_raw=raw,
+                                    depth=raw * np.float32(frame.depth_scale), gts=tuple(kept))
+        out[k] = (*conv.frame_to_messages(frame, Header(frame_id=frame_id)), len(kept))
+    return out
+
+
+def without_label(frame, obj_id):
+    """Return ``frame`` (messages of :func:`sequence_frames`) with ``obj_id`` out of its mask."""
+    labels = conv.image_to_labels(frame[2])
+    labels[labels == obj_id] = 0
+    mask = conv.labels_to_image(labels, frame[2].header, frame[2].encoding)
+    return (frame[0], frame[1], mask, frame[3] - 1)
+
+
 def stamp_ns(header):
     """Return a header's stamp as int nanoseconds."""
     return header.stamp.sec * 10**9 + header.stamp.nanosec
@@ -101,6 +161,7 @@ class Driver:
 
     Attributes:
         answers: dict stamp ns -> (arrival ns, number of poses, frame_id).
+        order: list of the answers' stamps (ns) in arrival order (repeats included).
         diagnostics: list of (arrival ns, dict key -> str) of the pose_estimator status.
 
     """
@@ -120,7 +181,7 @@ class Driver:
         rclpy.init(context=self.ctx)
         self.node = Node(name, context=self.ctx)
         self.lock = threading.Lock()
-        self.answers, self.diagnostics = {}, []
+        self.answers, self.order, self.diagnostics = {}, [], []
         self.node.create_subscription(PoseArray, 'poses', self._on_poses, 100)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
         self.pubs = {k: self.node.create_publisher(t, k, qos) for k, t in (
@@ -138,6 +199,7 @@ class Driver:
         stamp = stamp_ns(msg.header)
         with self.lock:
             self.answers[stamp] = (self.now_ns(), len(msg.poses), msg.header.frame_id)
+            self.order.append(stamp)
 
     def _on_diag(self, msg):
         for status in msg.status:
@@ -155,17 +217,28 @@ class Driver:
         return self.wait(lambda: self.diagnostics and all(
             p.get_subscription_count() > 0 for p in self.pubs.values()), timeout)
 
-    def send(self, frame, stamp_ns=None):
-        """Publish one frame (camera_info, mask, then depth) stamped now; return the stamp."""
+    def send(self, frame, stamp_ns=None, mask=True):
+        """Publish one frame (camera_info, mask, then depth) stamped now; return the stamp.
+
+        ``mask`` False publishes the depth image and camera_info only (a depth-only frame).
+        """
         stamp_ns = self.now_ns() if stamp_ns is None else stamp_ns
         for msg in frame[:3]:
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
-        depth, info, mask = frame[:3]
-        for key, msg in (('camera_info', info), ('mask', mask), ('depth', depth)):
-            self.pubs[key].publish(msg)
+        depth, info, mask_msg = frame[:3]
+        for key, msg in (('camera_info', info), ('mask', mask_msg), ('depth', depth)):
+            if mask or key != 'mask':
+                self.pubs[key].publish(msg)
         return stamp_ns
 
-    def send_until(self, frame, received='answers', timeout=30.0, stamp_ns=None, tries=3):
+    def send_mask(self, frame, stamp_ns):
+        """Publish the mask of ``frame`` alone, stamped ``stamp_ns`` (e.g. a late mask)."""
+        mask = frame[2]
+        mask.header.stamp.sec, mask.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+        self.pubs['mask'].publish(mask)
+
+    def send_until(self, frame, received='answers', timeout=30.0, stamp_ns=None, tries=3,
+                   mask=True):
         """Send a frame, resent if lost (best-effort input), until its stamp is received.
 
         Args:
@@ -175,13 +248,14 @@ class Driver:
             timeout: seconds in all, split over the tries.
             stamp_ns: the stamp of every try, or None (each try stamped now).
             tries: sends at most.
+            mask: False for a depth-only frame (see :meth:`send`).
 
         Returns:
             the stamp that was received, or None.
 
         """
         for _ in range(tries):
-            stamp = self.send(frame, stamp_ns)
+            stamp = self.send(frame, stamp_ns, mask)
             if self.wait(lambda: stamp in getattr(self, received), timeout / tries):
                 return stamp
         return None

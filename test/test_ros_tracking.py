@@ -5,11 +5,15 @@
 The parameter tests check the one mapping of the ``tracking_<field>`` parameters onto
 TrackerConfig (every field, descriptors, ranges, refused values). The in-process tests run
 the node with the real Estimator (bundled model) on the rendered sequence
-``data/demo_sequence`` and with a double that has no tracking steps. The ``ros`` test plays
+``data/demo_sequence`` and with a double that has no tracking steps. The ``ros`` tests play
 consecutive frames of that sequence over Fast DDS through a pose_estimator process and
-checks that each object keeps its marker id across frames, and that a stamp jump back
+check that each object keeps its marker id across frames, that a stamp jump back
 (a bag played again) resets the tracks: new ids afterwards (ids are never reused), and one
-log line saying why.
+log line saying why; and, with masks only for some frames: depth frames without a mask are
+answered from the tracks with their own stamps, an object lifted off the table (its depth
+replaced by the table's, no mask) is no longer published after ``tracking_max_unmasked``,
+and a late mask starts a track whose poses appear on the later depth-only frames while the
+published stamps never go back.
 """
 
 import dataclasses
@@ -235,3 +239,106 @@ def test_marker_ids_follow_the_objects_over_dds(dds_node):
     log = dds_node['log'].read_text()
     assert log.count('tracks reset') == 1, log
     assert 'tracks reset: stamp went back 10.2 s (bag looped?)' in log, log
+
+
+# -- depth-only frames and late masks, over DDS ------------------------------------------------
+#: BOP obj_id of the object lifted away, or left out of the first masks: the cracker box
+#: (fully visible in every frame of the sequence)
+LIFTED = 2
+#: stamp step of the depth-only tests, ns (10 Hz: the frames' motion is a 30 Hz camera's)
+STEP = 10**8
+
+
+@pytest.fixture(scope='module')
+def depth_only_node(tmp_path_factory):
+    """A pose_estimator process as :func:`dds_node`, no mask wait (the test orders masks)."""
+    with node_driver.pose_estimator_process(
+            tmp_path_factory.mktemp('depth_only'),
+            lambda: node_driver.MarkerDriver('depth_only_driver'),
+            node_driver.NODE_ARGS + ('-p', 'tracking_mask_wait:=0.0')) as run:
+        assert run['driver'].wait_for_estimator(), run['log'].read_text()
+        yield run
+
+
+def _names(driver, stamp):
+    """Return {class name: marker id} of the answer to ``stamp``."""
+    with driver.lock:
+        return {text.split(' ')[0]: i for ns, i, text in driver.markers[stamp]
+                if ns == 'labels'}
+
+
+def _send(driver, frame, stamp, mask=True):
+    """Send a frame (depth-only with ``mask`` False); return {class: id} of its answer."""
+    assert driver.send_until(frame, 'markers', 45.0, stamp, mask=mask) == stamp, \
+        f'no answer to the frame stamped {stamp}'
+    return _names(driver, stamp)
+
+
+def _diagnostics_after(driver, key, minimum, timeout=10.0):
+    """Wait for a pose_estimator report with ``key`` >= ``minimum``; return it."""
+    def ready():
+        return driver.diagnostics and int(driver.diagnostics[-1][1].get(key, 0)) >= minimum
+    driver.wait(ready, timeout)
+    return driver.last_diagnostics()
+
+
+@pytest.mark.ros
+@needs_model
+def test_depth_frames_are_answered_and_a_lifted_object_goes(depth_only_node):
+    driver = depth_only_node['driver']
+    max_unmasked = TrackerConfig.max_unmasked
+    lifted_at = range(4, 4 + int(round(max_unmasked * 1e9 / STEP)) + 3)
+    frames = node_driver.sequence_frames()
+    lifted = node_driver.sequence_without(LIFTED, lifted_at)
+    base = 2000 * 10**9
+    masked = [_send(driver, frames[k], base + k * STEP) for k in range(2)]
+    assert len(masked[0]) == 5 and masked[1] == masked[0]
+    box = TABLE.names[LIFTED - 1]
+    # depth frames without masks: answered at once from the tracks, each with its own stamp
+    for k in range(2, 4):
+        assert _send(driver, frames[k], base + k * STEP, mask=False) == masked[0], k
+    # the box is lifted away (the table's depth where it stood, no mask)
+    after = {}
+    for k in lifted_at:
+        after[k] = _send(driver, lifted[k], base + k * STEP, mask=False)
+    for k, names in after.items():
+        others = {n: i for n, i in masked[0].items() if n != box}
+        assert {n: i for n, i in names.items() if n != box} == others, (k, names)
+        if (k - 4) * STEP > max_unmasked * 1e9:
+            assert box not in names, f'{box} still published {(k - 4) * STEP / 1e9} s after'
+    values = _diagnostics_after(driver, 'frames_processed', 4 + len(after))  # all counted
+    assert int(values['depth_only_frames']) >= len(after) + 2, values
+    assert int(values['tracks_dropped']) >= 1 and values['tracks'] == '4', values
+    assert int(values['depth_only_verified']) >= 4 * len(after), values
+    assert float(values['depth_only_object_ms']) > 0
+    with driver.lock:
+        order = list(driver.order)
+    assert order == sorted(order), order
+
+
+@pytest.mark.ros
+@needs_model
+def test_a_late_mask_starts_a_track_and_stamps_never_go_back(depth_only_node):
+    driver = depth_only_node['driver']
+    frames = node_driver.sequence_frames()
+    base = 3000 * 10**9  # a gap of more than reset_gap after the other test: fresh tracks
+    box = TABLE.names[LIFTED - 1]
+    with driver.lock:
+        first = len(driver.order)
+    start = [_send(driver, node_driver.without_label(frames[k], LIFTED), base + k * STEP)
+             for k in range(2)]
+    assert len(start[0]) == 4 and box not in start[0] and start[1] == start[0]
+    for k in range(2, 4):  # depth-only: the four tracks, no box
+        assert _send(driver, frames[k], base + k * STEP, mask=False) == start[0]
+    before = int(driver.last_diagnostics().get('late_masks_used', 0))
+    driver.send_mask(frames[2], base + 2 * STEP)  # frame 2's full mask, after frame 3
+    values = _diagnostics_after(driver, 'late_masks_used', before + 1, 30.0)
+    assert int(values.get('late_masks_used', 0)) == before + 1, values
+    later = [_send(driver, frames[k], base + k * STEP, mask=False) for k in range(4, 7)]
+    for names in later:
+        assert {n: i for n, i in names.items() if n != box} == start[0]
+    assert all(box in names for names in later), later  # the late mask started it
+    assert later[-1][box] > max(start[0].values())  # a new id
+    with driver.lock:
+        order = driver.order[first:]
+    assert order == sorted(order) and order.count(base + 2 * STEP) == 1, order

@@ -14,6 +14,16 @@ import threading
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 
+#: counters of the tracker's depth-only updates, late masks, mask waits and deferred searches
+#: (:meth:`PipelineStats.add_tracking`), each a /diagnostics value
+TRACKING_COUNTERS = (
+    'depth_only_frames', 'depth_only_frame_updates', 'depth_only_updates',
+    'depth_only_verified', 'coasts',
+    'tracks_dropped', 'late_masks_used', 'late_masks_ignored', 'mask_waits',
+    'mask_wait_hits', 'deferred_searches', 'deferred_segments', 'deferred_switched',
+    'deferred_dropped', 'deferred_failed')
+
+
 class PipelineStats:
     """Counters and latencies of the pose estimator for /diagnostics (thread-safe).
 
@@ -29,7 +39,8 @@ class PipelineStats:
         last_bad: str 'kind: text' of the latest bad input.
         tracking: dict of the estimation mode's counters (see :meth:`add_estimation`):
             tracked_segments, searched_segments, cheap_segments, tracker_resets, tracks,
-            tracks_max, tracked_seconds, search_seconds.
+            tracks_max, tracked_seconds, search_seconds; and those of :meth:`add_tracking`
+            (:data:`TRACKING_COUNTERS`, the gauge coasting).
         tracking_mode: str, 'on' or 'off (<why>)'.
 
     """
@@ -77,6 +88,23 @@ class PipelineStats:
                 t['tracks'] = int(tracks)
                 t['tracks_max'] = max(t['tracks_max'], int(tracks))
 
+    def add_tracking(self, counts, coasting=None):
+        """Add to the tracking counters (thread-safe).
+
+        Args:
+            counts: dict name -> number: :data:`TRACKING_COUNTERS` (``depth_only_updates``
+                counts the tracks updated without a segment on any frame,
+                ``depth_only_frame_updates`` those on frames without a mask), and the
+                seconds ``depth_only_seconds`` (the updates of the frames without a mask),
+                ``late_seconds`` and ``deferred_seconds``.
+            coasting: live tracks not reported on the latest frame (a gauge), or None.
+
+        """
+        with self.lock:
+            self.tracking.update(counts)
+            if coasting is not None:
+                self.tracking['coasting'] = int(coasting)
+
     def add_latency(self, timings):
         """Record one frame's stage timings (dict stage -> seconds)."""
         with self.lock:
@@ -109,6 +137,16 @@ class PipelineStats:
             if t['searched_segments'] else float('nan')
         values['tracked_total_ms'] = 1000.0 * t['tracked_seconds']
         values['search_total_ms'] = 1000.0 * t['search_seconds']
+        values['coasting'] = t['coasting']
+        values.update({key: t[key] for key in TRACKING_COUNTERS})
+        # per track on a depth-only frame (the whole update over its tracks)
+        values['depth_only_object_ms'] = 1000.0 * t['depth_only_seconds'] / \
+            t['depth_only_frame_updates'] if t['depth_only_frame_updates'] else float('nan')
+        values['depth_only_total_ms'] = 1000.0 * t['depth_only_seconds']
+        values['late_total_ms'] = 1000.0 * t['late_seconds']
+        values['deferred_object_ms'] = 1000.0 * t['deferred_seconds'] / \
+            t['deferred_segments'] if t['deferred_segments'] else float('nan')
+        values['deferred_total_ms'] = 1000.0 * t['deferred_seconds']
         return values
 
     def status(self, name, sync, extra, device):

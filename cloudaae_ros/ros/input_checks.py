@@ -47,11 +47,15 @@ def check_message(key, msg, params, bad):
 def check_frame(depth_msg, info_msg, mask_msg, bad):
     """Cross-check a matched triple by its fields (one frame_id, one image size).
 
+    ``mask_msg`` None checks the depth image and camera_info alone (a depth-only frame).
+
     Returns:
         True if it agrees; False after reporting the problem (kinds 'frame_id_mismatch',
         'size_mismatch').
 
     """
+    if mask_msg is None:
+        mask_msg = depth_msg
     frames = {depth_msg.header.frame_id, info_msg.header.frame_id,
               mask_msg.header.frame_id}
     if len(frames) != 1:
@@ -82,14 +86,15 @@ def parse_frame(depth_msg, info_msg, mask_msg, params, bad, warn):
     Args:
         depth_msg: sensor_msgs/Image, depth.
         info_msg: sensor_msgs/CameraInfo.
-        mask_msg: sensor_msgs/Image, labels.
+        mask_msg: sensor_msgs/Image, labels, or None (a depth-only frame).
         params: PoseEstimatorParams (max_pixels, camera_matrix).
         bad: callable (kind, text) -> None.
         warn: callable text -> None for the distortion warning (throttled by the caller).
 
     Returns:
         (depth, depth_scale, K, labels): (H, W) uint16 or float32 metres depth, metres per
-        unit (or None), (3, 3) K pixels, (H, W) int32 labels; or None after reporting.
+        unit (or None), (3, 3) K pixels, (H, W) int32 labels (None without a mask); or None
+        after reporting.
 
     """
     if not check_frame(depth_msg, info_msg, mask_msg, bad):
@@ -107,6 +112,8 @@ def parse_frame(depth_msg, info_msg, mask_msg, params, bad, warn):
         return None
     if source == 'K' and conv.camera_info_is_distorted(info_msg):
         warn(distortion_warning(info_msg, params.camera_matrix))
+    if mask_msg is None:
+        return depth, scale, K, None
     try:
         labels = conv.image_to_labels(mask_msg, max_pixels)
     except conv.MessageError as exc:

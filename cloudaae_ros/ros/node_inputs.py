@@ -3,11 +3,17 @@
 """Input side of the pose estimator node (a mixin of PoseEstimatorNode).
 
 Subscriptions that follow their publishers' reliability (``input_qos``), the callbacks that
-check each message (:mod:`cloudaae_ros.ros.input_checks`), match it by stamp and put a
-matched frame in the worker's single-slot mailbox, the worker loop, and the counting and
-throttled logging of bad input. The mixin uses the node's attributes (params, stats, sync,
-_inputs, _cv, _mailbox, _busy, _stop, _kind_loggers, _hinted).
+check each message (:mod:`cloudaae_ros.ros.input_checks`) and match it
+(:class:`~cloudaae_ros.ros.depth_frames.FrameMatcher`: a masked frame, a depth-only frame
+while tracks exist, or a late mask), the worker's two single slots (the newest frame, held
+at most ``tracking_mask_wait`` for a mask that usually comes; the newest late mask), the
+worker loop, and the counting and throttled logging of bad input. The mixin uses the
+node's attributes (params, stats, sync, _tracking, _inputs, _cv, _mailbox, _late, _slots,
+_busy, _stop, _kind_loggers, _hinted).
 """
+
+import itertools
+import time
 
 from sensor_msgs.msg import CameraInfo, Image
 
@@ -21,6 +27,12 @@ INPUTS = (('depth', Image), ('camera_info', CameraInfo), ('mask', Image))
 
 class FrameInputs:
     """Input subscriptions, message checks, mailbox and worker loop of the node."""
+
+    def _empty_slots(self):
+        """Empty the worker's slots: the mailbox (newest frame) and the late mask."""
+        self._mailbox, self._late = None, None
+        self._order = getattr(self, '_order', None) or itertools.count()
+        self._slots = {'frame': (0, 0.0, False), 'late': 0}  # order, ready at, held
 
     def follow_publishers(self):
         """Give each input subscription the reliability ``input_qos`` asks for now.
@@ -70,9 +82,9 @@ class FrameInputs:
     def receive(self, key, msg):
         """Handle one incoming message (the subscription callbacks call this).
 
-        The message is checked on its own (:func:`input_checks.check_message`), matched by
-        stamp with the other two topics, and a matched triple that agrees goes to the
-        worker's mailbox.
+        The message is checked on its own (:func:`input_checks.check_message`), then
+        matched (:meth:`FrameMatcher.add`, cross-checked by :func:`input_checks.check_frame`):
+        a frame goes to the worker's mailbox, a late mask to its late slot.
 
         Args:
             key: 'depth', 'camera_info' or 'mask'.
@@ -86,35 +98,96 @@ class FrameInputs:
             return
         if key != 'camera_info':
             self._hint_large_image(msg)
-        frame = self.sync.add(key, msg)
-        if frame is not None and input_checks.check_frame(*frame, self._bad):
-            self._offer(frame)
+        handouts = self.sync.add(
+            key, msg, self._tracking.answers_without_mask, params.tracking_mask_wait,
+            lambda *frame: input_checks.check_frame(*frame, self._bad))
+        for handout in handouts:
+            if handout.kind == 'frame':
+                self._offer(handout.frame, handout.wait)
+            else:
+                self._offer_mask(handout.frame)
 
-    def _offer(self, frame):
-        """Put a matched (depth, camera_info, mask) triple in the mailbox, newest wins."""
+    def _offer(self, frame, wait=0.0):
+        """Put a frame (depth, camera_info, mask or None) in the mailbox, newest wins.
+
+        A depth-only frame (mask None) with ``wait`` > 0 is held that many seconds for its
+        mask (:meth:`_offer_mask` completes it) before the worker takes it.
+        """
         with self._cv:
             with self.stats.lock:
                 self.stats.counts['frames_received'] += 1
                 if self._mailbox is not None:
                     self.stats.counts['frames_dropped'] += 1
             self._mailbox = frame
+            self._slots['frame'] = (next(self._order), time.monotonic() + wait, wait > 0)
             self._cv.notify_all()
+
+    def _offer_mask(self, frame):
+        """A mask whose depth frame was handed out: complete it in the mailbox, or late.
+
+        Still in the mailbox (held for it, or not taken yet): it becomes a masked frame.
+        Otherwise (answered, or replaced by a newer frame) it goes to the late slot (newest
+        wins; a replaced one counts as ``late_masks_ignored``).
+        """
+        with self._cv:
+            mailbox = self._mailbox
+            if mailbox is not None and mailbox[2] is None and mailbox[0] is frame[0]:
+                self._mailbox = frame
+                if self._slots['frame'][2]:
+                    self.stats.add_tracking({'mask_waits': 1, 'mask_wait_hits': 1})
+                self._slots['frame'] = (self._slots['frame'][0], 0.0, False)
+            else:
+                if self._late is not None:
+                    self.stats.add_tracking({'late_masks_ignored': 1})
+                self._late = frame
+                self._slots['late'] = next(self._order)
+            self._cv.notify_all()
+
+    def _take_job(self):
+        """Wait for and return the worker's next job, ('frame' | 'late', frame), or None.
+
+        The older of the two slots goes first; a held depth-only frame only once its wait
+        is over (its mask did not come). Called with ``_cv`` held; None when stopping.
+        """
+        while not self._stop:
+            frame, late = self._mailbox, self._late
+            now = time.monotonic()
+            order, ready_at, held = self._slots['frame'] if frame is not None else (0, 0, 0)
+            ready = frame is not None and (frame[2] is not None or now >= ready_at)
+            if ready and (late is None or order < self._slots['late']):
+                self._mailbox = None
+                if held and frame[2] is None:
+                    self.stats.add_tracking({'mask_waits': 1})
+                return 'frame', frame
+            if late is not None:
+                self._late = None
+                return 'late', late
+            self._cv.wait(None if frame is None else max(0.0, ready_at - now))
+        return None
 
     def _run(self):
         while True:
             with self._cv:
-                self._cv.wait_for(lambda: self._stop or self._mailbox is not None)
-                if self._stop:
+                job = self._take_job()
+                if job is None:
                     return
-                (frame, self._mailbox), self._busy = (self._mailbox, None), True
+                self._busy = True
+            kind, frame = job
             try:
-                self.process(*frame)
+                if kind == 'frame':
+                    self.process(*frame)
+                else:
+                    self.correct(*frame)
             except Exception as exc:  # noqa: BLE001 - the worker must survive any frame
                 self._bad('estimator_error', f'frame failed: {type(exc).__name__}: {exc}')
             finally:
                 with self._cv:
                     self._busy = False
                     self._cv.notify_all()
+            # tracks may have started just now: answer the newest frame waiting for a mask
+            handout = self.sync.take_waiting(self._tracking.answers_without_mask)
+            if handout is not None:
+                self._offer(handout.frame, handout.wait)
 
     def _bad(self, kind, text):
         """Count a bad input of ``kind`` (one of :data:`BAD_KINDS`) and log it, throttled."""

@@ -49,6 +49,7 @@ class ParameterChanges:
     def _apply_params(self, params):
         """Bring the estimator, objects, tracker and labels in line with ``params`` (worker)."""
         old, self._applied = self._applied, params  # once, even if it fails: no reload loop
+        self._tracking.deferred.idle()  # no search runs on the estimator while it changes
         before = self.estimator
         changed = params.estimator_config() != getattr(self.estimator, 'config', None)
         if changed:

@@ -4,11 +4,18 @@
 
 :class:`FrameTracking` holds the node's :class:`~cloudaae_ros.inference.tracker.Tracker`
 (or none), rebuilds it when the estimator or the tracking parameters change (ids continue,
-never reused), estimates one frame either way, records the work in the node's
-PipelineStats and logs why tracking is off (once) and why tracks reset (one line each).
+never reused), estimates one frame either way (a mask frame, or a depth-only one through
+the tracks), uses a late mask (:meth:`FrameTracking.correct`), runs the deferred searches
+beside the frames (:mod:`cloudaae_ros.ros.deferred_searches`), records the work in the
+node's PipelineStats and logs why tracking is off (once) and why tracks reset (one line
+each). The tracker is used under :attr:`FrameTracking.lock`: the worker's frames and the
+deferred searches' decisions never interleave.
 """
 
+import threading
+
 from cloudaae_ros.inference.tracker import Tracker
+from cloudaae_ros.ros.deferred_searches import DeferredSearches
 
 
 class FrameTracking:
@@ -17,6 +24,7 @@ class FrameTracking:
     Attributes:
         tracker: Tracker, or None (frame by frame).
         why_off: str, why tracking is off (None while it is on).
+        lock: threading.Lock held while the tracker changes.
 
     """
 
@@ -26,8 +34,28 @@ class FrameTracking:
         self._stats = stats
         self.tracker = None
         self.why_off = None
+        self.lock = threading.Lock()
         self._stamp = None  # seconds, stamp of the tracker's last frame
         self._next_id = 1  # first id of the next tracker (ids continue across rebuilds)
+        self.deferred = DeferredSearches(
+            self.lock, lambda: self.tracker, stats.add_tracking,
+            lambda text: logger.warning(text, throttle_duration_sec=5.0))
+
+    def answers_without_mask(self, stamp_ns):
+        """Whether a depth frame stamped ``stamp_ns`` (int ns) can be answered without mask.
+
+        True with depth-only tracking when a live track has a verified pose at most
+        ``max_unmasked`` before it (and the stamp does not go back): a frame the tracks
+        cannot answer (none yet, or a gap that drops or resets them all) waits for its mask.
+        """
+        tracker = self.tracker
+        if tracker is None or not tracker.config.depth_only:
+            return False
+        stamp, last = stamp_ns * 1e-9, self._stamp
+        if last is not None and stamp < last:
+            return False
+        limit = tracker.config.max_unmasked
+        return any(0 <= stamp - tr.stamp <= limit for tr in list(tracker.tracks))
 
     def rebuild(self, estimator, params):
         """(Re)build the tracker for ``params`` and ``estimator``, or none (frame by frame).
@@ -41,7 +69,9 @@ class FrameTracking:
             params: PoseEstimatorParams.
 
         """
-        old, self.tracker, self._stamp = self.tracker, None, None
+        self.deferred.idle()
+        with self.lock:
+            old, self.tracker, self._stamp = self.tracker, None, None
         if old is not None:
             self._next_id = old.next_id
         refinement = getattr(getattr(estimator, 'config', None), 'refinement', None)
@@ -63,6 +93,7 @@ class FrameTracking:
 
     def release(self):
         """Drop the tracker (the estimator is being freed); the next ids are kept."""
+        self.deferred.stop()
         if self.tracker is not None:
             self._next_id = self.tracker.next_id
         self.tracker, self._stamp = None, None
@@ -75,30 +106,73 @@ class FrameTracking:
             depth: (H, W) uint16 (times ``scale`` metres) or float32 metres.
             scale: metres per unit, or None.
             K: (3, 3) float intrinsics, pixels.
-            segments: list of (class_id, (H, W) bool mask).
+            segments: list of (class_id, (H, W) bool mask), or None: a depth-only frame
+                (answered from the tracks; None is returned without a tracker).
             stamp: builtin_interfaces/Time of the depth image.
 
         Returns:
-            TrackingResult (estimates with track ids) or the estimator's FrameResult.
+            TrackingResult (estimates with track ids) or the estimator's FrameResult, or
+            None.
 
         """
         tracker = self.tracker
         if tracker is None:
+            if segments is None:
+                return None
             result = estimator.estimate_frame(depth, K, segments, depth_scale=scale)
             t = result.timings
             self._stats.add_estimation(len(result.estimates), search_seconds=t.get(
                 'total', 0.0) - t.get('backprojection', 0.0))
             return result
         seconds = stamp.sec + 1e-9 * stamp.nanosec
-        known = {tr.track_id for tr in tracker.tracks}
-        result = tracker.update(depth, K, segments, seconds, depth_scale=scale)
+        with self.lock:
+            known = {tr.track_id for tr in tracker.tracks}
+            result = tracker.update(depth, K, segments, seconds, depth_scale=scale)
+            job = tracker.take_deferred() if tracker.config.defer_research else None
+            tracks = len(tracker.tracks)
+        if job is not None:
+            self.deferred.offer(tracker, job)
         if result.reset:
             self._log_reset(seconds)
         self._stamp = seconds
-        cheap = sum(e.track_id in known for e in result.estimates)  # matched old tracks
+        cheap = sum(e.track_id in known for e in result.estimates
+                    if e.segment_index >= 0)  # matched old tracks (not the depth-only ones)
+        masked = segments is not None
         self._stats.add_estimation(
-            result.searched, result.tracked, cheap, result.timings['search'],
-            result.timings['tracked'], len(tracker.tracks), result.reset)
+            result.searched, result.tracked, cheap,
+            result.timings['search'] if masked else 0.0,
+            result.timings['tracked'] if masked else 0.0, tracks, result.reset)
+        self._stats.add_tracking(_counts(result, masked), coasting=result.coasting)
+        return result
+
+    def correct(self, depth, scale, K, segments, stamp):
+        """Use a late mask (its depth frame was answered without it), as of its stamp.
+
+        Args:
+            depth, scale, K, segments: as :meth:`estimate` (``segments`` a list).
+            stamp: builtin_interfaces/Time of the mask's depth image.
+
+        Returns:
+            TrackingResult: ``late`` True (not to be published), or False when no newer
+            frame came meanwhile (a plain mask frame, to publish); None without a tracker
+            (the mask is ignored).
+
+        """
+        tracker = self.tracker
+        if tracker is None:
+            self._stats.add_tracking({'late_masks_ignored': 1})
+            return None
+        seconds = stamp.sec + 1e-9 * stamp.nanosec
+        last = self._stamp
+        if last is None or seconds >= last:
+            return self.estimate(tracker.estimator, depth, scale, K, segments, stamp)
+        with self.lock:
+            result = tracker.correct(depth, K, segments, seconds, depth_scale=scale)
+            tracks = len(tracker.tracks)
+        used = last - seconds <= tracker.config.max_mask_delay
+        self._stats.add_tracking({'late_masks_used' if used else 'late_masks_ignored': 1,
+                                  'late_seconds': result.timings.get('total', 0.0)})
+        self._stats.add_estimation(result.searched, tracks=tracks)
         return result
 
     def _log_reset(self, stamp):
@@ -112,3 +186,14 @@ class FrameTracking:
             why = f'gap of {stamp - last:.1f} s (tracking_reset_gap ' \
                 f'{self.tracker.config.reset_gap:g} s)'
         self._logger.info(f'tracks reset: {why}')
+
+
+def _counts(result, masked):
+    """The tracking counters of one frame's TrackingResult (see PipelineStats.add_tracking)."""
+    counts = {'depth_only_updates': result.depth_only,
+              'depth_only_verified': result.depth_only_verified,
+              'coasts': result.coasting, 'tracks_dropped': result.dropped}
+    if not masked:
+        counts.update(depth_only_frames=1, depth_only_frame_updates=result.depth_only,
+                      depth_only_seconds=result.timings.get('total', 0.0))
+    return counts

@@ -32,13 +32,21 @@ the change with the reason and the node keeps its objects) and applied by the wo
 the next frame (one 'objects posed:' line; the tracker restarts, ids continue).
 
 Each message is checked in its callback before it is kept (size limit ``max_pixels`` first,
-then encoding, ``step`` and data length for images, K for camera_info); the three are then
-matched by stamp (within ``sync_slop``; each topic's messages wait ``sync_max_latency``
+then encoding, ``step`` and data length for images, K for camera_info); depth and
+camera_info are then matched by stamp (within ``sync_slop``), and the pair with its mask
+(:mod:`cloudaae_ros.ros.depth_frames`; each topic's messages wait ``sync_max_latency``
 seconds of stamp time for their partners, so a late mask still finds its depth; older or
 unmatched ones are dropped and counted) and cross-checked (one frame_id, one image size).
-Only then does the frame go to a single-slot mailbox read by a worker thread, so callbacks
-never block, a bad message never displaces a good frame, and a frame that is overwritten
-before the worker takes it is dropped (counted), never queued. Nothing grows without bound.
+While the tracker has tracks (``tracking``, ``tracking_depth_only``) a depth frame does not
+wait for its mask: it is answered at once from the tracks (held at most
+``tracking_mask_wait`` when the recent masks came that soon after their depth images), and
+a mask that comes after it was answered corrects the tracks as of its stamp without being
+published (a late mask), so published stamps never go back. Without tracks a depth frame
+waits for its mask. Only then does the frame go to a single-slot mailbox read by a worker
+thread (a late mask to a second single slot), so callbacks never block, a bad message
+never displaces a good frame, and a frame that is overwritten before the worker takes it
+is dropped (counted), never queued. The tracker's scheduled full searches run on a thread
+of their own (``tracking_defer_research``). Nothing grows without bound.
 
 Bad input never raises out of a callback: it is counted by kind (``bad_<kind>`` in
 /diagnostics, see :data:`BAD_KINDS`) and logged as a warning, throttled per kind.
@@ -71,18 +79,17 @@ outputs are published only while active, see :mod:`cloudaae_ros.ros.publishing`)
   synchroniser, rejected segments by reason (``too_many_segments`` counts those beyond
   ``max_segments``), bad messages by kind, the last bad-input warning and the reliability
   each input subscription has now (``input_qos_<topic>``); estimates below ``min_score``
-  count as ``rejected_low_score``. Published from configure to cleanup.
+  count as ``rejected_low_score``; the tracker's depth-only updates, coasts, drops, late
+  masks, mask waits and deferred searches (``TRACKING_COUNTERS`` of
+  :mod:`cloudaae_ros.ros.diagnostics`). Published from configure to cleanup.
 
 Estimates scoring below ``min_score`` are dropped from every frame output.
 
 Parameters: see :class:`PoseEstimatorParams` and ``config/pose_estimator.yaml``.
 """
 
-from collections import Counter
-import dataclasses
 import os
 import threading
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.exceptions import ParameterUninitializedException
@@ -90,14 +97,15 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 from cloudaae_ros.evaluation.overlay import draw_overlay, OverlayPose
 from cloudaae_ros.inference.estimator import Estimator
-from cloudaae_ros.inference.segmentation import any_depth_in_range, labels_to_segments
 from cloudaae_ros.model.checkpoint import CheckpointError
 from cloudaae_ros.resources import config_path
 from cloudaae_ros.ros import marker_conversions as marker_conv
 from cloudaae_ros.ros import object_params, parameters
+from cloudaae_ros.ros.depth_frames import FrameMatcher
 from cloudaae_ros.ros.diagnostics import diagnostic_array, PipelineStats
 from cloudaae_ros.ros.input_checks import BAD_KINDS  # noqa: F401 - re-exported
 from cloudaae_ros.ros.input_qos import use_node_transport
+from cloudaae_ros.ros.node_frames import FrameProcessing
 from cloudaae_ros.ros.node_help import usage
 from cloudaae_ros.ros.node_inputs import FrameInputs, INPUTS  # noqa: F401 - re-exported
 from cloudaae_ros.ros.node_parameters import ParameterChanges
@@ -107,7 +115,6 @@ from cloudaae_ros.ros.pose_estimator_params import (parse_label_map,  # noqa: F4
                                                     PoseEstimatorParams)
 from cloudaae_ros.ros.publishing import PoseOutputs
 from cloudaae_ros.ros.runtime import run_node
-from cloudaae_ros.ros.sync import StampSynchronizer
 
 #: seconds between looks at the input topics' publishers (``input_qos`` auto)
 QOS_CHECK_PERIOD = 0.5
@@ -120,12 +127,13 @@ class StartupError(RuntimeError):
     """The node cannot start (bad parameter, checkpoint or label map); the message says why."""
 
 
-class PoseEstimatorNode(FrameInputs, ParameterChanges, LifecycleNode):
+class PoseEstimatorNode(FrameInputs, FrameProcessing, ParameterChanges, LifecycleNode):
     """Estimate the 6D poses of segmented objects (see the module docstring).
 
-    The input side (:class:`~cloudaae_ros.ros.node_inputs.FrameInputs`) and the run-time
-    parameter changes (:class:`~cloudaae_ros.ros.node_parameters.ParameterChanges`) are
-    mixins in their own modules; the lifecycle, one frame and the outputs are here.
+    The input side (:class:`~cloudaae_ros.ros.node_inputs.FrameInputs`), one frame
+    (:class:`~cloudaae_ros.ros.node_frames.FrameProcessing`) and the run-time parameter
+    changes (:class:`~cloudaae_ros.ros.node_parameters.ParameterChanges`) are mixins in
+    their own modules; the lifecycle and the outputs are here.
     """
 
     def __init__(self, estimator_factory=Estimator, **kwargs):
@@ -154,14 +162,15 @@ class PoseEstimatorNode(FrameInputs, ParameterChanges, LifecycleNode):
         self._kind_loggers = {}
         self.stats = PipelineStats()
         self._tracking = FrameTracking(self.get_logger(), self.stats)
-        self.sync = StampSynchronizer(0.01)  # replaced by configure
+        self.sync = FrameMatcher(0.01)  # replaced by configure
         self._inputs = {}  # key -> (subscription, 'reliable' | 'best_effort')
         self._hinted = False
         self._node_timers = {}  # 'diagnostics' (configured), 'qos' (active) -> Timer
         self._diag_lock = threading.Lock()
         self._closed = False  # destroy_node() began: nothing is published any more
         self._cv = threading.Condition()
-        self._mailbox, self._busy, self._stop, self._worker = None, False, False, None
+        self._empty_slots()
+        self._busy, self._stop, self._worker = False, False, None
         self._info_version = 0  # VisionInfo.database_version: class-table changes
         self._configure_error = None
         self._starting = False
@@ -263,7 +272,7 @@ class PoseEstimatorNode(FrameInputs, ParameterChanges, LifecycleNode):
             raise StartupError(str(exc)) from None
         self.params = self._applied = params
         self._tracking.rebuild(self.estimator, params)
-        self.sync = StampSynchronizer(params.sync_slop, max_age_sec=params.sync_max_latency)
+        self.sync = FrameMatcher(params.sync_slop, max_age_sec=params.sync_max_latency)
         self.outputs = PoseOutputs(self, self.estimator.class_table.names)
         self.pub_poses, self.pub_markers = self.outputs.poses, self.outputs.markers
         self.pub_overlay, self.pub_class = self.outputs.overlay, self.outputs.pose_class
@@ -298,13 +307,13 @@ class PoseEstimatorNode(FrameInputs, ParameterChanges, LifecycleNode):
         self._inputs = {}
 
     def _wait_idle(self):
-        """Return once the worker has answered the frame in flight and the one waiting."""
+        """Return once the worker has answered the frame in flight and those waiting."""
         with self._cv:
             while self._worker is not None and self._worker.is_alive() and (
-                    self._busy or self._mailbox is not None):
+                    self._busy or self._mailbox is not None or self._late is not None):
                 if not self._cv.wait(timeout=SHUTDOWN_LOG_PERIOD):
                     self.get_logger().info('waiting for the frame in flight')
-            self._mailbox = None  # no worker: nothing will take it
+            self._empty_slots()  # no worker: nothing will take them
 
     def _join_worker(self):
         """Stop the worker thread and wait for it (the frame in flight ends first)."""
@@ -325,7 +334,7 @@ class PoseEstimatorNode(FrameInputs, ParameterChanges, LifecycleNode):
         readable.
         """
         self._join_worker()
-        self._mailbox = None
+        self._empty_slots()
         if forget:
             self._worker = None
         if self.outputs is not None:
@@ -344,79 +353,6 @@ class PoseEstimatorNode(FrameInputs, ParameterChanges, LifecycleNode):
             close()
         if forget:
             self.estimator = self.params = self._applied = None
-
-    # -- one frame ----------------------------------------------------------------------
-    def _no_valid_depth(self, depth, scale, params):
-        """Return True (after counting 'depth_no_valid') if no depth pixel is in range.
-
-        The range is compared in the image's own units (no metre copy of the image).
-        """
-        if any_depth_in_range(depth, scale, params.depth_min, params.depth_max):
-            return False
-        self._bad('depth_no_valid', f'no depth pixel in [{params.depth_min}, '
-                  f'{params.depth_max}] m (all zero, NaN, infinite or out of range)')
-        return True
-
-    def _segments(self, depth, scale, labels, params):
-        """Return (segments, skipped) of a decoded frame (see labels_to_segments)."""
-        if self._no_valid_depth(depth, scale, params):
-            return [], Counter()
-        segments, skipped = labels_to_segments(
-            labels, len(self.estimator.class_table), self._label_ids, params.split_instances,
-            params.min_segment_points, params.max_segments)
-        if skipped['too_many_segments']:
-            self._throttled('too_many_segments').warning(
-                f'{skipped["too_many_segments"]} segment(s) beyond max_segments = '
-                f'{params.max_segments} rejected (too_many_segments)',
-                throttle_duration_sec=5.0)
-        return segments, skipped
-
-    def process(self, depth_msg, info_msg, mask_msg):
-        """Estimate and publish the poses of one matched frame (worker thread).
-
-        Args:
-            depth_msg: sensor_msgs/Image, depth.
-            info_msg: sensor_msgs/CameraInfo.
-            mask_msg: sensor_msgs/Image, labels.
-
-        Returns:
-            the estimator's FrameResult (or the tracker's TrackingResult) without the
-            estimates below ``min_score``, or None when the frame was refused (or the node
-            is not configured).
-
-        """
-        t0 = time.perf_counter()
-        params = self.params
-        if params is None:
-            return None
-        if params is not self._applied:
-            self._apply_params(params)
-        parsed = self.parse(depth_msg, info_msg, mask_msg)
-        if parsed is None:
-            return None
-        depth, scale, K, labels = parsed
-        segments, skipped = self._segments(depth, scale, labels, params)
-        t1 = time.perf_counter()
-        result = self._tracking.estimate(self.estimator, depth, scale, K, segments,
-                                         depth_msg.header.stamp)
-        kept = [e for e in result.estimates if not e.score < params.min_score]
-        skipped['low_score'] += len(result.estimates) - len(kept)
-        result = dataclasses.replace(result, estimates=kept)
-        t2 = time.perf_counter()
-        self.publish(depth_msg.header, result, params.publish_markers,
-                     (depth, scale, K) if params.publish_overlay else None)
-        t3 = time.perf_counter()
-        with self.stats.lock:
-            self.stats.counts['frames_processed'] += 1
-            self.stats.counts['segments'] += len(segments)
-            self.stats.counts['estimates'] += len(kept)
-            for reason, n in skipped.items():
-                self.stats.rejected[reason] += n
-            for _, exc in result.rejected:
-                self.stats.rejected[getattr(exc, 'reason', 'rejected')] += 1
-        self.stats.add_latency({'parse': t1 - t0, **result.timings, 'estimate': t2 - t1,
-                                'publish': t3 - t2, 'frame': t3 - t0})
-        return result
 
     # -- output -------------------------------------------------------------------------
     def publish(self, header, result, markers=True, overlay=None):

@@ -24,7 +24,7 @@ MIN_SEGMENT_POINTS = 10
 #: prefix of the node parameters that map to TrackerConfig fields (tracking_<field>)
 TRACKING_PREFIX = 'tracking_'
 #: ``tracking_<name>`` parameters of the node itself (not TrackerConfig fields)
-NODE_TRACKING = ()
+NODE_TRACKING = ('mask_wait',)
 #: TrackerConfig fields whose node default differs from the library's (the node has a thread
 #: for the deferred searches; a plain loop over frames does not)
 NODE_TRACKER_DEFAULTS = {'defer_research': True}
@@ -244,6 +244,12 @@ class PoseEstimatorParams:
         'objects (tracking_research_period) on a thread of their own, beside the frames, and '
         'apply them to the tracks when done, so that a frame costs the same whichever tracks '
         "are due (false: inside the frame, the library's default).")
+    tracking_mask_wait: float = param(0.05, 'Seconds a depth frame with tracks waits for its '
+                                      'mask when the recent masks came within this of their '
+                                      'depth images (masks every frame), so that it takes one '
+                                      'masked update instead of a depth-only one and a late '
+                                      'correction; 0 = never wait (node only, not a tracker '
+                                      'field).', range=(0.0, 1.0))
     min_score: float = param(0.0, 'Estimates whose verification score is below this are '
                              'dropped from every output (poses, pose/<class>, detections, '
                              'markers, overlay) and counted (rejected_low_score); '
