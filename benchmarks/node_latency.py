@@ -20,8 +20,19 @@ p95_ms= tracked_object_ms= search_object_ms= tracked_vs_search=`` of the trackin
 frame-by-frame run's ``off_answered_fraction= off_p50_ms=``, ``tracks_max=`` and
 ``rss_growth_pct=`` (tracking run, from the end of the first minute of measurement when
 ``--seconds`` > 60, the soak; else from the end of the warm-up).
+
+``--sequence --mask-every N``: the mask is sent only with every N-th depth frame (the
+first of the run included; the others are depth + camera_info only), so the tracking run
+answers the frames between masks from its tracks (depth-only updates); the frame-by-frame
+run is left out for N > 1 (it can answer only the masked frames). ``answered_fraction`` is
+then the depth frames answered over the depth frames sent in the measured window (all of
+them after the first mask), and the line adds ``depth_only_object_ms=`` (a depth-only
+frame's update per tracked object), ``late_masks=`` (masks used after their depth frame
+was answered without them) and ``deferred_searches=`` (scheduled searches run beside the
+frames).
 """
 
+import itertools
 import os
 import random
 import subprocess
@@ -85,7 +96,7 @@ def ping_pong(n):
         yield from order
 
 
-def play(driver, frames, rate_hz, seconds, order, on_tick=None):
+def play(driver, frames, rate_hz, seconds, order, on_tick=None, masks=None):
     """Send frames from ``order`` at ``rate_hz`` for ``seconds``, stamps one period apart.
 
     Args:
@@ -95,6 +106,7 @@ def play(driver, frames, rate_hz, seconds, order, on_tick=None):
         seconds: float, how long to send.
         order: iterator of frame positions (e.g. :func:`ping_pong`).
         on_tick: callable(elapsed seconds) called after each send, or None.
+        masks: iterator of bool, whether each frame is sent with its mask (None: all).
 
     Returns:
         list of int stamps (ns) sent.
@@ -105,7 +117,8 @@ def play(driver, frames, rate_hz, seconds, order, on_tick=None):
     sent = []
     while time.monotonic() - start < seconds:
         stamp = start_ns + len(sent) * period_ns  # always increasing by one period
-        sent.append(driver.send(frames[next(order)], stamp))
+        sent.append(driver.send(frames[next(order)], stamp,
+                                True if masks is None else next(masks)))
         if on_tick is not None:
             on_tick(time.monotonic() - start)
         time.sleep(max(0.0, start + len(sent) / rate_hz - time.monotonic()))
@@ -116,19 +129,26 @@ def _number(values, key):
     return float(values.get(key, 'nan'))
 
 
+def mask_schedule(every):
+    """Yield True for every ``every``-th frame, the first included, else False, forever."""
+    for i in itertools.count():
+        yield i % every == 0
+
+
 def run_sequence_mode(args, frames, tracking):
     """One node run on the sequence; return a dict of its measures."""
     env = dict(os.environ)
     est = spawn_estimator(env, {'checkpoint': args.checkpoint, 'device': args.device,
                                 'publish_markers': 'false', 'diagnostics_period': 1.0,
-                                'tracking': 'true' if tracking else 'false'})
+                                'tracking': 'true' if tracking else 'false',
+                                **dict(p.split(':=', 1) for p in args.param)})
     driver = Driver('sequence_driver')
-    order = ping_pong(len(frames))
+    order, masks = ping_pong(len(frames)), mask_schedule(args.mask_every)
     try:
         if not driver.wait_for_estimator():
             raise RuntimeError('pose_estimator did not come up')
         proc = psutil.Process(est.pid)
-        play(driver, frames, args.rate, 5.0, order)  # warm-up
+        play(driver, frames, args.rate, 5.0, order, masks=masks)  # warm-up
         driver.wait(lambda: len(driver.diagnostics) >= 2, 5.0)
         mark = driver.now_ns()
         driver.wait(lambda: driver.diagnostics[-1][0] > mark, 5.0)
@@ -138,7 +158,7 @@ def run_sequence_mode(args, frames, tracking):
         def tick(elapsed):
             if elapsed >= 60.0 and 'minute' not in rss:
                 rss['minute'] = proc.memory_info().rss
-        sent = play(driver, frames, args.rate, args.seconds, order, tick)
+        sent = play(driver, frames, args.rate, args.seconds, order, tick, masks)
         rss['end'] = proc.memory_info().rss
         driver.wait(lambda: sent[-1] in driver.answers, 5.0)
         mark = driver.now_ns()
@@ -163,6 +183,17 @@ def run_sequence_mode(args, frames, tracking):
             'tracked_segments': delta('tracked_segments'),
             'searched_segments': delta('searched_segments'),
             'tracks_max': int(_number(after, 'tracks_max')),
+            'depth_only_object_ms': delta('depth_only_total_ms') / max(
+                delta('depth_only_frame_updates'), 1),
+            'depth_only_frames': delta('depth_only_frames'),
+            'depth_only_verified': delta('depth_only_verified'),
+            'depth_only_updates': delta('depth_only_updates'),
+            'late_masks': delta('late_masks_used'), 'mask_waits': delta('mask_waits'),
+            'mask_wait_hits': delta('mask_wait_hits'),
+            'deferred_searches': delta('deferred_searches'),
+            'deferred_object_ms': delta('deferred_total_ms') / max(
+                delta('deferred_segments'), 1),
+            'dropped': delta('frames_dropped'),
             'resets': int(delta('tracker_resets')), 'mode': after.get('tracking', '?'),
             'rss_mib': (rss['start'] / 2**20, ref / 2**20, rss['end'] / 2**20),
             'rss_growth_pct': 100.0 * (rss['end'] - ref) / ref}
@@ -171,7 +202,8 @@ def run_sequence_mode(args, frames, tracking):
 def main_sequence(args):
     """Run the sequence benchmark (tracking on, then off) and print the result line."""
     frames = sequence_frames()
-    runs = {on: run_sequence_mode(args, frames, on) for on in (True, False)}
+    runs = {on: run_sequence_mode(args, frames, on)
+            for on in ((True, False) if args.mask_every == 1 else (True,))}
     print(f'machine: {machine(args.device)}')
     for on, r in runs.items():
         print(f'tracking {r["mode"]}: {r["sent"]} frames sent at {args.rate:g} Hz over '
@@ -181,12 +213,32 @@ def main_sequence(args):
               f'{r["tracked_object_ms"]:.1f} ms, search {r["search_object_ms"]:.1f} ms; '
               f'tracks max {r["tracks_max"]}, resets {r["resets"]}; RSS '
               '{:.0f} -> {:.0f} -> {:.0f} MiB'.format(*r['rss_mib']))
-    on, off = runs[True], runs[False]
+    on = runs[True]
+    print(f'mask every {args.mask_every} frame(s): {on["depth_only_frames"]:.0f} depth-only '
+          f'frames, {on["depth_only_verified"]:.0f} of {on["depth_only_updates"]:.0f} '
+          f'depth-only track updates verified ({on["depth_only_object_ms"]:.1f} ms per '
+          f'object); late masks used {on["late_masks"]:.0f}; frames held for their mask '
+          f'{on["mask_waits"]:.0f} ({on["mask_wait_hits"]:.0f} got it); deferred searches '
+          f'{on["deferred_searches"]:.0f} ({on["deferred_object_ms"]:.1f} ms per object); '
+          f'mailbox drops {on["dropped"]:.0f}')
+    if args.mask_every > 1:
+        print(result_line(answered_fraction=on['answered'] / max(on['sent'], 1),
+                          p50_ms=on['p50_ms'], p95_ms=on['p95_ms'],
+                          depth_only_object_ms=on['depth_only_object_ms'],
+                          p95_vs_p50=on['p95_ms'] / on['p50_ms'],
+                          tracked_object_ms=on['tracked_object_ms'],
+                          late_masks=on['late_masks'],
+                          deferred_searches=on['deferred_searches'],
+                          tracks_max=on['tracks_max'], rss_growth_pct=on['rss_growth_pct']))
+        return 0
+    off = runs[False]
     print(result_line(answered_fraction=on['answered'] / max(on['sent'], 1),
                       p50_ms=on['p50_ms'], p95_ms=on['p95_ms'],
                       tracked_object_ms=on['tracked_object_ms'],
                       search_object_ms=off['search_object_ms'],
                       tracked_vs_search=on['tracked_object_ms'] / off['search_object_ms'],
+                      p95_vs_p50=on['p95_ms'] / on['p50_ms'],
+                      depth_only_object_ms=on['depth_only_object_ms'],
                       off_answered_fraction=off['answered'] / max(off['sent'], 1),
                       off_p50_ms=off['p50_ms'], tracks_max=on['tracks_max'],
                       rss_growth_pct=on['rss_growth_pct']))
@@ -201,7 +253,13 @@ def main(argv=None):
     p.add_argument('--checkpoint', default="''")
     p.add_argument('--sequence', action='store_true',
                    help='play data/demo_sequence ping-pong, with tracking and without')
+    p.add_argument('--mask-every', type=int, default=1, metavar='N',
+                   help='--sequence: send the mask only with every N-th depth frame')
+    p.add_argument('--param', action='append', default=[], metavar='NAME:=VALUE',
+                   help='--sequence: an extra node parameter (repeatable)')
     args = p.parse_args(argv)
+    if args.mask_every < 1:
+        p.error(f'--mask-every must be >= 1, got {args.mask_every}')
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(120, 200)))
     os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
     use_large_image_transport(env)

@@ -18,6 +18,7 @@ published stamps never go back.
 
 import dataclasses
 from pathlib import Path
+import time
 
 import numpy as np
 import pytest
@@ -192,6 +193,40 @@ def test_tracking_falls_back_to_frame_by_frame_with_one_line(make_node, capfd):
     assert 'has no tracking steps' in capfd.readouterr().err
     assert make_node(_IcpOnlyEstimator, refinement='icp', tracking=False).tracker is None
     assert 'tracking off' not in capfd.readouterr().err
+
+
+def test_worker_slots_hold_complete_and_keep_masks(make_node):
+    node = make_node(_UntrackableEstimator)
+    node._stop = False  # its worker has ended: the test takes the jobs itself
+    d1, d2, info, m1, m2 = (object() for _ in range(5))
+
+    def take():
+        with node._cv:
+            return node._take_job()
+    # a depth-only frame held for its mask: the mask completes it in the mailbox
+    node._offer((d1, info, None), wait=5.0)
+    node._offer_mask((d1, info, m1))
+    assert take() == ('frame', (d1, info, m1))
+    assert node.stats.tracking['mask_wait_hits'] == 1
+    # not completed: taken once its wait is over, depth-only
+    t0 = time.monotonic()
+    node._offer((d1, info, None), wait=0.2)
+    assert take() == ('frame', (d1, info, None)) and time.monotonic() - t0 >= 0.19
+    assert node.stats.tracking['mask_waits'] == 2
+    # a masked frame displaced by a newer depth-only one is kept as a late mask, taken first
+    node._offer((d1, info, m1))
+    node._offer((d2, info, None))
+    assert node.stats.counts['frames_dropped'] == 0
+    assert take() == ('late', (d1, info, m1)) and take() == ('frame', (d2, info, None))
+    # the mask of a frame answered already: late; a newer late mask replaces it (counted)
+    node._offer_mask((d1, info, m1))
+    node._offer_mask((d2, info, m2))
+    assert take() == ('late', (d2, info, m2))
+    assert node.stats.tracking['late_masks_ignored'] == 1 and node._late is None
+    # two masked frames: the newest wins, the older is dropped (as without tracking)
+    node._offer((d1, info, m1))
+    node._offer((d2, info, m2))
+    assert node.stats.counts['frames_dropped'] == 1 and take() == ('frame', (d2, info, m2))
 
 
 # -- over DDS, a separate process -------------------------------------------------------------

@@ -87,7 +87,7 @@ def parameter_lines(cls):
             facts.append('read-only')
         lines.append(f'  {f.name} ({", ".join(facts)})')
         lines += textwrap.wrap(desc.description, WIDTH, initial_indent=' ' * 6,
-                               subsequent_indent=' ' * 6)
+                               subsequent_indent=' ' * 6, break_on_hyphens=False)
     return lines
 
 

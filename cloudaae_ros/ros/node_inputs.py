@@ -111,13 +111,20 @@ class FrameInputs:
         """Put a frame (depth, camera_info, mask or None) in the mailbox, newest wins.
 
         A depth-only frame (mask None) with ``wait`` > 0 is held that many seconds for its
-        mask (:meth:`_offer_mask` completes it) before the worker takes it.
+        mask (:meth:`_offer_mask` completes it) before the worker takes it. A masked frame
+        that a depth-only one displaces is not dropped: its mask moves to the late slot (a
+        mask starts and corrects tracks; the depth-only frame only follows them), where the
+        worker takes it first (it is older).
         """
         with self._cv:
+            old = self._mailbox
+            keep = old is not None and old[2] is not None and frame[2] is None
             with self.stats.lock:
                 self.stats.counts['frames_received'] += 1
-                if self._mailbox is not None:
+                if old is not None and not keep:
                     self.stats.counts['frames_dropped'] += 1
+            if keep:
+                self._to_late(old, self._slots['frame'][0])
             self._mailbox = frame
             self._slots['frame'] = (next(self._order), time.monotonic() + wait, wait > 0)
             self._cv.notify_all()
@@ -137,11 +144,15 @@ class FrameInputs:
                     self.stats.add_tracking({'mask_waits': 1, 'mask_wait_hits': 1})
                 self._slots['frame'] = (self._slots['frame'][0], 0.0, False)
             else:
-                if self._late is not None:
-                    self.stats.add_tracking({'late_masks_ignored': 1})
-                self._late = frame
-                self._slots['late'] = next(self._order)
+                self._to_late(frame, next(self._order))
             self._cv.notify_all()
+
+    def _to_late(self, frame, order):
+        """Put a masked frame in the late slot (called with ``_cv`` held), newest wins."""
+        if self._late is not None:
+            self.stats.add_tracking({'late_masks_ignored': 1})
+        self._late = frame
+        self._slots['late'] = order
 
     def _take_job(self):
         """Wait for and return the worker's next job, ('frame' | 'late', frame), or None.

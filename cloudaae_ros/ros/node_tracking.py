@@ -44,18 +44,18 @@ class FrameTracking:
     def answers_without_mask(self, stamp_ns):
         """Whether a depth frame stamped ``stamp_ns`` (int ns) can be answered without mask.
 
-        True with depth-only tracking when a live track has a verified pose at most
-        ``max_unmasked`` before it (and the stamp does not go back): a frame the tracks
-        cannot answer (none yet, or a gap that drops or resets them all) waits for its mask.
+        True with depth-only tracking when a live track would still be updated at it: its
+        last verified pose at most ``max_age`` before it, and no reset (the stamp neither
+        goes back nor leaves a gap of more than ``reset_gap``). A frame the tracks cannot
+        answer (none yet, or a gap that expires or resets them all) waits for its mask.
         """
         tracker = self.tracker
         if tracker is None or not tracker.config.depth_only:
             return False
-        stamp, last = stamp_ns * 1e-9, self._stamp
-        if last is not None and stamp < last:
+        config, stamp, last = tracker.config, stamp_ns * 1e-9, self._stamp
+        if last is not None and not 0 <= stamp - last <= config.reset_gap:
             return False
-        limit = tracker.config.max_unmasked
-        return any(0 <= stamp - tr.stamp <= limit for tr in list(tracker.tracks))
+        return any(0 <= stamp - tr.stamp <= config.max_age for tr in list(tracker.tracks))
 
     def rebuild(self, estimator, params):
         """(Re)build the tracker for ``params`` and ``estimator``, or none (frame by frame).
