@@ -5,6 +5,7 @@
 The library modules (``cloudaae_ros/*.py``) never import rclpy; everything that touches ROS
 messages lives here: :mod:`~cloudaae_ros.ros.conversions` (the one message <-> array
 module), :mod:`~cloudaae_ros.ros.sync` (approximate-time synchronisation),
+:mod:`~cloudaae_ros.ros.depth_frames` (depth frames with their mask, without it, or late),
 :mod:`~cloudaae_ros.ros.parameters` (ROS parameters from frozen dataclasses) and the nodes
 :mod:`~cloudaae_ros.ros.pose_estimator_node` and :mod:`~cloudaae_ros.ros.scene_player_node`.
 """
