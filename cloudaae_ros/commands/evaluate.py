@@ -60,8 +60,14 @@ def build_parser():
     p.add_argument('--mask-noise', action='store_true', help="spoil each mask as a "
                    "segmentation network's are (boundary moved by up to 4 px, ragged edges, 10 "
                    '%% bleeding a blob of background, 5 %% missing; evaluation.mask_schedule)')
-    p.add_argument('--seed', type=int, default=0, help='seed of --mask-drop and --mask-noise '
-                   '(default: 0)')
+    p.add_argument('--seed', type=int, default=0, help='seed of --mask-drop, --mask-noise '
+                   'and --box-jitter (default: 0)')
+    p.add_argument('--boxes', action='store_true', help="give boxes instead of masks, as a "
+                   "box detector's: each instance's box is its ground-truth mask's, and its "
+                   'segment is cut from the depth image in the box (inference.box_segments)')
+    p.add_argument('--box-jitter', type=float, default=0.0, metavar='F', help='with --boxes: '
+                   'each side of a box moves in or out by up to F/2 of its size, so it grows '
+                   'or shrinks by up to F (default: 0)')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     return p
 
@@ -74,7 +80,17 @@ def _mask_schedule(args):
     if not 0 <= args.mask_drop < 1:
         raise ValueError(f'--mask-drop must be in [0, 1), got {args.mask_drop}')
     return MaskSchedule(args.mask_every, args.mask_drop,
-                        MaskNoise() if args.mask_noise else None, args.seed)
+                        MaskNoise() if args.mask_noise else None, args.seed, _boxes(args))
+
+
+def _boxes(args):
+    """Return the BoxSchedule of --boxes / --box-jitter, or None without --boxes."""
+    from cloudaae_ros.evaluation.box_schedule import BoxSchedule
+    if not 0 <= args.box_jitter < 1:
+        raise ValueError(f'--box-jitter must be in [0, 1), got {args.box_jitter}')
+    if args.box_jitter and not args.boxes:
+        raise ValueError('--box-jitter needs --boxes')
+    return BoxSchedule(args.box_jitter) if args.boxes else None
 
 
 def _outputs(args):
@@ -107,6 +123,7 @@ def _meta(args, estimator, result):
             'refine': args.refine, 'sequence': args.sequence,
             'mask_every': args.mask_every, 'mask_drop': args.mask_drop,
             'mask_noise': args.mask_noise, 'seed': args.seed,
+            'boxes': args.boxes, 'box_jitter': args.box_jitter,
             'objects': args.objects, 'no_network': args.no_network,
             'device': str(estimator.device), 'frames': result.frames,
             'seconds': result.seconds, 'seconds_per_image': mean_time,

@@ -207,7 +207,8 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
         classes: dict obj_id -> estimator class id (e.g. mesh-only objects added with
             ``Estimator.set_objects``), or None: obj_id k is class k - 1.
         masks: ``evaluation.mask_schedule.MaskSchedule`` (masks on some images only,
-            dropped, spoilt), or None: every ground-truth mask of every image.
+            dropped, spoilt, or cut from boxes), or None: every ground-truth mask of every
+            image.
 
     Returns:
         :class:`EvaluationResult`.
@@ -236,7 +237,8 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
                             class_of)
         position = position + 1 if frame.scene_id == scene else 0
         segments, rows = masks.segments([(class_of(g.obj_id), g.mask_visib)
-                                         for g in frame.gts], position, draws)
+                                         for g in frame.gts], position, draws, frame.depth,
+                                        frame.K, [tables.diameters[g.obj_id] for g in frame.gts])
         if tracking is not None and frame.scene_id != scene:
             from cloudaae_ros.inference.tracker import Tracker
             tracker = Tracker(estimator, tracking)  # a new stream

@@ -98,7 +98,9 @@ class MaskSchedule:
         every: int >= 1, masks on every ``every``-th image of a scene (the first included).
         drop: probability in [0, 1) that a mask is dropped.
         noise: MaskNoise, or None for the ground-truth masks as they are.
-        seed: int, seed of the draws (drops and noise).
+        seed: int, seed of the draws (drops, noise and box jitter).
+        boxes: ``evaluation.box_schedule.BoxSchedule``, or None: each mask given is
+            replaced by the one cut from its (jittered) box, as a box detector's.
 
     """
 
@@ -106,6 +108,7 @@ class MaskSchedule:
     drop: float = 0.0
     noise: MaskNoise = None
     seed: int = 0
+    boxes: object = None
 
     def __post_init__(self):
         """Validate ranges."""
@@ -117,19 +120,26 @@ class MaskSchedule:
         if self.noise is not None and not isinstance(self.noise, MaskNoise):
             raise TypeError(f'MaskSchedule.noise must be a MaskNoise or None, got '
                             f'{type(self.noise).__name__}')
+        if self.boxes is not None and not callable(getattr(self.boxes, 'masks', None)):
+            raise TypeError(f'MaskSchedule.boxes must be a BoxSchedule or None, got '
+                            f'{type(self.boxes).__name__}')
 
     @property
     def trivial(self):
         """True when every image gets every ground-truth mask unchanged."""
-        return self.every == 1 and self.drop == 0 and self.noise is None
+        return self.every == 1 and self.drop == 0 and self.noise is None and \
+            self.boxes is None
 
-    def segments(self, masks, position, rng):
+    def segments(self, masks, position, rng, depth=None, K=None, diameters=None):
         """The masks given for one image.
 
         Args:
             masks: list of (class_id, (H, W) bool mask), the image's ground truth.
             position: int, the image's position in its scene (0 = first).
             rng: numpy.random.Generator of the draws.
+            depth, K, diameters: with ``boxes`` only: the image's (H, W) float32 depth,
+                metres, its (3, 3) intrinsics, pixels, and each mask's object diameter,
+                metres (or None).
 
         Returns:
             (segments, rows): segments is a list of (class_id, mask), or None for a
@@ -148,4 +158,12 @@ class MaskSchedule:
                     continue
             segments.append((class_id, mask))
             rows.append(i)
+        if self.boxes is not None and segments:
+            if depth is None or K is None or diameters is None:
+                raise ValueError('MaskSchedule.boxes needs the depth, K and diameters')
+            cut = self.boxes.masks([m for _, m in segments], depth, K,
+                                   [diameters[i] for i in rows], rng)
+            kept = [k for k, m in enumerate(cut) if m.any()]
+            segments = [(segments[k][0], cut[k]) for k in kept]
+            rows = [rows[k] for k in kept]
         return segments, rows

@@ -30,3 +30,6 @@ from cloudaae_ros.inference.predicted_segments import (  # noqa: F401
 
 from cloudaae_ros.inference.tracker import (  # noqa: F401
     DeferredSearch, Track, Tracker, TrackerConfig, TrackingResult)
+
+from cloudaae_ros.inference.box_segments import (  # noqa: F401
+    BoxSegmentConfig, box_to_mask, boxes_to_masks, centre_size_to_box)
