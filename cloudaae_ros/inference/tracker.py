@@ -49,14 +49,16 @@ import time
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from cloudaae_ros.geometry.backprojection import depth_to_metres
+from cloudaae_ros.geometry.backprojection import backproject, depth_to_metres
 from cloudaae_ros.geometry.rotations import geodesic_angle, matrix_to_axis_angle
 from cloudaae_ros.inference.predicted_segments import predicted_segments
+from cloudaae_ros.inference.results import PreparedFrame
 from cloudaae_ros.inference.tracks import (  # noqa: F401
     box_iou, carry_correction, DeferredSearch, mask_box, past_view, Track, TrackerConfig,
     TrackingResult)
 
 _NO_MATCH = 1e9  # cost of a gated-out pair
+_QUICK_POINTS = 1024  # points of a depth-only track's first (wide) cut
 SAME_POSE = np.radians(15.0)  # a searched pose this near the track's is the track's pose
 
 
@@ -269,8 +271,9 @@ class Tracker:
     def _depth_only(self, depth, K, depth_scale, tracks, claimed, stamp, rng):
         """Depth-only updates of ``tracks``; return the verified estimates (index -1).
 
-        Two cuts: the wide one around the predicted pose takes the cheap path; the tight one
-        around the refined pose (``segment.tight()``) is refined again and verified.
+        Two cuts: the wide one around the predicted pose takes the search's ICP stages
+        from the predicted and the last pose; the tight one around that pose
+        (``segment.tight()``) takes the paper's ICP and is verified.
         """
         if not self.config.depth_only or not tracks:
             return []
@@ -279,12 +282,16 @@ class Tracker:
         near, far = est.config.segment.depth_range
         metres[(metres < near) | (metres > far)] = 0.0
         poses = [tr.predict(stamp, self.config.velocity) for tr in tracks]
-        prepared, owners = self._cut(metres, K, tracks, poses, claimed, seg, rng)
+        prepared, owners = self._cut(metres, K, tracks, poses, claimed, seg, rng, quick=True)
         if not owners:
             return []
-        observed = [(c, o) for c, _s, o in prepared.segments]
-        cheap = self._track_poses(observed, prepared.tensors, sorted(owners), owners, stamp)
-        moved = {id(owners[j]): (e.R, e.t) for j, e in cheap.items()}
+        rows = sorted(owners)
+        R_s = np.stack([np.stack([poses[tracks.index(owners[j])][0], owners[j].R]) for j in rows])
+        t_s = np.stack([np.stack([poses[tracks.index(owners[j])][1], owners[j].t]) for j in rows])
+        R_s, t_s, _score = est.search.refine_starts(  # (S, 2, 3, 3), (S, 2, 3), best first
+            [(c, o) for c, _s, o in prepared.segments], R_s, t_s, prepared.tensors)
+        moved = {id(owners[j]): (R_s[i, 0], t_s[i, 0]) for i, j in enumerate(rows)
+                 if np.all(np.isfinite(R_s[i, 0])) and np.all(np.isfinite(t_s[i, 0]))}
         tracks = [tr for tr in tracks if id(tr) in moved]
         prepared, owners = self._cut(metres, K, tracks, [moved[id(tr)] for tr in tracks],
                                      claimed, seg.tight(), rng)
@@ -300,8 +307,13 @@ class Tracker:
                                      stamp, False), segment_index=-1)
                 for e in final if self._holds(owners[e.segment_index], e)]
 
-    def _cut(self, metres, K, tracks, poses, claimed, config, rng):
-        """Cut and prepare the tracks' segments at ``poses``; return (prepared, owners)."""
+    def _cut(self, metres, K, tracks, poses, claimed, config, rng, quick=False):
+        """Cut and prepare the tracks' segments at ``poses``; return (prepared, owners).
+
+        ``quick``: the cut's points are back-projected and subsampled without the cleaning
+        of :meth:`Estimator.prepare_frame` (the cut is already depth-consistent; the tight
+        cut that is verified is cleaned).
+        """
         est = self.estimator
         masks = predicted_segments(metres, K, [(est.model_points(tr.class_id), R, t)
                                                for tr, (R, t) in zip(tracks, poses)],
@@ -309,9 +321,25 @@ class Tracker:
         rows = [k for k, m in enumerate(masks) if m is not None]
         if not rows:
             return None, {}
-        prepared = est.prepare_frame(metres, K, [(tracks[k].class_id, masks[k]) for k in rows],
-                                     None, rng)
-        return prepared, {j: tracks[rows[i]] for j, i in enumerate(prepared.index)}
+        if not quick:
+            prepared = est.prepare_frame(metres, K, [(tracks[k].class_id, masks[k])
+                                                     for k in rows], None, rng)
+            return prepared, {j: tracks[rows[i]] for j, i in enumerate(prepared.index)}
+        rng = np.random.default_rng(0) if rng is None else rng
+        segments, kept = [], []
+        for k in rows:
+            points = backproject(metres, K, masks[k])  # (M, 3) metres
+            if len(points) < est.config.segment.min_points:
+                continue
+            if len(points) > _QUICK_POINTS:
+                points = points[rng.choice(len(points), _QUICK_POINTS, replace=False)]
+            segments.append((tracks[k].class_id, points, points))
+            kept.append(k)
+        if not kept:
+            return None, {}
+        tensors = est._frame_tensors(metres, K, [masks[k] for k in kept], None)
+        prepared = PreparedFrame(segments, kept, [masks[k] for k in kept], [], tensors, 0.0)
+        return prepared, {j: tracks[k] for j, k in enumerate(kept)}
 
     def _expire(self, stamp):
         cfg = self.config
