@@ -2,8 +2,8 @@
 # Licensed under the Apache License, Version 2.0
 """Command-line entry: ``python -m cloudaae_ros <command> ...``.
 
-Commands: synthesize, train, evaluate, export, visualize, demo, pose_estimator, scene_player,
-trainer (the last three are the ROS 2 nodes). Expected errors (bad files, bad config)
+Commands: synthesize, train, evaluate, export, visualize, bag, record, demo, pose_estimator,
+scene_player, trainer (the last three are the ROS 2 nodes). Expected errors (bad files, bad config)
 print one ``error:`` line and exit with status 2; no traceback.
 """
 
@@ -17,6 +17,8 @@ COMMANDS = {
     'evaluate': ('cloudaae_ros.commands.evaluate', 'evaluate on a BOP dataset'),
     'export': ('cloudaae_ros.commands.export', 'export a weights-only checkpoint'),
     'visualize': ('cloudaae_ros.commands.visualize', 'draw a results CSV, one PNG per frame'),
+    'bag': ('cloudaae_ros.commands.bag', 'write a BOP set as a ROS 2 recording (rosbag2)'),
+    'record': ('cloudaae_ros.ros.recorder', "record the estimator's outputs to a rosbag2"),
     'demo': ('cloudaae_ros.ros.demo', 'run the live demo over ROS 2'),
     'pose_estimator': ('cloudaae_ros.ros.pose_estimator_node', 'ROS 2 pose estimator node'),
     'scene_player': ('cloudaae_ros.ros.scene_player_node', 'ROS 2 scene player node'),

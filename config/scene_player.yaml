@@ -5,6 +5,7 @@
 /**:
   ros__parameters:
     dataset: ''               # BOP root; '' = bundled demo set (data/demo_scenes); read-only
+    bag: ''                   # rosbag2 recording to play instead of the dataset; read-only
     split: test               # read-only
     rate_hz: 2.0              # frames per second; read-only
     loop: true

@@ -16,6 +16,14 @@ Topics (all messages of one frame share one header: stamp = publish time, frame_
   "scene_id", "im_id", "obj_ids": [...], "classes": [...]}`` naming the objects of
   ``ground_truth/poses`` in the same order (class '' when the obj_id is not in the table).
 
+With ``bag`` set (a rosbag2 recording, e.g. from ``python -m cloudaae_ros bag --from-bop``
+or ``ros2 bag record``), the player plays the recording instead of a dataset: each recorded
+topic on its name made relative (``/depth`` -> ``depth``; remappable), the messages
+unchanged (original stamps) at the recorded timing (:mod:`cloudaae_ros.ros.bag_playback`);
+``loop`` and ``exit_when_done`` apply, the dataset parameters (``rate_hz``,
+``depth_encoding``, ``frame_id``, ``max_frames``, ``cache_frames``) do not. A frame is then
+one message on ``depth``.
+
 The first frame waits (``wait_for_inputs``, default on) until the estimator's inputs,
 ``depth``, ``camera_info`` and ``mask``, each have a subscriber matched and settled: every
 subscriber on them reliable (as an ``input_qos auto`` estimator becomes once it follows
@@ -46,6 +54,7 @@ from cloudaae_ros.data.bop_dataset import BopDataset, class_id_to_obj_id
 from cloudaae_ros.data.object_models import default_class_table
 from cloudaae_ros.resources import config_path, data_path
 from cloudaae_ros.ros import parameters
+from cloudaae_ros.ros.bag_playback import BagPlayback
 from cloudaae_ros.ros.conversions import frame_to_messages, pose_to_msg
 from cloudaae_ros.ros.node_help import usage
 from cloudaae_ros.ros.parameters import param
@@ -60,6 +69,10 @@ SETTLED_RELIABLE_S = 0.5
 SETTLED_OTHER_S = 3.0
 #: seconds between looks at the subscribers while the first frame waits
 WAIT_PERIOD = 0.1
+#: seconds between looks at the clock while a recording plays
+BAG_PERIOD = 0.005
+#: seconds the last message of a recording has to leave before 'done'
+BAG_FINISH = 0.5
 
 
 def topic_state(matched, endpoints):
@@ -111,6 +124,10 @@ class ScenePlayerParams:
 
     dataset: str = param('', 'BOP dataset root; empty = the bundled demo set '
                          '(data/demo_scenes).', read_only=True)
+    bag: str = param('', 'A rosbag2 recording (folder, .mcap or .db3) to play instead of the '
+                     'dataset: every recorded topic on its name made relative (remappable), '
+                     'messages unchanged at the recorded timing; empty = play the dataset.',
+                     read_only=True)
     split: str = param('test', 'Split folder of the dataset (test, train_pbr, ...).',
                        read_only=True)
     rate_hz: float = param(2.0, 'Frames published per second, Hz.', range=(0.01, 100.0),
@@ -160,6 +177,36 @@ class ScenePlayerNode(Node):
         """
         super().__init__('scene_player', **kwargs)
         self.params = parameters.declare(self, ScenePlayerParams)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.done = Future()
+        self.published = 0
+        self._finishing = False
+        self._start_timer = self._wait_timer = None
+        self._wait = None  # while the first frame waits: [start, states, unchanged since]
+        self.timer = None
+        self.playback = None
+        if self.params.bag:
+            self._open_bag()
+        else:
+            self._open_dataset()
+        if self.params.start_delay > 0:
+            self._start_timer = self.create_timer(self.params.start_delay, self._start)
+        else:
+            self._start()
+
+    def _open_bag(self):
+        """Create the publishers of the recording's topics."""
+        self.playback = BagPlayback(self, self.params.bag)
+        for name, topic in (('pub_depth', 'depth'), ('pub_info', 'camera_info'),
+                            ('pub_mask', 'mask'), ('pub_gt', 'ground_truth/poses'),
+                            ('pub_labels', 'ground_truth/labels')):
+            setattr(self, name, self.playback.publisher(topic))
+        topics = ', '.join(f'{t} ({n})' for t, (_, n) in sorted(self.playback.topics.items()))
+        self.get_logger().info(f'playing the recording {self.params.bag}: {topics}; '
+                               f'loop={self.params.loop}')
+
+    def _open_dataset(self):
+        """Open the BOP dataset and create the publishers of its frames."""
         root = self.params.dataset or str(data_path('demo_scenes'))
         self.dataset = BopDataset(root, self.params.split)
         self.frame_ids = [(s, i) for s in self.dataset.scene_ids()
@@ -175,23 +222,12 @@ class ScenePlayerNode(Node):
         self.pub_mask = self.create_publisher(Image, 'mask', 5)
         self.pub_gt = self.create_publisher(PoseArray, 'ground_truth/poses', 10)
         self.pub_labels = self.create_publisher(String, 'ground_truth/labels', 10)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.done = Future()
         self._cache = {}
         self.index = 0
-        self.published = 0
-        self._finishing = False
-        self._start_timer = self._wait_timer = None
-        self._wait = None  # while the first frame waits: [start, states, unchanged since]
-        self.timer = None
         self.get_logger().info(
             f'playing {len(self.frame_ids)} frames of {root}/{self.params.split} at '
             f'{self.params.rate_hz} Hz, depth {self.params.depth_encoding}, frame '
             f'{self.params.frame_id!r}, loop={self.params.loop}')
-        if self.params.start_delay > 0:
-            self._start_timer = self.create_timer(self.params.start_delay, self._start)
-        else:
-            self._start()
 
     def _start(self):
         if self._start_timer is not None:
@@ -208,7 +244,10 @@ class ScenePlayerNode(Node):
         self._wait_timer = self.create_timer(WAIT_PERIOD, self._check_subscribers)
 
     def _play(self):
-        self.timer = self.create_timer(1.0 / self.params.rate_hz, self._tick)
+        if self.playback is not None:
+            self.timer = self.create_timer(BAG_PERIOD, self._tick_bag)
+        else:
+            self.timer = self.create_timer(1.0 / self.params.rate_hz, self._tick)
 
     def _waited(self):
         """Return the (topic, publisher) pairs the first frame waits for."""
@@ -217,7 +256,7 @@ class ScenePlayerNode(Node):
         if self.params.wait_for_subscribers:
             pubs += [('ground_truth/poses', self.pub_gt),
                      ('ground_truth/labels', self.pub_labels)]
-        return pubs
+        return [(topic, pub) for topic, pub in pubs if pub is not None]  # a recording's
 
     def _check_subscribers(self):
         """Release the first frame once the waited subscribers settle, or at the timeout."""
@@ -280,6 +319,37 @@ class ScenePlayerNode(Node):
             self.index = 0
             # one more tick lets the last frame leave before 'done'
             self._finishing = not self.params.loop
+
+    def _tick_bag(self):
+        """Publish the recording's messages now due; finish (or loop) at its end."""
+        if not self.context.ok():  # shutting down (SIGINT/SIGTERM): publish nothing
+            return
+        now = time.monotonic()
+        if self._finishing:
+            if now >= self._finishing:
+                self.timer.cancel()
+                self.playback.close()
+                self.get_logger().info(f'done: published {self.published} frames of the '
+                                       'recording')
+                if self.params.exit_when_done:
+                    self.done.set_result(True)
+            return
+        try:
+            more = self.playback.step(now)
+        except RuntimeError:  # rclpy's RCLError when the context closes mid-publish
+            if self.context.ok():
+                raise
+            return
+        self.published = self.playback.sent.get(self._bag_frame_topic(), 0)
+        if not more and not self.params.loop:
+            self._finishing = now + BAG_FINISH  # the last messages leave before 'done'
+
+    def _bag_frame_topic(self):
+        """The recorded topic whose messages count as frames (depth, else the first)."""
+        for topic in ('/depth', 'depth'):
+            if topic in self.playback.topics:
+                return topic
+        return min(self.playback.topics)
 
     def _frame(self, scene_id, im_id):
         """Load a frame, from the bounded cache when it was read before."""
