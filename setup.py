@@ -31,6 +31,7 @@ setup(
         (share, ['package.xml']),
         (os.path.join(share, 'config'),
          glob('config/*.yaml') + glob('config/*.xml')),
+        (os.path.join(share, 'launch'), glob('launch/*.launch.py')),
     ] + _tree('data', os.path.join(share, 'data'))
     + _tree('models', os.path.join(share, 'models')),
     install_requires=['setuptools'],

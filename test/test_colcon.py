@@ -37,6 +37,8 @@ def test_colcon_build_installs_executables_and_share(tmp_path):
     share = prefix / 'share' / 'cloudaae_ros'
     assert (share / 'package.xml').is_file()
     assert (share / 'config' / 'pose_estimator.yaml').is_file()
+    for name in ('pose_estimator.launch.py', 'demo.launch.py'):  # where ros2 launch looks
+        assert (share / 'launch' / name).is_file(), name
     assert (share / 'models' / 'ycbv_default' / 'model.safetensors').is_file()
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
             / 'cloudaae_ros').is_file()
