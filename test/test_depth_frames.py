@@ -95,7 +95,7 @@ def test_the_mask_wait_follows_the_recent_mask_delays():
     for k in range(DELAY_HISTORY):  # masks every frame, 10 ms after their depth images
         t = 1.0 + k / 30
         out = _pair(m, t, tracks=True, wait=0.05)
-        assert out[0].wait == 0.0 or k >= DELAY_HISTORY // 2
+        assert out[0].wait == 0.05  # a stream starts by expecting its masks
         clock.now += 0.01
         assert [h.kind for h in m.add('mask', _msg(t))] == ['mask']
         clock.now += 0.02

@@ -131,14 +131,18 @@ class FrameMatcher:
         """Whether a depth frame should wait up to ``mask_wait`` seconds for its mask.
 
         True when at least :data:`EXPECTED_SHARE` of the last :data:`DELAY_HISTORY` pairs
-        (at least half of them seen) got their mask within ``mask_wait`` of their depth.
+        got their mask within ``mask_wait`` of their depth, and while fewer than half of
+        them have been seen (a stream starts by expecting its masks: the first frames after
+        a track starts would otherwise be answered from depth and their masks come late).
         """
         with self._lock:
             return self._expected(mask_wait)
 
     def _expected(self, mask_wait):
-        if not mask_wait > 0 or len(self._delays) < DELAY_HISTORY // 2:
+        if not mask_wait > 0:
             return False
+        if len(self._delays) < DELAY_HISTORY // 2:
+            return True
         kept = sum(d is not None and d <= mask_wait for d in self._delays)
         return kept >= EXPECTED_SHARE * len(self._delays)
 

@@ -121,8 +121,17 @@ class FrameProcessing:
         with self.stats.lock:
             for _, exc in result.rejected:
                 self.stats.rejected[getattr(exc, 'reason', 'rejected')] += 1
+        self._warn_search_errors(result.rejected)
         self.stats.add_latency({'late_mask': time.perf_counter() - t0})
         return result
+
+    def _warn_search_errors(self, rejected):
+        """Log (rate-limited) the segments lost to a failure that is not theirs."""
+        for i, exc in rejected:
+            if getattr(exc, 'reason', None) == 'search_error':
+                self._throttled('search_error').warning(
+                    f'segment {i}: {exc} (torch, device or memory; counted as '
+                    'rejected_search_error)', throttle_duration_sec=5.0)
 
     def _publish_result(self, header, result, params, image, segments, skipped, clock):
         """Drop the low scores, publish the frame and count it; return the kept result."""
@@ -142,6 +151,7 @@ class FrameProcessing:
                 self.stats.rejected[reason] += n
             for _, exc in result.rejected:
                 self.stats.rejected[getattr(exc, 'reason', 'rejected')] += 1
+        self._warn_search_errors(result.rejected)
         timings = {'parse': t1 - t0, **result.timings, 'estimate': t2 - t1,
                    'publish': t3 - t2, 'frame': t3 - t0}
         if segments is None:
