@@ -304,3 +304,47 @@ def surface_gap_naive(a, b, percentile=95.0):
     """Reference of ``class_matching.surface_gap``: the larger directed percentile gap."""
     return max(float(np.percentile(nearest_distances_naive(a, b), percentile)),
                float(np.percentile(nearest_distances_naive(b, a), percentile)))
+
+
+def colour_scores_naive(points, colours, model, R, t, tolerance):
+    """Loop reference of ``colour_check.colour_scores``: per candidate, per point.
+
+    Args:
+        points: (P, 3) float camera-frame points, metres; colours: (P, 3) float RGB 0..1.
+        model: colour_check.ColourModel (its points, smoothed colours and grid geometry).
+        R: (C, 3, 3) float rotations; t: (C, 3) float metres.
+        tolerance: metres.
+
+    Returns:
+        (scores (C,) float64, counts (C,) int64), as ``colour_scores``' first two.
+
+    """
+    def ncc(a, b):
+        if len(a) < 2:
+            return 0.0
+        da, db = a - a.mean(), b - b.mean()
+        den = np.sqrt((da * da).sum() * (db * db).sum())
+        return float((da * db).sum() / den) if den > 1e-6 else 0.0
+
+    def chroma(c):
+        return c[:2] / (c.sum() + 0.03)
+
+    grid = model.grid
+    pts = np.asarray(points, np.float32)
+    scores, counts = [], []
+    for Rc, tc in zip(np.asarray(R, np.float32), np.asarray(t, np.float32)):
+        local = ((pts - tc) @ Rc).astype(np.float32)  # R^T (x - t), the object frame
+        index = grid_nearest_naive(model.points, grid.origin, grid.voxel, grid.dims, local)
+        image, pred = [], []
+        for q, k, c in zip(local, index, colours):
+            if np.linalg.norm(q.astype(np.float64) - model.points[k]) <= tolerance:
+                image.append(np.asarray(c, np.float64))
+                pred.append(model.colours[k].astype(np.float64))
+        image, pred = np.array(image).reshape(-1, 3), np.array(pred).reshape(-1, 3)
+        rgb = np.mean([ncc(image[:, f], pred[:, f]) for f in range(3)])
+        ci = np.array([chroma(c) for c in image]).reshape(-1, 2)
+        cp = np.array([chroma(c) for c in pred]).reshape(-1, 2)
+        chrom = np.mean([ncc(ci[:, f], cp[:, f]) for f in range(2)])
+        scores.append(0.5 * (rgb + chrom))
+        counts.append(len(image))
+    return np.array(scores), np.array(counts, dtype=np.int64)

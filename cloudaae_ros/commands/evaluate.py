@@ -68,6 +68,9 @@ def build_parser():
     p.add_argument('--box-jitter', type=float, default=0.0, metavar='F', help='with --boxes: '
                    'each side of a box moves in or out by up to F/2 of its size, so it grows '
                    'or shrinks by up to F (default: 0)')
+    p.add_argument('--color', action='store_true', help="pass each image's rgb/ colour image "
+                   '(PNG or JPG, registered to the depth) to the estimator: symmetry twins and '
+                   'near ties are re-ranked by colour (inference.colour_check; frame by frame)')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     return p
 
@@ -124,7 +127,7 @@ def _meta(args, estimator, result):
             'mask_every': args.mask_every, 'mask_drop': args.mask_drop,
             'mask_noise': args.mask_noise, 'seed': args.seed,
             'boxes': args.boxes, 'box_jitter': args.box_jitter,
-            'objects': args.objects, 'no_network': args.no_network,
+            'objects': args.objects, 'no_network': args.no_network, 'color': args.color,
             'device': str(estimator.device), 'frames': result.frames,
             'seconds': result.seconds, 'seconds_per_image': mean_time,
             'step': estimator.meta.get('step')}
@@ -157,7 +160,7 @@ def main(argv=None):
         classes = _objects(estimator, args)
         result = ev.evaluate_dataset(dataset, estimator, args.max_frames,
                                      _progress(args.quiet), tracking, args.frame_rate, classes,
-                                     masks)
+                                     masks, color=args.color)
     table = result.table()
     per_object, pooled = ev.summarize_tracks(ev.tracks_from_records(result.records))
     if pooled.pairs:

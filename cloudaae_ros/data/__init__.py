@@ -40,3 +40,6 @@ from cloudaae_ros.data.class_matching import (ClassMatch, match_network_classes,
                                               nearest_distances, surface_gap, symmetries_agree,
                                               describe_symmetries, symmetry_warning,
                                               MATCH_TOLERANCE, DIAMETER_TOLERANCE)
+
+from cloudaae_ros.data.model_colours import (bake_object_colours, load_mesh_colours,  # noqa: F401
+                                             load_object_colours, sample_coloured_mesh)

@@ -101,6 +101,8 @@ class BopFrame:
         depth: (H, W) float32, metres, 0 = invalid.
         gts: tuple of :class:`BopGt`, in ``scene_gt.json`` order.
         rgb: (H, W, 3) uint8 BGR image, or None (not loaded or absent).
+        rgb_path: path of the image's ``rgb/<im_id:06d>.png`` (or ``.jpg``), or None
+            (absent); :meth:`color` reads it on first use.
 
     """
 
@@ -112,6 +114,39 @@ class BopFrame:
     depth: np.ndarray
     gts: Tuple[BopGt, ...]
     rgb: Optional[np.ndarray] = None
+    rgb_path: Optional[str] = None
+
+    def color(self):
+        """The colour image registered to the depth image, read on first use.
+
+        Returns:
+            (H, W, 3) uint8 RGB, or None when the frame has no ``rgb/`` image.
+
+        Raises:
+            ValueError: the image cannot be decoded, is not 8-bit colour, or its size is
+                not the depth image's.
+
+        """
+        if self.rgb_path is None:
+            return None
+        cached = self.__dict__.get('_color')
+        if cached is None:
+            cached = _read_color(self.rgb_path, self.depth_raw.shape)
+            object.__setattr__(self, '_color', cached)
+        return cached
+
+
+def _read_color(path, shape):
+    """(H, W, 3) uint8 RGB of a BOP ``rgb/`` image that must match ``shape`` (H, W)."""
+    bgr = read_png(path, np.uint8)
+    if bgr.ndim == 2:
+        bgr = np.repeat(bgr[..., None], 3, axis=2)
+    if bgr.ndim != 3 or bgr.shape[2] not in (3, 4):
+        raise ValueError(f'{path} is not a colour image (shape {bgr.shape})')
+    if bgr.shape[:2] != tuple(shape):
+        raise ValueError(f'{path} is {bgr.shape[1]}x{bgr.shape[0]}, its depth image '
+                         f'{shape[1]}x{shape[0]}: colour must be registered to depth')
+    return np.ascontiguousarray(bgr[..., 2::-1])  # BGR(A) -> RGB
 
 
 def label_image(frame):
@@ -370,10 +405,16 @@ class BopDataset:
         return tuple(out)
 
     def _rgb(self, folder, im_id):
-        for ext in ('png', 'jpg'):
+        path = self._rgb_path(folder, im_id)
+        return None if path is None else read_png(path, np.uint8)
+
+    @staticmethod
+    def _rgb_path(folder, im_id):
+        """Path of ``rgb/<im_id:06d>.png`` or ``.jpg`` (the first that exists), or None."""
+        for ext in ('png', 'jpg', 'jpeg'):
             path = os.path.join(folder, 'rgb', f'{im_id:06d}.{ext}')
             if os.path.isfile(path):
-                return read_png(path, np.uint8)
+                return path
         return None
 
     def load_frame(self, scene_id, im_id):
@@ -400,7 +441,8 @@ class BopDataset:
         depth = (raw.astype(np.float64) * scale).astype(np.float32)  # (H, W) metres
         gts = self._gts(scene_id, im_id, raw.shape)
         rgb = self._rgb(folder, im_id) if self.load_rgb else None
-        return BopFrame(scene_id, im_id, K, raw, scale, depth, gts, rgb)
+        return BopFrame(scene_id, im_id, K, raw, scale, depth, gts, rgb,
+                        self._rgb_path(folder, im_id))
 
     def frames(self):
         """Iterate over every frame of the split, by scene id then image id.

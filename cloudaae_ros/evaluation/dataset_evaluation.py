@@ -192,7 +192,7 @@ def _fill_object_tables(dataset, estimator, obj_ids, tables, class_of):
 
 
 def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, tracking=None,
-                     frame_rate=30.0, classes=None, masks=None):
+                     frame_rate=30.0, classes=None, masks=None, color=False):
     """Estimate every ground-truth instance of a BOP split and compute its errors.
 
     Args:
@@ -210,6 +210,9 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
             dropped, spoilt, or cut from boxes), or None: every ground-truth mask of every
             image.
 
+        color: pass each image's ``rgb/`` colour image to the estimator (frame by frame;
+            ``inference.colour_check``); a frame without one raises FileNotFoundError.
+
     Returns:
         :class:`EvaluationResult`.
 
@@ -226,6 +229,8 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
     if not frame_rate > 0:
         raise ValueError(f'frame_rate must be > 0 images per second, got {frame_rate}')
     class_of = obj_id_to_class_id if classes is None else _class_lookup(classes)
+    if color and tracking is not None:
+        raise ValueError('colour with tracking is not wired yet: evaluate frame by frame')
     masks = MaskSchedule() if masks is None else masks
     draws = np.random.default_rng(masks.seed)
     start = time.perf_counter()
@@ -249,7 +254,8 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
                                     frame.im_id / frame_rate, depth_scale=frame.depth_scale)
         elif segments:
             result = estimator.estimate_frame(frame.depth_raw, frame.K, segments,
-                                              depth_scale=frame.depth_scale)
+                                              depth_scale=frame.depth_scale,
+                                              color=_frame_color(frame) if color else None)
         else:
             result = FrameResult([], [], {})  # no mask: nothing to estimate
         seconds = time.perf_counter() - t0
@@ -262,6 +268,15 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
             break
     return EvaluationResult(records, done, tables.diameters, tables.symmetric, tables.names,
                             time.perf_counter() - start)
+
+
+def _frame_color(frame):
+    """(H, W, 3) uint8 RGB of a BopFrame; FileNotFoundError naming it when it has none."""
+    image = frame.color()
+    if image is None:
+        raise FileNotFoundError(f'scene {frame.scene_id} image {frame.im_id} has no rgb/'
+                                f'{frame.im_id:06d}.png or .jpg (evaluation with colour)')
+    return image
 
 
 def _class_lookup(classes):

@@ -33,3 +33,10 @@ from cloudaae_ros.inference.tracker import (  # noqa: F401
 
 from cloudaae_ros.inference.box_segments import (  # noqa: F401
     BoxSegmentConfig, box_to_mask, boxes_to_masks, centre_size_to_box)
+
+from cloudaae_ros.inference.colour_check import (  # noqa: F401
+    ColourChoice, ColourConfig, ColourImage, ColourModel, candidate_poses, choose_pose,
+    colour_scores, rerank_pose, segment_colours, twin_poses)
+
+from cloudaae_ros.inference.class_colours import (  # noqa: F401
+    class_colour_model, rerank_by_colour)

@@ -34,6 +34,7 @@ from cloudaae_ros.model.device import resolve_device, synchronize
 from cloudaae_ros.geometry.backprojection import (
     depth_to_metres, prepare_segment, SegmentConfig, SegmentRejected)
 from cloudaae_ros.geometry.icp import IcpConfig, refine_pose
+from cloudaae_ros.inference.class_colours import colour_image, rerank_by_colour
 from cloudaae_ros.inference.covariance import pose_covariance
 from cloudaae_ros.inference.symmetry import SymmetryTwins
 from cloudaae_ros.inference.hypotheses import (
@@ -294,7 +295,7 @@ class Estimator:
         dist, _ = self._trees[int(class_id)].query(local, distance_upper_bound=1.0)
         return float(np.mean(dist <= self.config.hypotheses.inlier_distance))
 
-    def estimate_segments(self, segments, frame=None, search=None):
+    def estimate_segments(self, segments, frame=None, search=None, color=None):
         """Estimate poses of already back-projected segments, each segment on its own.
 
         A segment whose network pose, search or ICP fails (an exception, or a pose that is
@@ -307,6 +308,8 @@ class Estimator:
                 includes the consistency with the depth frame), or None.
             search: HypothesisSearch to use instead of the configured one (e.g. a wider
                 one from :meth:`make_search`), or None.
+            color: colour_check.ColourImage of the frame, or None: each pose, its twins
+                and near ties are re-ranked by colour after the search (colour_check).
 
         Returns:
             FrameResult: estimates (``segment_index`` = position in ``segments``),
@@ -337,6 +340,8 @@ class Estimator:
         if searched:  # mesh-only objects always: their start is only a guess
             alternatives = self._search_isolated(search or self.search, observed, R, t, frame,
                                                  R_start, t_start, failed, searched)
+        rerank_by_colour(self, color, observed, R_start, t_start, alternatives,
+                         [i for i in range(len(segments)) if i not in failed])
         clock.append(time.perf_counter())
         out, late = self.finish_poses(observed, R_start, t_start, frame,
                                       [i for i in range(len(segments)) if i not in failed],
@@ -475,7 +480,7 @@ class Estimator:
                             self.score(class_id, observed, R, t), fitness, rmse, R0, t0,
                             index)
 
-    def estimate_frame(self, depth, K, segments, depth_scale=None, rng=None):
+    def estimate_frame(self, depth, K, segments, depth_scale=None, rng=None, color=None):
         """Back-project every segment of a frame and estimate all poses in one pass.
 
         Args:
@@ -484,6 +489,8 @@ class Estimator:
             segments: list of (class_id, mask (H, W) bool).
             depth_scale: metres per unit for integer depth (0.001 for millimetres).
             rng: numpy.random.Generator for resampling (default: seeded with 0).
+            color: (H, W, 3) uint8 RGB image registered to ``depth`` (same size and K), or
+                None (depth alone); see :meth:`estimate_segments`.
 
         Returns:
             FrameResult; segments that cannot be used are listed in ``rejected`` as
@@ -492,7 +499,8 @@ class Estimator:
         """
         prepared = self.prepare_frame(depth, K, segments, depth_scale, rng)
         t1 = time.perf_counter()
-        result = self.estimate_segments(prepared.segments, prepared.tensors)
+        result = self.estimate_segments(prepared.segments, prepared.tensors,
+                                        color=colour_image(color, K, np.shape(depth)))
         estimates = [_with_index(e, prepared.index[e.segment_index]) for e in result.estimates]
         rejected = prepared.rejected + [(prepared.index[k], exc) for k, exc in result.rejected]
         timings = {'backprojection': prepared.seconds, **result.timings,
