@@ -20,7 +20,8 @@ from cloudaae_ros.evaluation.box_schedule import BoxSchedule, jitter_box, mask_t
 from cloudaae_ros.evaluation.dataset_evaluation import evaluate_dataset
 from cloudaae_ros.evaluation.mask_schedule import MaskSchedule
 from cloudaae_ros.geometry.depth_regions import concave_pixels, depth_regions, support_plane
-from cloudaae_ros.inference.box_segments import (BoxSegmentConfig, box_to_mask, boxes_to_masks,
+from cloudaae_ros.inference.box_segments import (box_class, BoxSegmentConfig, box_to_mask,
+                                                 boxes_to_masks, boxes_to_segments,
                                                  centre_size_to_box, check_box)
 from cloudaae_ros.resources import data_path
 
@@ -110,8 +111,10 @@ def test_config_and_input_refusals():
 
 
 def _fold(sign):
-    """Depth of two planes meeting at column 80: a valley (sign 1: the fold is farthest
-    from the camera) or a ridge (sign -1: nearest)."""
+    """Depth of two planes meeting at column 80: a valley (1) or a ridge (-1).
+
+    In a valley the fold is the farthest from the camera, on a ridge the nearest.
+    """
     cols = np.arange(160, dtype=np.float64)
     z = 1.0 - sign * 0.002 * np.abs(cols - 80)  # 2 mm a pixel (0.5 m wide at 1 m): ~45 deg
     return np.repeat(z[None, :], 120, axis=0).astype(np.float32)
@@ -287,3 +290,26 @@ def test_cli_boxes(tmp_path, capsys):
         base = [a for a in argv if a not in ('--boxes', '--box-jitter', '0.1')]
         assert cli.main(base + extra) == 2
         assert message.replace('\\', '') in capsys.readouterr().err
+
+
+def test_detector_classes_resolve_as_labels():
+    names = ['can', 'box', 'mug']
+    assert [box_class(k, names) for k in ('box', ' mug', '1', '3', '4', '0', 'cup', '')] == \
+        [1, 2, 0, 2, None, None, None, None]
+    assert box_class('7', names, {7: 2}) == 2 and box_class('1', names, {7: 2}) is None
+
+
+def test_boxes_to_segments_on_a_real_frame(real_frames):
+    frame = real_frames[0]
+    names = [f'class_{k}' for k in range(21)]
+    detections = [(str(g.obj_id), mask_to_box(g.mask_visib)) for g in frame.gts]
+    detections += [('no_such_class', (0, 0, 50, 50)), ('1', (0, 0, 3, 3))]  # unknown, tiny
+    segments, skipped = boxes_to_segments(frame.depth, frame.K, detections, names,
+                                          diameter=lambda c: 0.3)
+    assert [c for c, _ in segments] == [g.obj_id - 1 for g in frame.gts]
+    assert skipped == {'unknown_label': 1, 'empty_box': 1}
+    for (_, mask), g in zip(segments, frame.gts):
+        assert _scores(mask, g.mask_visib & (frame.depth > 0))[0] > 0.6
+    few, skipped = boxes_to_segments(frame.depth, frame.K, detections[:3], names,
+                                     max_segments=2)
+    assert len(few) == 2 and skipped == {'too_many_segments': 1}

@@ -34,6 +34,7 @@ pixel ``(u, v)`` with centre ``(u + 0.5, v + 0.5)`` in these coordinates is insi
 :func:`centre_size_to_box`.
 """
 
+from collections import Counter
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -369,3 +370,76 @@ def boxes_to_masks(depth, K, boxes, diameters=None, config=BoxSegmentConfig(),
     metres = depth_to_metres(depth, depth_scale)
     K = check_intrinsics(K)
     return _masks(metres, K, boxes, diameters, config)
+
+
+def box_class(key, class_names, label_ids=None):
+    """Resolve a detector's class to a class id, as the mask's labels are resolved.
+
+    Args:
+        key: str (vision_msgs ``hypothesis.class_id``): a class name of ``class_names``,
+            or an integer label mapped as a label image's (``label_ids``, or label L ->
+            class L - 1 without).
+        class_names: sequence of str, the class table in class id order.
+        label_ids: dict label -> class id (the node's label map), or None.
+
+    Returns:
+        int class id, or None when the key names no class.
+
+    """
+    names = list(class_names)
+    key = str(key).strip()
+    if key in names:
+        return names.index(key)
+    try:
+        label = int(key)
+    except ValueError:
+        return None
+    if label_ids is not None:
+        return label_ids.get(label)
+    return label - 1 if 1 <= label <= len(names) else None
+
+
+def boxes_to_segments(depth, K, detections, class_names, diameter=None, label_ids=None,
+                      config=BoxSegmentConfig(), depth_scale=None, max_segments=None):
+    """Turn a frame's box detections into estimator segments (the masks' counterpart).
+
+    Args:
+        depth: (H, W) uint16 (with ``depth_scale``) or float metres, 0 = invalid.
+        K: (3, 3) float, pinhole intrinsics, pixels.
+        detections: sequence of (class key, (x0, y0, x1, y1) pixels), see :func:`box_class`
+            and :func:`centre_size_to_box`.
+        class_names: sequence of str, the class table.
+        diameter: callable class id -> metres (the object's size bound), or None.
+        label_ids: dict label -> class id, or None (see :func:`box_class`).
+        config: BoxSegmentConfig.
+        depth_scale: float, metres per unit of an integer ``depth``.
+        max_segments: int, keep at most this many boxes (the first), or None.
+
+    Returns:
+        (segments, skipped): list of (class_id, (H, W) bool mask) in detection order, and a
+        Counter of skipped detections by reason ('unknown_label', 'empty_box': too few
+        object pixels in it, 'too_many_segments').
+
+    Raises:
+        ValueError: a malformed box, K or depth.
+
+    """
+    skipped = Counter()
+    kept = []
+    for key, box in detections:
+        class_id = box_class(key, class_names, label_ids)
+        if class_id is None:
+            skipped['unknown_label'] += 1
+        elif max_segments is not None and len(kept) >= max_segments:
+            skipped['too_many_segments'] += 1
+        else:
+            kept.append((class_id, check_box(box)))
+    sizes = [None if diameter is None else diameter(c) for c, _ in kept]
+    masks = boxes_to_masks(depth, K, [b for _, b in kept], sizes, config, depth_scale)
+    segments = []
+    for (class_id, _), mask in zip(kept, masks):
+        if mask.any():
+            segments.append((class_id, mask))
+        else:
+            skipped['empty_box'] += 1
+    return segments, skipped
