@@ -151,16 +151,20 @@ def grow_region(keep, z, allowed, step, step_ratio, iterations):
 
     """
     z = np.asarray(z, np.float64)
+    h, w = z.shape
+    offsets = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx]
+    links = []  # (h, w) bool per offset: allowed here, depth-connected to that neighbour
+    for dy, dx in offsets:
+        nz = _shifted(z, dy, dx, 0.0)
+        links.append(allowed & (np.abs(z - nz) <= step + step_ratio * np.minimum(z, nz)))
     keep = keep.copy()
+    pad = np.zeros((h + 2, w + 2), bool)
     for _ in range(iterations):
-        add = np.zeros(keep.shape, bool)
-        for dy in (-1, 0, 1):
-            for dx in (-1, 0, 1):
-                if dy or dx:
-                    nz = _shifted(z, dy, dx, 0.0)
-                    add |= _shifted(keep, dy, dx, False) & \
-                        (np.abs(z - nz) <= step + step_ratio * np.minimum(z, nz))
-        add &= allowed & ~keep
+        pad[1:-1, 1:-1] = keep
+        add = np.zeros((h, w), bool)
+        for (dy, dx), link in zip(offsets, links):
+            add |= pad[1 + dy:h + 1 + dy, 1 + dx:w + 1 + dx] & link
+        add &= ~keep
         if not add.any():
             break
         keep |= add
