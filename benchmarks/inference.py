@@ -11,9 +11,13 @@ the plain ``icp`` refinement (paper's ICP and score). The same frame is then est
 every class posed from its mesh (``EstimatorConfig.network_off`` = all the network's
 classes: the start from the segment, the search, ICP and score), and ``Estimator.set_objects``
 is timed for one mesh-only object of 50k+ triangles and for the six composite test shapes.
+Colour: the first image of each bundled real video (``data/ycbv_real_video``, 13 objects, with
+their ``rgb/`` images) is estimated with and without its colour image, alternately, in the
+same run (``color_vs_depth``: median time per frame with colour / without).
 Last line: ``forward_ms_per_object=... icp_ms_per_object=... frame6_ms=...
 verify_ms_per_object=... verify_vs_icp_path=... mesh_only_ms_per_object=...
-mesh_only_vs_network=... set_objects_50k_s=... set_objects_shapes_s=...``.
+mesh_only_vs_network=... set_objects_50k_s=... set_objects_shapes_s=...
+color_frame_ms=... depth_frame_ms=... color_vs_depth=...``.
 """
 
 from dataclasses import replace
@@ -116,6 +120,30 @@ def mesh_only_cost(est, frame, segs, repeats):
     return network, mesh
 
 
+def colour_cost(est, repeats):
+    """Seconds per real frame without and with its colour image (alternating, medians).
+
+    Returns:
+        (depth-only seconds, with-colour seconds), medians over ``repeats`` passes of the
+        first image of each scene of ``data/ycbv_real_video``.
+
+    """
+    from cloudaae_ros.resources import data_path
+    data = BopDataset(data_path('ycbv_real_video'))
+    frames = [data.load_frame(s, data.image_ids(s)[0]) for s in data.scene_ids()]
+    inputs = [(f.depth_raw, f.K, frame_segments(f), f.depth_scale, f.color()) for f in frames]
+    depth, colour = [], []
+    for k in range(repeats + 1):
+        for runs, with_colour in ((depth, False), (colour, True)):
+            t0 = time.perf_counter()
+            for raw, K, segs, scale, rgb in inputs:
+                est.estimate_frame(raw, K, segs, depth_scale=scale,
+                                   color=rgb if with_colour else None)
+            if k:  # the first pass warms up (colour models are built on first use)
+                runs.append((time.perf_counter() - t0) / len(inputs))
+    return float(np.median(depth)), float(np.median(colour))
+
+
 def _write_ply(path, vertices, triangles):
     """Write a mesh, vertices (V, 3) metres, to a PLY in millimetres; return the path."""
     import open3d as o3d
@@ -176,6 +204,7 @@ def main(argv=None):
     network_obj, mesh_obj = mesh_only_cost(est, frame, segs, args.repeats)
     with tempfile.TemporaryDirectory() as tmp:
         add_big, big_tris, add_shapes = set_objects_cost(est, tmp)
+    depth_real, colour_real = colour_cost(est, args.repeats)
     print(f'machine: {machine(args.device)}; device {est.device}; {len(segs)} objects')
     print(f'forward batch 1: {forward * 1e3:.2f} ms (gather-based EdgeConv: '
           f'{naive * 1e3:.2f} ms)')
@@ -186,13 +215,17 @@ def main(argv=None):
           f'meshes (network_off) {mesh_obj * 1e3:.1f} ms')
     print(f'set_objects: one mesh of {big_tris} triangles {add_big:.2f} s, the {len(SHAPES)} '
           f'composite shapes {add_shapes:.2f} s')
+    print(f'real frame (ycbv_real_video, first image of each video): depth only '
+          f'{depth_real * 1e3:.1f} ms, with its colour image {colour_real * 1e3:.1f} ms')
     print(result_line(forward_ms_per_object=forward * 1e3, icp_ms_per_object=icp_fast * 1e3,
                       frame6_ms=frame_s * 1e3, forward_speedup_vs_naive=naive / forward,
                       icp_speedup_vs_open3d=icp_o3d / icp_fast,
                       verify_ms_per_object=verify * 1e3, verify_vs_icp_path=verify / icp_path,
                       mesh_only_ms_per_object=mesh_obj * 1e3,
                       mesh_only_vs_network=mesh_obj / network_obj,
-                      set_objects_50k_s=add_big, set_objects_shapes_s=add_shapes))
+                      set_objects_50k_s=add_big, set_objects_shapes_s=add_shapes,
+                      color_frame_ms=colour_real * 1e3, depth_frame_ms=depth_real * 1e3,
+                      color_vs_depth=colour_real / depth_real))
     return 0
 
 
