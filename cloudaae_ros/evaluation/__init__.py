@@ -21,6 +21,9 @@ from cloudaae_ros.evaluation.dataset_evaluation import (EvalRecord, ObjectTables
 from cloudaae_ros.evaluation.mask_schedule import (MaskNoise, MaskSchedule,  # noqa: F401
                                                    perturb_mask)
 
+from cloudaae_ros.evaluation.box_schedule import (BoxSchedule, jitter_box,  # noqa: F401
+                                                  mask_to_box)
+
 from cloudaae_ros.evaluation.overlay import (OverlayPose, class_rgb, class_bgr,  # noqa: F401
                                              depth_colormap, draw_overlay, PALETTE, OUTLINE_BGR,
                                              FrameEstimate, estimates_by_frame,
