@@ -141,7 +141,8 @@ class FrameProcessing:
         result = dataclasses.replace(result, estimates=kept)
         t2 = time.perf_counter()
         self.publish(header, result, params.publish_markers,
-                     image if params.publish_overlay else None)
+                     image if params.publish_overlay else None,
+                     params.tf_prefix if params.publish_tf else None)
         t3 = time.perf_counter()
         with self.stats.lock:
             self.stats.counts['frames_processed'] += 1

@@ -74,6 +74,10 @@ outputs are published only while active, see :mod:`cloudaae_ros.ros.publishing`)
   map with each estimate's model points projected in its class colour and 'class score'
   beside them; the plain colour map for a frame without estimate. Drawn only while it has a
   subscriber (and ``publish_overlay``); the publisher exists from configure.
+- ``/tf`` (tf2_msgs/TFMessage, a TransformBroadcaster's QoS; when ``publish_tf``): one
+  transform per estimate of a frame with estimates, parent the depth image's frame_id,
+  child ``<tf_prefix><class>_<id>`` (track id, or the index without tracking), the depth
+  image's stamp (:mod:`cloudaae_ros.ros.tf_conversions`).
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, once per ``diagnostics_period``):
   frames received/processed/dropped, per-stage latency, messages dropped unmatched by the
   synchroniser, rejected segments by reason (``too_many_segments`` counts those beyond
@@ -355,7 +359,7 @@ class PoseEstimatorNode(FrameInputs, FrameProcessing, ParameterChanges, Lifecycl
             self.estimator = self.params = self._applied = None
 
     # -- output -------------------------------------------------------------------------
-    def publish(self, header, result, markers=True, overlay=None):
+    def publish(self, header, result, markers=True, overlay=None, tf_prefix=None):
         """Publish the outputs of one frame with the input header (only while active).
 
         Args:
@@ -364,13 +368,21 @@ class PoseEstimatorNode(FrameInputs, FrameProcessing, ParameterChanges, Lifecycl
             markers: also publish the MarkerArray.
             overlay: (depth, depth_scale, K) of the frame to draw the overlay on while the
                 overlay topic has a subscriber (see :meth:`overlay_image`), or None.
+            tf_prefix: str, also broadcast the estimates on ``/tf`` with this child frame
+                prefix, or None for no ``/tf``. A depth image without frame_id (no parent
+                frame) gives no transforms and a throttled warning.
 
         """
         outputs = self.outputs
-        if outputs is not None:
+        if outputs is None:
+            return
+        try:
             outputs.publish_frame(self.estimator, header, result.estimates, markers,
                                   None if overlay is None else
-                                  lambda: self.overlay_image(result, *overlay))
+                                  lambda: self.overlay_image(result, *overlay), tf_prefix)
+        except ValueError as exc:
+            self._throttled('tf').warning(f'no /tf for this frame: {exc}',
+                                          throttle_duration_sec=5.0)
 
     def publish_info(self):
         """Publish the latched ``label_info`` and ``detection_info`` of the model now."""

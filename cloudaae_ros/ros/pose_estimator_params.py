@@ -15,6 +15,7 @@ from cloudaae_ros.ros.input_qos import INPUT_QOS_CHOICES
 from cloudaae_ros.ros.object_params import (parse_network_off, parse_object_entries,
                                             parse_object_symmetries)
 from cloudaae_ros.ros.parameters import param, ParameterError
+from cloudaae_ros.ros.tf_conversions import check_tf_prefix
 
 #: floor of ``min_segment_points``: the principal axes (a 3x3 covariance) and the Kabsch fit
 #: need at least 3 non-collinear points; 10 leaves a margin, so a speck of a few pixels
@@ -138,6 +139,12 @@ class PoseEstimatorParams:
     publish_overlay: bool = param(True, 'Publish the overlay image (depth colour map with the '
                                   'posed models) on overlay; drawn only while it has a '
                                   'subscriber.')
+    publish_tf: bool = param(True, 'Broadcast each published object on /tf: parent the depth '
+                             "image's frame, child <tf_prefix><class>_<id> (the track id with "
+                             'tracking, else its index in detections), stamp of the depth '
+                             'image.')
+    tf_prefix: str = param('', "Put before every child frame id on /tf (e.g. 'cloudaae/'); "
+                           "'' = none; no leading '/' and no whitespace.")
     input_qos: str = param('auto', 'Reliability of the depth, camera_info and mask '
                            'subscriptions: auto = that of their publishers (reliable when '
                            'all are, followed when a publisher with another QoS appears), '
@@ -271,6 +278,10 @@ class PoseEstimatorParams:
         except ValueError as exc:
             raise ParameterError(f"parameter 'device': {exc}") from None
         parse_label_map(self.label_map)
+        try:
+            check_tf_prefix(self.tf_prefix)
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"parameter 'tf_prefix': {exc}") from None
         parse_object_entries(self.objects)
         parse_object_symmetries(self.object_symmetries)
         parse_network_off(self.network_off)

@@ -3,12 +3,13 @@
 """The pose estimator's output topics: publishers, per-class caches and one frame's messages.
 
 :class:`PoseOutputs` owns every publisher of the frame outputs (``poses``,
-``pose/<class>``, ``markers``, ``overlay``, ``detections``) and of the latched
-``detection_info`` / ``label_info``, plus the per-class caches built from the model points
-(marker points and the model's box). It is created when the node is configured and
-destroyed at clean-up. Publishing is guarded: :attr:`PoseOutputs.enabled` (set while the
-node is active) and :meth:`PoseOutputs.close` (destroying) are checked under one lock, so
-nothing is published by a frame that ends after deactivation or during shutdown.
+``pose/<class>``, ``markers``, ``overlay``, ``detections``, the object frames on
+``/tf``) and of the latched ``detection_info`` / ``label_info``, plus the per-class
+caches built from the model points (marker points and the model's box). It is created
+when the node is configured and destroyed at clean-up. Publishing is guarded:
+:attr:`PoseOutputs.enabled` (set while the node is active) and :meth:`PoseOutputs.close`
+(destroying) are checked under one lock, so nothing is published by a frame that ends
+after deactivation or during shutdown.
 """
 
 import threading
@@ -24,6 +25,7 @@ from visualization_msgs.msg import MarkerArray
 from cloudaae_ros.ros import conversions as conv
 from cloudaae_ros.ros import detection_conversions as det
 from cloudaae_ros.ros import marker_conversions as marker_conv
+from cloudaae_ros.ros import tf_conversions
 
 #: QoS of ``detection_info`` and ``label_info``: latched (a late subscriber gets the last)
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
@@ -64,7 +66,8 @@ class PoseOutputs:
     """Publishers and per-class caches of the pose estimator's outputs (see module doc).
 
     Attributes:
-        poses, markers, overlay, detections, detection_info, label_info: the publishers.
+        poses, markers, overlay, detections, detection_info, label_info, tf: the
+            publishers (``tf``: tf2_msgs/TFMessage on ``/tf``, as a TransformBroadcaster's).
         pose_class: dict class name -> ``pose/<name>`` publisher.
         enabled: bool, frame outputs are published (the node is active).
         lock: threading.Lock held while publishing and to change ``enabled`` / close.
@@ -83,6 +86,7 @@ class PoseOutputs:
         self.detection_info = node.create_publisher(VisionInfo, 'detection_info', LATCHED)
         self.label_info = node.create_publisher(LabelInfo, 'label_info', LATCHED)
         self.overlay = node.create_publisher(Image, 'overlay', qos_profile_sensor_data)
+        self.tf = tf_conversions.create_tf_publisher(node)
         # every class's publisher now: one created on demand loses its first messages to
         # discovery
         self.pose_class = {}
@@ -130,7 +134,7 @@ class PoseOutputs:
                 return False
             self._closed, self.enabled = True, False
         for pub in (self.poses, self.markers, self.detections, self.detection_info,
-                    self.label_info, self.overlay, *self.pose_class.values()):
+                    self.label_info, self.overlay, self.tf, *self.pose_class.values()):
             self._node.destroy_publisher(pub)
         self.pose_class.clear()
         return True
@@ -163,7 +167,8 @@ class PoseOutputs:
         return box
 
     # -- messages -------------------------------------------------------------------------
-    def publish_frame(self, estimator, header, estimates, markers=True, overlay=None):
+    def publish_frame(self, estimator, header, estimates, markers=True, overlay=None,
+                      tf_prefix=None):
         """Publish the outputs of one frame with the input header (nothing unless enabled).
 
         Args:
@@ -173,9 +178,16 @@ class PoseOutputs:
             markers: also publish the MarkerArray (marker ids: see :func:`marker_ids`).
             overlay: callable () -> (H, W, 3) uint8 BGR image, called only while the overlay
                 topic has a subscriber, or None.
+            tf_prefix: str, also publish the estimates on ``/tf`` (child frames
+                ``<tf_prefix><class>_<id>``, see :mod:`cloudaae_ros.ros.tf_conversions`;
+                nothing for a frame without estimates), or None for no ``/tf``.
 
         Returns:
             True if the frame was published.
+
+        Raises:
+            ValueError: ``tf_prefix`` given and the header has an empty frame_id (the
+                other outputs are published first).
 
         """
         with self.lock:
@@ -192,6 +204,8 @@ class PoseOutputs:
                 self.markers.publish(self._marker_array(estimator, header, estimates))
             if overlay is not None and self.overlay.get_subscription_count() > 0:
                 self.overlay.publish(conv.bgr_to_image(overlay(), header))
+            if tf_prefix is not None and estimates:
+                self.tf.publish(tf_conversions.estimates_to_tf(estimates, header, tf_prefix))
         return True
 
     def _marker_array(self, estimator, header, estimates):
