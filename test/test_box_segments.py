@@ -15,7 +15,7 @@ import pytest
 
 from cloudaae_ros import cli
 from cloudaae_ros.data.bop_dataset import BopDataset
-from cloudaae_ros.data.scene_rendering import load_meshes, render_frame, RenderConfig
+from cloudaae_ros.data.scene_rendering import load_meshes
 from cloudaae_ros.evaluation.box_schedule import BoxSchedule, jitter_box, mask_to_box
 from cloudaae_ros.evaluation.dataset_evaluation import evaluate_dataset
 from cloudaae_ros.evaluation.mask_schedule import MaskSchedule
@@ -24,45 +24,10 @@ from cloudaae_ros.inference.box_segments import (box_class, BoxSegmentConfig, bo
                                                  boxes_to_masks, boxes_to_segments,
                                                  centre_size_to_box, check_box)
 from cloudaae_ros.resources import data_path
+from table_scene import TableScene
 
 K = np.array([[500.0, 0.0, 160.0], [0.0, 500.0, 120.0], [0.0, 0.0, 1.0]])
 CRACKER, SUGAR, SOUP, MUSTARD = 1, 2, 3, 4  # class ids
-
-
-def _look_at(eye):
-    """(R (3, 3), t (3,)) world -> camera of a camera at ``eye`` looking at the origin."""
-    eye = np.asarray(eye, np.float64)
-    z = -eye / np.linalg.norm(eye)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    R = np.stack([x, np.cross(z, x), z])
-    return R, -R @ eye
-
-
-class TableScene:
-    """Objects standing on a table seen from 45 degrees above, rendered by ray casting."""
-
-    def __init__(self, meshes):
-        self.meshes = meshes
-        self.config = RenderConfig(noise_sigma_base=0.0005, noise_sigma_quad=0.0,
-                                   dropout_prob=0.0, edge_dropout_prob=0.0, mask_jitter_px=0,
-                                   mask_boundary_noise=0.0)
-        self.K = np.asarray(self.config.K, np.float64).reshape(3, 3)
-        self.R, self.t = _look_at((0.0, -0.6, 0.6))
-        side = np.array([[-0.6, -0.6, 0], [0.6, -0.6, 0], [0.6, 0.6, 0], [-0.6, 0.6, 0]])
-        self.table = [(side @ self.R.T + self.t, np.array([[0, 1, 2], [0, 2, 3]]))]
-
-    def render(self, objects, seed=0):
-        """Render [(class_id, (x, y))]; return (depth metres, exact visible masks)."""
-        poses = []
-        for c, (x, y) in objects:
-            T = np.eye(4)
-            T[:3, :3] = self.R
-            T[:3, 3] = self.R @ np.array([x, y, -self.meshes[c][0][:, 2].min()]) + self.t
-            poses.append(T)
-        out = render_frame([self.meshes[c] for c, _ in objects], poses, self.K, self.config,
-                           np.random.default_rng(seed), self.table)
-        return out['depth_m'], out['masks_exact']
 
 
 @pytest.fixture(scope='module')
@@ -185,7 +150,7 @@ def test_touching_objects_on_a_table(scene):
     meshes = scene.meshes
     objects = [(CRACKER, (0.0, 0.02)), (SUGAR, (0.11, 0.0)), (SOUP, (-0.1, -0.03)),
                (MUSTARD, (0.06, -0.1))]
-    depth, truth = scene.render(objects)
+    depth, truth, _poses = scene.render(objects)
     boxes = [mask_to_box(m) for m in truth]
     masks = boxes_to_masks(depth, scene.K, boxes, [_diameter(meshes, c) for c, _ in objects])
     claims = np.sum(masks, axis=0)
@@ -201,7 +166,7 @@ def test_touching_objects_on_a_table(scene):
 def test_jittered_boxes_still_find_their_objects(scene):
     meshes = scene.meshes
     objects = [(SUGAR, (0.0, 0.0)), (SOUP, (0.09, 0.02)), (MUSTARD, (-0.09, 0.03))]
-    depth, truth = scene.render(objects, seed=3)
+    depth, truth, _poses = scene.render(objects, seed=3)
     rng = np.random.default_rng(7)
     for trial in range(3):
         boxes = [jitter_box(mask_to_box(m), 0.2, rng) for m in truth]
@@ -212,7 +177,8 @@ def test_jittered_boxes_still_find_their_objects(scene):
 
 
 def test_one_box_alone_is_its_own_object(scene):
-    depth, truth = scene.render([(SUGAR, (0.0, 0.0)), (SOUP, (0.09, 0.02))], seed=1)
+    depth, truth, _poses = scene.render([(SUGAR, (0.0, 0.0)), (SOUP, (0.09, 0.02))],
+                                        seed=1)
     mask = box_to_mask(depth, scene.K, mask_to_box(truth[0]) + [-6, -6, 6, 6],
                        diameter=_diameter(scene.meshes, SUGAR))
     iou, precision = _scores(mask, truth[0] & (depth > 0))
