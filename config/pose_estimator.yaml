@@ -31,6 +31,7 @@
     max_pixels: 8388608       # width * height; larger images are refused before decoding
     publish_markers: true
     publish_overlay: true     # overlay image, drawn only while someone subscribes
+    segmentation_input: mask  # mask (label image) | boxes (Detection2DArray on detections_2d)
     publish_tf: true          # object frames on /tf: <tf_prefix><class>_<id> in the depth frame
     tf_prefix: ''             # before every child frame id, e.g. 'cloudaae/'
     input_qos: auto           # auto (follow the publishers) | sensor_data | reliable

@@ -16,6 +16,8 @@ from collections import Counter
 import dataclasses
 import time
 
+from cloudaae_ros.data.object_models import model_diameter
+from cloudaae_ros.inference.box_segments import boxes_to_segments
 from cloudaae_ros.inference.segmentation import any_depth_in_range, labels_to_segments
 
 
@@ -33,18 +35,34 @@ class FrameProcessing:
                   f'{params.depth_max}] m (all zero, NaN, infinite or out of range)')
         return True
 
-    def _segments(self, depth, scale, labels, params):
+    def _diameter(self, class_id):
+        """Return a class's model diameter, metres (cached while its model points stay)."""
+        cache = self.__dict__.setdefault('_diameters', {})
+        points = self.estimator.model_points(class_id)
+        hit = cache.get(class_id)
+        if hit is None or hit[0] is not points:
+            hit = cache[class_id] = (points, model_diameter(points))
+        return hit[1]
+
+    def _segments(self, depth, scale, labels, params, K=None):
         """Return (segments, skipped) of a decoded frame (see labels_to_segments).
 
-        ``labels`` None (a depth-only frame) gives segments None.
+        ``labels`` None (a depth-only frame) gives segments None; a list (boxes, with
+        ``segmentation_input`` 'boxes') is cut by :func:`boxes_to_segments` with K (3, 3).
         """
         if self._no_valid_depth(depth, scale, params):
             return ([] if labels is not None else None), Counter()
         if labels is None:
             return None, Counter()
-        segments, skipped = labels_to_segments(
-            labels, len(self.estimator.class_table), self._label_ids, params.split_instances,
-            params.min_segment_points, params.max_segments)
+        if isinstance(labels, list):
+            segments, skipped = boxes_to_segments(
+                depth, K, labels, self.estimator.class_table.names, diameter=self._diameter,
+                label_ids=self._label_ids, depth_scale=scale,
+                max_segments=params.max_segments)
+        else:
+            segments, skipped = labels_to_segments(
+                labels, len(self.estimator.class_table), self._label_ids,
+                params.split_instances, params.min_segment_points, params.max_segments)
         if skipped['too_many_segments']:
             self._throttled('too_many_segments').warning(
                 f'{skipped["too_many_segments"]} segment(s) beyond max_segments = '
@@ -63,7 +81,7 @@ class FrameProcessing:
         if parsed is None:
             return None
         depth, scale, K, labels = parsed
-        return (params, depth, scale, K, *self._segments(depth, scale, labels, params))
+        return (params, depth, scale, K, *self._segments(depth, scale, labels, params, K))
 
     def process(self, depth_msg, info_msg, mask_msg=None):
         """Estimate and publish the poses of one matched frame (worker thread).

@@ -7,7 +7,10 @@ check each message (:mod:`cloudaae_ros.ros.input_checks`) and match it
 (:class:`~cloudaae_ros.ros.depth_frames.FrameMatcher`: a masked frame, a depth-only frame
 while tracks exist, or a late mask), the worker's two single slots (the newest frame, held
 at most ``tracking_mask_wait`` for a mask that usually comes; the newest late mask), the
-worker loop, and the counting and throttled logging of bad input. The mixin uses the
+worker loop, and the counting and throttled logging of bad input. With
+``segmentation_input`` 'boxes' the ``detections_2d`` subscription (vision_msgs/
+Detection2DArray) takes the mask's place: its messages are matched under the 'mask' key
+and turned into boxes when the frame is decoded (:meth:`FrameInputs.parse`). The mixin uses the
 node's attributes (params, stats, sync, _tracking, _inputs, _cv, _mailbox, _late, _slots,
 _busy, _stop, _kind_loggers, _hinted).
 """
@@ -16,13 +19,29 @@ import itertools
 import time
 
 from sensor_msgs.msg import CameraInfo, Image
+from vision_msgs.msg import Detection2DArray
 
 from cloudaae_ros.ros import input_checks
+from cloudaae_ros.ros.box_conversions import detections_to_boxes
 from cloudaae_ros.ros.input_qos import (input_profile, LARGE_IMAGE_BYTES, profile_hint,
                                         wanted_reliability)
 
 #: input topic -> message type
 INPUTS = (('depth', Image), ('camera_info', CameraInfo), ('mask', Image))
+#: the topic and type that replace the mask's with ``segmentation_input`` 'boxes'
+BOX_INPUT = ('detections_2d', Detection2DArray)
+#: ``bad_<kind>`` of a Detection2DArray whose boxes cannot be read (rotated, not finite)
+BOX_BAD_KIND = 'detections_2d_malformed'
+
+
+def input_topics(segmentation_input):
+    """Return the node's inputs, (key, topic, message type), for a ``segmentation_input``.
+
+    The key is the matcher's ('depth', 'camera_info', 'mask'); with 'boxes' the 'mask' key
+    is the ``detections_2d`` topic of vision_msgs/Detection2DArray.
+    """
+    return tuple((key, *(BOX_INPUT if key == 'mask' and segmentation_input == 'boxes'
+                         else (key, msg_type))) for key, msg_type in INPUTS)
 
 
 class FrameInputs:
@@ -42,7 +61,7 @@ class FrameInputs:
         on activation and every :data:`QOS_CHECK_PERIOD` seconds while active (a graph poll).
         """
         mode = self.params.input_qos
-        for key, msg_type in INPUTS:
+        for key, topic, msg_type in input_topics(self.params.segmentation_input):
             sub, current = self._inputs.get(key, (None, None))
             try:
                 endpoints = self.get_publishers_info_by_topic(sub.topic_name) \
@@ -57,8 +76,8 @@ class FrameInputs:
             if sub is not None:
                 self.destroy_subscription(sub)
             self._inputs[key] = (self.create_subscription(
-                msg_type, key, self._callback(key), input_profile(wanted)), wanted)
-            self.get_logger().info(f'input {key!r}: {wanted} (input_qos {mode}'
+                msg_type, topic, self._callback(key), input_profile(wanted)), wanted)
+            self.get_logger().info(f'input {topic!r}: {wanted} (input_qos {mode}'
                                    + (', following its publishers)' if mode == 'auto' else ')'))
 
     def _hint_large_image(self, msg):
@@ -87,20 +106,25 @@ class FrameInputs:
         a frame goes to the worker's mailbox, a late mask to its late slot.
 
         Args:
-            key: 'depth', 'camera_info' or 'mask'.
+            key: 'depth', 'camera_info' or 'mask' (a Detection2DArray with
+                ``segmentation_input`` 'boxes': checked when its frame is decoded).
             msg: the message.
 
         """
         with self.stats.lock:
             self.stats.received[key] += 1
         params = self.params
-        if params is None or not input_checks.check_message(key, msg, params, self._bad):
+        if params is None:
             return
-        if key != 'camera_info':
+        boxes = key == 'mask' and params.segmentation_input == 'boxes'
+        if not boxes and not input_checks.check_message(key, msg, params, self._bad):
+            return
+        if key != 'camera_info' and not boxes:
             self._hint_large_image(msg)
-        handouts = self.sync.add(
-            key, msg, self._tracking.answers_without_mask, params.tracking_mask_wait,
+        check = self._check_box_frame if params.segmentation_input == 'boxes' else (
             lambda *frame: input_checks.check_frame(*frame, self._bad))
+        handouts = self.sync.add(
+            key, msg, self._tracking.answers_without_mask, params.tracking_mask_wait, check)
         for handout in handouts:
             if handout.kind == 'frame':
                 self._offer(handout.frame, handout.wait)
@@ -200,6 +224,20 @@ class FrameInputs:
             if handout is not None:
                 self._offer(handout.frame, handout.wait)
 
+    def _check_box_frame(self, depth_msg, info_msg, detections_msg):
+        """Cross-check a depth image, its camera_info and its Detection2DArray (or None).
+
+        The boxes have no image size: only their frame_id is compared with the depth
+        image's; the depth image and camera_info are checked as a depth-only frame.
+        """
+        if detections_msg is not None and \
+                detections_msg.header.frame_id != depth_msg.header.frame_id:
+            self._bad('frame_id_mismatch', f'depth {depth_msg.header.frame_id!r} and '
+                      f'detections_2d {detections_msg.header.frame_id!r} must share one '
+                      'frame_id')
+            return False
+        return input_checks.check_frame(depth_msg, info_msg, None, self._bad)
+
     def _bad(self, kind, text):
         """Count a bad input of ``kind`` (one of :data:`BAD_KINDS`) and log it, throttled."""
         if len(text) > 300:  # the text may quote message fields of any length
@@ -218,7 +256,21 @@ class FrameInputs:
         return logger
 
     def parse(self, depth_msg, info_msg, mask_msg):
-        """Decode and cross-check one matched triple (:func:`input_checks.parse_frame`)."""
-        return input_checks.parse_frame(
-            depth_msg, info_msg, mask_msg, self.params, self._bad,
+        """Decode and cross-check one matched triple (:func:`input_checks.parse_frame`).
+
+        With ``segmentation_input`` 'boxes', ``mask_msg`` is a Detection2DArray and the
+        labels returned are its list of (class key, (4,) box pixels) (see
+        :func:`~cloudaae_ros.ros.box_conversions.detections_to_boxes`); boxes it refuses
+        count as bad input (:data:`BOX_BAD_KIND`) and the frame is refused (None).
+        """
+        boxes = mask_msg is not None and self.params.segmentation_input == 'boxes'
+        parsed = input_checks.parse_frame(
+            depth_msg, info_msg, None if boxes else mask_msg, self.params, self._bad,
             lambda text: self._throttled('distorted').warning(text, throttle_duration_sec=30.0))
+        if parsed is None or not boxes:
+            return parsed
+        try:
+            return (*parsed[:3], detections_to_boxes(mask_msg))
+        except ValueError as exc:
+            self._bad(BOX_BAD_KIND, f'detections_2d: {exc}')
+            return None

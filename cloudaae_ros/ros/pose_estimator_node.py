@@ -22,6 +22,10 @@ or fixed ``sensor_data`` / ``reliable``):
   background; label L is network class L - 1 unless ``label_map`` says otherwise; an
   ``objects_dir`` object answers to its BOP obj_id above the network's labels (see
   :mod:`cloudaae_ros.ros.object_params`).
+- ``detections_2d`` (vision_msgs/Detection2DArray), instead of ``mask`` when
+  ``segmentation_input`` is 'boxes': axis-aligned boxes, matched by stamp as the mask, each
+  cut to its object's depth (:mod:`cloudaae_ros.inference.box_segments`); class by the
+  best hypothesis's ``class_id`` (a class name, or a label as the mask's).
 
 Objects: the network's classes plus mesh-only objects from ``objects_dir`` (a BOP models
 folder) and ``objects`` ('name:path:unit' entries, their symmetries in

@@ -26,6 +26,8 @@ MIN_SEGMENT_POINTS = 10
 TRACKING_PREFIX = 'tracking_'
 #: ``tracking_<name>`` parameters of the node itself (not TrackerConfig fields)
 NODE_TRACKING = ('mask_wait',)
+#: values of ``segmentation_input``: a label image on ``mask``, or boxes on ``detections_2d``
+SEGMENTATION_INPUTS = ('mask', 'boxes')
 #: TrackerConfig fields whose node default differs from the library's (the node has a thread
 #: for the deferred searches; a plain loop over frames does not)
 NODE_TRACKER_DEFAULTS = {'defer_research': True}
@@ -106,6 +108,13 @@ class PoseEstimatorParams:
                                "'K' = K, for a raw image (image_raw). The node does not "
                                'undistort: K with non-zero distortion D logs a warning.',
                                choices=CAMERA_MATRICES)
+    segmentation_input: str = param('mask', "Where the segments come from: 'mask' (a label "
+                                    "image on mask) or 'boxes' (vision_msgs/Detection2DArray "
+                                    'on detections_2d, matched by stamp as the mask; each box '
+                                    "is cut to the object's depth inside it; class by the "
+                                    "best hypothesis's class_id, a class name or a label as "
+                                    "in label_map).", choices=SEGMENTATION_INPUTS,
+                                    read_only=True)
     label_map: tuple = param((), "Label image values to class names, entries 'L:class_name'; "
                              'labels not listed are ignored (an objects_dir object still '
                              'answers to its obj_id). Empty: label L is class L - 1 for the '
