@@ -15,7 +15,7 @@ from cloudaae_ros.ros import conversions as conv
 BAD_KINDS = tuple(f'{topic}_{problem}' for topic in ('depth', 'mask')
                   for problem in conv.PROBLEMS if problem != 'intrinsics') + (
     'camera_info_intrinsics', 'frame_id_mismatch', 'size_mismatch', 'depth_no_valid',
-    'estimator_error', 'callback_error')
+    'detections_2d_malformed', 'estimator_error', 'callback_error')
 
 
 def check_message(key, msg, params, bad):
