@@ -86,7 +86,7 @@ class ColourImage:
     """A colour image registered to the depth image, blurred once for the comparisons.
 
     Attributes:
-        rgb: (H, W, 3) float32 RGB in [0, 1], blurred by ``sigma`` pixels.
+        rgb: (H, W, 3) uint8 RGB, blurred by ``sigma`` pixels.
         K: (3, 3) float64 intrinsics, pixels (the depth image's).
 
     """
@@ -117,8 +117,7 @@ class ColourImage:
                              f'image {shape[1]}x{shape[0]}: they must be registered (same '
                              'size and intrinsics)')
         self.K = check_intrinsics(K)
-        rgb = image.astype(np.float32) / 255.0
-        self.rgb = cv2.GaussianBlur(rgb, (0, 0), float(sigma)) if sigma > 0 else rgb
+        self.rgb = cv2.GaussianBlur(image, (0, 0), float(sigma)) if sigma > 0 else image
 
     def colours_at(self, points):
         """Image colours where camera-frame points project.
@@ -137,7 +136,7 @@ class ColourImage:
         h, w = self.rgb.shape[:2]
         ui = np.clip(np.round(u).astype(np.int64), 0, w - 1)
         vi = np.clip(np.round(v).astype(np.int64), 0, h - 1)
-        return self.rgb[vi, ui]
+        return self.rgb[vi, ui].astype(np.float32) / np.float32(255.0)
 
 
 class ColourModel:
@@ -185,6 +184,7 @@ class ColourModel:
         self.grid = grid = NearestPointGrid(points, voxel, margin)
         self._origin, self._voxel = grid.origin.astype(np.float32), np.float32(grid.voxel)
         self._strides = np.array([grid.dims[1] * grid.dims[2], grid.dims[2], 1], np.int64)
+        self._top = (grid.dims - 1).astype(np.float32)
 
     def lookup(self, local, tolerance):
         """Colours of the model points nearest to object-frame points.
@@ -198,9 +198,11 @@ class ColourModel:
 
         """
         flat = np.asarray(local, np.float32).reshape(-1, 3)
-        cell = np.floor((flat - self._origin) / self._voxel).astype(np.int64)
-        cell = np.minimum(np.maximum(cell, 0), self.grid.dims - 1)
-        index = self.grid.table[cell @ self._strides]  # (Q,)
+        cell = np.floor((flat - self._origin) / self._voxel)  # (Q, 3) float32
+        np.clip(cell, 0, self._top, out=cell)
+        cell = cell.astype(np.int64)
+        index = self.grid.table[cell[:, 0] * self._strides[0] + cell[:, 1] * self._strides[1]
+                                + cell[:, 2]]  # (Q,)
         gap = flat - self.points[index]
         valid = np.einsum('qi,qi->q', gap, gap) <= np.float32(tolerance) ** 2
         colours = np.where(valid[:, None], self.colours[index], np.float32(0.0))
