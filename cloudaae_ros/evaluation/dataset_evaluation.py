@@ -209,7 +209,6 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
         masks: ``evaluation.mask_schedule.MaskSchedule`` (masks on some images only,
             dropped, spoilt, or cut from boxes), or None: every ground-truth mask of every
             image.
-
         color: pass each image's ``rgb/`` colour image to the estimator (frame by frame;
             ``inference.colour_check``); a frame without one raises FileNotFoundError.
 
@@ -255,7 +254,7 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
         elif segments:
             result = estimator.estimate_frame(frame.depth_raw, frame.K, segments,
                                               depth_scale=frame.depth_scale,
-                                              color=_frame_color(frame) if color else None)
+                                              **({'color': _frame_color(frame)} if color else {}))
         else:
             result = FrameResult([], [], {})  # no mask: nothing to estimate
         seconds = time.perf_counter() - t0
