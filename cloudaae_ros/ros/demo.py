@@ -192,7 +192,9 @@ def main(argv=None):
     try:
         procs.append(_spawn('cloudaae_ros.ros.pose_estimator_node', {
             'checkpoint': args.checkpoint or "''", 'device': 'auto',
-            'refinement': args.refine}))
+            'refinement': args.refine,
+            # every demo frame has its mask: wait for it (a busy machine delivers it late)
+            'tracking_mask_wait': 1.0}))
         if not _wait(listener, lambda: listener.count_subscribers('depth') > 0
                      or procs[0].poll() is not None, 60.0) or procs[0].poll() is not None:
             print('error: pose_estimator did not start', file=sys.stderr)
