@@ -59,7 +59,7 @@
     tracking_depth_only: true         # tracks update from the depth image when no mask came
     tracking_max_unmasked: 0.5        # seconds a track coasts unpublished, then is dropped
     tracking_max_mask_delay: 1.0      # seconds; older late masks are ignored
-    tracking_mask_wait: 0.1           # seconds a depth frame waits for a mask that usually comes
+    tracking_mask_wait: 0.5           # seconds a depth frame waits for a mask that usually comes
     tracking_segment_dilation_px: 4   # pixels the predicted silhouette is grown by
     tracking_segment_depth_band: 0.02     # metres around the predicted surface
     tracking_segment_min_pixels: 50       # fewer: no depth-only segment

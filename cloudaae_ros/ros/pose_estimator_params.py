@@ -260,7 +260,7 @@ class PoseEstimatorParams:
         'objects (tracking_research_period) on a thread of their own, beside the frames, and '
         'apply them to the tracks when done, so that a frame costs the same whichever tracks '
         "are due (false: inside the frame, the library's default).")
-    tracking_mask_wait: float = param(0.1, 'Seconds a depth frame with tracks waits for its '
+    tracking_mask_wait: float = param(0.5, 'Seconds a depth frame with tracks waits for its '
                                       'mask when the recent masks came within this of their '
                                       'depth images (masks every frame), so that it takes one '
                                       'masked update instead of a depth-only one and a late '
