@@ -87,7 +87,6 @@ class Tracker:
         self.tracks = []
         self._next_id = int(first_id)
         self._last_stamp = None
-        self._frame = 0
         self._mask_frames = 0  # mask frames seen: the full-search schedule counts these
         self._deferred = None  # DeferredSearch of the last update (defer_research)
         base = estimator.search.config
@@ -149,7 +148,6 @@ class Tracker:
         dropped = self._miss([tr for tr in self.tracks if tr.track_id not in hit], stamp,
                              masked)
         self._last_stamp = stamp
-        self._frame += 1
         self._mask_frames += int(masked)
         rejected = prepared.rejected + [(prepared.index[k], exc) for k, exc in rejected]
         t3 = time.perf_counter()
