@@ -113,7 +113,7 @@ TABLES = {
             cheap=False, prepare=SEED7_RENDER),
         Row('rendered `data/demo_sequence` (30 images, 150 instances)',
             _pair('data/demo_sequence'))), 'results'),
-    'boxes': Table('README.md', RESULTS_HEADER, (
+    'boxes': Table('docs/ros_system.md', RESULTS_HEADER, (
         Row(f'real YCB-V frames `{REAL}`, boxes from the ground-truth masks moved by up to '
             '10 % (`--boxes --box-jitter 0.1 --seed 0`)',
             _pair(REAL, ('--boxes', '--box-jitter', '0.1', '--seed', '0')), cheap=False),),
