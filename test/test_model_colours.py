@@ -111,12 +111,11 @@ def test_bop_frames_read_their_colour_lazily():
     assert plain.rgb_path is None and plain.color() is None
 
 
-def test_evaluate_with_colour_needs_colour_images_and_no_tracker(estimator):
-    with pytest.raises(FileNotFoundError, match='has no rgb/000001.png or .jpg'):
-        evaluate_dataset(BopDataset(data_path('real_video')), estimator, 1, color=True)
-    with pytest.raises(ValueError, match='colour with tracking is not wired'):
-        evaluate_dataset(BopDataset(data_path('ycbv_real_video')), estimator, 1,
-                         tracking=TrackerConfig(), color=True)
+def test_evaluate_with_colour_needs_colour_images(estimator):
+    for tracking in (None, TrackerConfig()):
+        with pytest.raises(FileNotFoundError, match='has no rgb/000001.png or .jpg'):
+            evaluate_dataset(BopDataset(data_path('real_video')), estimator, 1, color=True,
+                             tracking=tracking)
 
 
 def test_evaluate_command_passes_color():

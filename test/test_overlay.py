@@ -78,3 +78,21 @@ def test_overlay_errors():
     with pytest.raises(ValueError, match='depth_scale'):
         draw_overlay(depth, K)  # integer depth needs its scale
     assert len(PALETTE) >= 10
+
+
+def test_overlay_draws_on_the_colour_image(rng):
+    depth, scale = _scene()
+    color = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)  # RGB
+    np.testing.assert_array_equal(draw_overlay(depth, K, (), scale, color=color),
+                                  color[..., ::-1])  # no estimate: the image, as BGR
+    points = rng.uniform(-0.03, 0.03, (200, 3))
+    pose = OverlayPose(2, points, np.eye(3), np.array([0.0, 0.0, 0.9]), '')
+    image = draw_overlay(depth, K, [pose], scale, color=color)
+    cam = points + pose.t
+    uv = np.round(cam[:, :2] / cam[:, 2:] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]])
+    assert np.all(image[uv[:, 1].astype(int), uv[:, 0].astype(int)] == class_bgr(2))
+    assert np.array_equal(image[5, 5], color[5, 5, ::-1])  # far from the points: the image
+    with pytest.raises(ValueError, match='color must be'):
+        draw_overlay(depth, K, (), scale, color=color[:100])
+    with pytest.raises(ValueError, match='color must be'):
+        draw_overlay(depth, K, (), scale, color=color.astype(np.float32))

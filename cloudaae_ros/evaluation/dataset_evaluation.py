@@ -209,8 +209,8 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
         masks: ``evaluation.mask_schedule.MaskSchedule`` (masks on some images only,
             dropped, spoilt, or cut from boxes), or None: every ground-truth mask of every
             image.
-        color: pass each image's ``rgb/`` colour image to the estimator (frame by frame;
-            ``inference.colour_check``); a frame without one raises FileNotFoundError.
+        color: pass each image's ``rgb/`` colour image to the estimator or the tracker
+            (``inference.colour_check``); a frame without one raises FileNotFoundError.
 
     Returns:
         :class:`EvaluationResult`.
@@ -228,8 +228,6 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
     if not frame_rate > 0:
         raise ValueError(f'frame_rate must be > 0 images per second, got {frame_rate}')
     class_of = obj_id_to_class_id if classes is None else _class_lookup(classes)
-    if color and tracking is not None:
-        raise ValueError('colour with tracking is not wired yet: evaluate frame by frame')
     masks = MaskSchedule() if masks is None else masks
     draws = np.random.default_rng(masks.seed)
     start = time.perf_counter()
@@ -250,7 +248,8 @@ def evaluate_dataset(dataset, estimator, max_frames=None, progress=None, trackin
         t0 = time.perf_counter()
         if tracker is not None:
             result = tracker.update(frame.depth_raw, frame.K, segments,
-                                    frame.im_id / frame_rate, depth_scale=frame.depth_scale)
+                                    frame.im_id / frame_rate, depth_scale=frame.depth_scale,
+                                    color=_frame_color(frame) if color else None)
         elif segments:
             result = estimator.estimate_frame(frame.depth_raw, frame.K, segments,
                                               depth_scale=frame.depth_scale,

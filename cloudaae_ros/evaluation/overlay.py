@@ -158,8 +158,8 @@ def _draw_label(image, text, uv, color):
 
 
 def draw_overlay(depth, K, estimates=(), depth_scale=None, ground_truth=(), depth_range=None,
-                 max_points=1000, outline_radius=3):
-    """Draw estimates (and ground-truth outlines) on the depth image's colour map.
+                 max_points=1000, outline_radius=3, color=None):
+    """Draw estimates (and ground-truth outlines) on the colour image or the depth colour map.
 
     Args:
         depth: (H, W) uint16 (times ``depth_scale`` metres) or float metres depth.
@@ -176,10 +176,15 @@ def draw_overlay(depth, K, estimates=(), depth_scale=None, ground_truth=(), dept
         max_points: int >= 1, model points drawn per object at most (evenly subsampled).
         outline_radius: int >= 1, pixels a ground-truth point covers when its outline is
             traced.
+        color: (H, W, 3) uint8 RGB image registered to ``depth`` (same size), drawn on
+            instead of the depth colour map; or None.
 
     Returns:
         (H, W, 3) uint8 BGR image; with no estimate and no ground truth, the plain colour
-        map.
+        map (or the colour image).
+
+    Raises:
+        ValueError: bad ``max_points``, or ``color`` not (H, W, 3) uint8 of the depth's size.
 
     """
     K = check_intrinsics(K)
@@ -187,6 +192,12 @@ def draw_overlay(depth, K, estimates=(), depth_scale=None, ground_truth=(), dept
             max_points < 1:
         raise ValueError(f'max_points must be an integer >= 1, got {max_points!r}')
     image = depth_colormap(depth, depth_scale, depth_range)
+    if color is not None:
+        color = np.asarray(color)
+        if color.dtype != np.uint8 or color.shape != image.shape:
+            raise ValueError(f'color must be (H, W, 3) uint8 RGB of the depth image size '
+                             f'{image.shape[:2]}, got {color.dtype} {color.shape}')
+        image = np.ascontiguousarray(color[..., ::-1])  # RGB -> BGR
     for pose in ground_truth:
         uv = _project_posed(_model_points(pose.points, max_points), pose.R, pose.t, K,
                             image.shape)
@@ -269,7 +280,7 @@ def check_frames_in_dataset(frames, dataset):
                                  '/models/models_info.json')
 
 
-def frame_overlay(frame, estimates, model_points, names=None):
+def frame_overlay(frame, estimates, model_points, names=None, use_color=False):
     """Draw one BOP frame with its estimates and its ground truth's outlines.
 
     Args:
@@ -277,6 +288,8 @@ def frame_overlay(frame, estimates, model_points, names=None):
         estimates: iterable of :class:`FrameEstimate`.
         model_points: callable obj_id -> (N, 3) float model points, metres.
         names: sequence of class names by class id, or None (obj_XXXXXX).
+        use_color: draw on the frame's ``rgb/`` colour image where it has one (else on the
+            depth colour map).
 
     Returns:
         (H, W, 3) uint8 BGR image (see :func:`draw_overlay`).
@@ -289,10 +302,11 @@ def frame_overlay(frame, estimates, model_points, names=None):
                          f'{name(e.obj_id)} {e.score:.2f}') for e in estimates]
     truth = [OverlayPose(obj_id_to_class_id(g.obj_id), model_points(g.obj_id), g.R, g.t)
              for g in frame.gts]
-    return draw_overlay(frame.depth_raw, frame.K, poses, frame.depth_scale, truth)
+    return draw_overlay(frame.depth_raw, frame.K, poses, frame.depth_scale, truth,
+                        color=frame.color() if use_color else None)
 
 
-def write_overlays(dataset, frames, output, limit=None, names=None):
+def write_overlays(dataset, frames, output, limit=None, names=None, use_color=False):
     """Write the overlay PNG of each frame, ``<scene_id>_<im_id>.png`` (6 digits each).
 
     Args:
@@ -302,6 +316,7 @@ def write_overlays(dataset, frames, output, limit=None, names=None):
         output: directory (created).
         limit: int >= 1, write only the first ``limit`` frames; None = all.
         names: class names by class id, or None.
+        use_color: draw on each frame's colour image where it has one.
 
     Returns:
         list of pathlib.Path written, in frame order.
@@ -319,7 +334,7 @@ def write_overlays(dataset, frames, output, limit=None, names=None):
     written = []
     for (scene_id, im_id), estimates in list(frames.items())[:limit]:
         frame = dataset.load_frame(scene_id, im_id)
-        image = frame_overlay(frame, estimates, dataset.model_points, names)
+        image = frame_overlay(frame, estimates, dataset.model_points, names, use_color)
         path = output / f'{scene_id:06d}_{im_id:06d}.png'
         if not cv2.imwrite(str(path), image):
             raise ValueError(f'cannot write {path}')

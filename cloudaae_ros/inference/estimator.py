@@ -340,16 +340,17 @@ class Estimator:
         if searched:  # mesh-only objects always: their start is only a guess
             alternatives = self._search_isolated(search or self.search, observed, R, t, frame,
                                                  R_start, t_start, failed, searched)
-        rerank_by_colour(self, color, observed, R_start, t_start, alternatives,
-                         [i for i in range(len(segments)) if i not in failed])
+        choices = rerank_by_colour(self, color, observed, R_start, t_start, alternatives,
+                                   [i for i in range(len(segments)) if i not in failed])
         clock.append(time.perf_counter())
         out, late = self.finish_poses(observed, R_start, t_start, frame,
                                       [i for i in range(len(segments)) if i not in failed],
                                       alternatives=alternatives)
         failed.update(late)
         raise_if_all_failed(failed, len(segments))
-        out = [replace(e, R_network=R[e.segment_index], t_network=t[e.segment_index])
-               for e in out]
+        out = [replace(e, R_network=R[e.segment_index], t_network=t[e.segment_index],
+                       colour=choices[e.segment_index].reason
+                       if e.segment_index in choices else '') for e in out]
         return FrameResult(out, sorted(failed.items()),
                            {'network': clock[1] - clock[0], 'hypotheses': clock[2] - clock[1],
                             'icp': time.perf_counter() - clock[2]})

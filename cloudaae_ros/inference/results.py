@@ -26,6 +26,9 @@ class PoseEstimate:
         covariance: (6, 6) float64 pose covariance, ROS order (x, y, z, rotation about x,
             y, z), m^2 and rad^2, camera frame, rotation on the left; None if not computed
             (``inference.covariance``).
+        colour: what a colour image decided (``colour_check.ColourChoice.reason``:
+            'colour' when it replaced the depth choice, 'kept', 'flat', 'few_points',
+            'single'), or '' without colour (no image, or a class without colour).
 
     """
 
@@ -41,6 +44,7 @@ class PoseEstimate:
     segment_index: int = 0
     track_id: int = -1
     covariance: np.ndarray = None
+    colour: str = ''
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,13 @@ Each frame (:meth:`Tracker.update`):
    unseen; at most ``max_tracks`` live at once, and each keeps ``history`` scores and
    64 poses: memory is bounded. With ``defer_research`` the scheduled searches of 4 are
    left for :meth:`Tracker.take_deferred` (another thread), not run in the frame.
+
+**Colour** (``color`` of :meth:`Tracker.update`, a registered RGB image): the full
+searches re-rank their poses by colour (``inference.colour_check``), and every tracked
+pose (3 and 5) is compared with its symmetry twins by colour before its final ICP; a twin
+that colour clearly prefers replaces the track's pose, and the report of 6 keeps the
+twin colour chose instead of the one nearest the previous estimate. Without colour
+nothing changes.
 """
 
 from collections import deque
@@ -51,6 +58,7 @@ from scipy.optimize import linear_sum_assignment
 
 from cloudaae_ros.geometry.backprojection import backproject, depth_to_metres
 from cloudaae_ros.geometry.rotations import geodesic_angle, matrix_to_axis_angle
+from cloudaae_ros.inference.class_colours import colour_image, rerank_by_colour
 from cloudaae_ros.inference.predicted_segments import predicted_segments
 from cloudaae_ros.inference.results import PreparedFrame
 from cloudaae_ros.inference.tracks import (  # noqa: F401
@@ -104,7 +112,7 @@ class Tracker:
         self.tracks = []
         self._last_stamp = None
 
-    def update(self, depth, K, segments, stamp, depth_scale=None, rng=None):
+    def update(self, depth, K, segments, stamp, depth_scale=None, rng=None, color=None):
         """Estimate one frame of the stream.
 
         Args:
@@ -116,6 +124,8 @@ class Tracker:
             stamp: float seconds of the frame (e.g. its header stamp).
             depth_scale: metres per unit of integer depth.
             rng: numpy.random.Generator for resampling (default seeded with 0).
+            color: (H, W, 3) uint8 RGB image registered to ``depth`` (same size and K), a
+                ColourImage, or None: see the module docstring.
 
         Returns:
             TrackingResult.
@@ -131,11 +141,12 @@ class Tracker:
             self.reset()
         masked = segments is not None
         segments = [] if segments is None else segments
+        image = colour_image(color, K, np.shape(depth))
         prepared = self.estimator.prepare_frame(depth, K, segments, depth_scale, rng)
         t1 = time.perf_counter()
         self._expire(stamp)
         pairs = self.associate(prepared, stamp)
-        estimates, rejected, search, t2 = self._estimate(prepared, pairs, stamp, masked)
+        estimates, rejected, search, t2 = self._estimate(prepared, pairs, stamp, masked, image)
         estimates = [replace(e, segment_index=prepared.index[e.segment_index])
                      for e in estimates]
         hit = {e.track_id for e in estimates}
@@ -143,7 +154,7 @@ class Tracker:
         for _class_id, mask in segments:
             claimed |= np.asarray(mask, bool)
         waiting = [tr for tr in self.tracks if tr.track_id not in hit]
-        extra = self._depth_only(depth, K, depth_scale, waiting, claimed, stamp, rng)
+        extra = self._depth_only(depth, K, depth_scale, waiting, claimed, stamp, rng, image)
         hit |= {e.track_id for e in extra}
         dropped = self._miss([tr for tr in self.tracks if tr.track_id not in hit], stamp,
                              masked)
@@ -158,7 +169,7 @@ class Tracker:
             search, len(prepared.segments) - search, len(waiting), len(extra),
             len(waiting) - len(extra) - dropped, dropped)
 
-    def correct(self, depth, K, segments, stamp, depth_scale=None, rng=None):
+    def correct(self, depth, K, segments, stamp, depth_scale=None, rng=None, color=None):
         """Use a late mask: start or correct tracks as of its own (earlier) stamp.
 
         A mask that arrives after the tracks have been updated on later (depth-only)
@@ -170,8 +181,8 @@ class Tracker:
         :meth:`update`; one more than ``max_mask_delay`` older is ignored.
 
         Args:
-            depth, K, segments, stamp, depth_scale, rng: as :meth:`update` (``segments`` a
-                list; the depth image of the mask's own frame).
+            depth, K, segments, stamp, depth_scale, rng, color: as :meth:`update`
+                (``segments`` a list; the depth and colour images of the mask's own frame).
 
         Returns:
             TrackingResult with ``late`` True (for the record: its estimates are as of
@@ -180,19 +191,21 @@ class Tracker:
         """
         stamp = float(stamp)
         if self._last_stamp is None or stamp >= self._last_stamp:
-            return self.update(depth, K, list(segments), stamp, depth_scale, rng)
+            return self.update(depth, K, list(segments), stamp, depth_scale, rng, color)
         t0 = time.perf_counter()
         if self._last_stamp - stamp > self.config.max_mask_delay:
             return TrackingResult([], [], False, {'total': 0.0}, 0, 0, late=True)
+        image = colour_image(color, K, np.shape(depth))
         prepared = self.estimator.prepare_frame(depth, K, list(segments), depth_scale, rng)
         views = [(past_view(tr, stamp), tr) for tr in self.tracks]  # the tracks then
         views = [(v, tr) for v, tr in views if v is not None]
         live = {id(v): tr for v, tr in views}
         pairs = self.associate(prepared, stamp, [v for v, _tr in views])
         observed = [(c, o) for c, _s, o in prepared.segments]
-        cheap = self._track_poses(observed, prepared.tensors, sorted(pairs), pairs, stamp) \
-            if pairs else {}
-        found = self.estimator.estimate_segments(prepared.segments, prepared.tensors)
+        cheap = self._track_poses(observed, prepared.tensors, sorted(pairs), pairs, stamp,
+                                  image) if pairs else {}
+        found = self.estimator.estimate_segments(prepared.segments, prepared.tensors,
+                                                 color=image)
         found = {e.segment_index: e for e in found.estimates}
         out = []
         for k in range(len(observed)):
@@ -233,7 +246,7 @@ class Tracker:
             list, one per searched segment, of PoseEstimate or None (rejected).
 
         """
-        result = self.estimator.estimate_segments(job.segments, job.tensors)
+        result = self.estimator.estimate_segments(job.segments, job.tensors, color=job.color)
         found = {e.segment_index: e for e in result.estimates}
         return [found.get(k) for k in range(len(job.segments))]
 
@@ -266,7 +279,7 @@ class Tracker:
                 changed += 1
         return changed
 
-    def _depth_only(self, depth, K, depth_scale, tracks, claimed, stamp, rng):
+    def _depth_only(self, depth, K, depth_scale, tracks, claimed, stamp, rng, image=None):
         """Depth-only updates of ``tracks``; return the verified estimates (index -1).
 
         Two cuts: the wide one around the predicted pose takes the search's ICP stages
@@ -299,8 +312,7 @@ class Tracker:
         observed = [(c, o) for c, _s, o in prepared.segments]
         R0 = np.stack([moved[id(owners[j])][0] for j in rows])  # (S, 3, 3)
         t0 = np.stack([moved[id(owners[j])][1] for j in rows])  # (S, 3)
-        icp = replace(est.config.icp, iterations=self.config.track_icp_iterations)
-        final, _failed = est.finish_poses(observed, R0, t0, prepared.tensors, rows, icp)
+        final = self._finish(observed, R0, t0, prepared.tensors, rows, image)
         return [replace(self._commit(e.segment_index, e, owners[e.segment_index], prepared,
                                      stamp, False), segment_index=-1)
                 for e in final if self._holds(owners[e.segment_index], e)]
@@ -378,7 +390,7 @@ class Tracker:
                           if cost[a, b] < _NO_MATCH})
         return pairs
 
-    def _estimate(self, prepared, pairs, stamp, masked=True):
+    def _estimate(self, prepared, pairs, stamp, masked=True, image=None):
         """Cheap path for matched tracks, full search for the rest; update the tracks."""
         est = self.estimator
         observed = [(c, o) for c, _s, o in prepared.segments]
@@ -386,7 +398,7 @@ class Tracker:
         due = {k for k, tr in pairs.items() if masked and self._due(tr)}
         rows = sorted(pairs)
         if rows:
-            cheap = self._track_poses(observed, prepared.tensors, rows, pairs, stamp)
+            cheap = self._track_poses(observed, prepared.tensors, rows, pairs, stamp, image)
         t_cheap = time.perf_counter()
         defer = self.config.defer_research
         search = [k for k in range(len(observed)) if k not in pairs or (k in due and not defer)
@@ -396,14 +408,14 @@ class Tracker:
             self._deferred = DeferredSearch([prepared.segments[k] for k in rows],
                                             _subset(prepared.tensors, rows),
                                             [pairs[k].track_id for k in rows],
-                                            [cheap[k] for k in rows], stamp)
+                                            [cheap[k] for k in rows], stamp, image)
         found, rejected = {}, {}
         for rows, wide in (([k for k in search if k not in pairs], self._birth),
                            ([k for k in search if k in pairs], None)):
             if not rows:
                 continue
             result = est.estimate_segments([prepared.segments[k] for k in rows],
-                                           _subset(prepared.tensors, rows), wide)
+                                           _subset(prepared.tensors, rows), wide, image)
             found.update({rows[e.segment_index]: replace(e, segment_index=rows[e.segment_index])
                           for e in result.estimates})
             rejected.update({rows[k]: exc for k, exc in result.rejected})
@@ -415,6 +427,26 @@ class Tracker:
             out.append(self._commit(k, e, pairs.get(k), prepared, stamp, k in search))
             rejected.pop(k, None)
         return out, sorted(rejected.items()), len(search), t_cheap
+
+    def _finish(self, observed, R, t, frame, rows, image):
+        """A tracked pose's final ICP and score, its twin chosen by colour first.
+
+        Args:
+            observed: list of (class_id, (M, 3) metres) per segment; R: (S, 3, 3) and
+                t: (S, 3) metres, one start per segment (changed in place by the colour).
+            frame: FrameTensors of the segments or None; rows: positions to finish.
+            image: ColourImage or None.
+
+        Returns:
+            list of PoseEstimate (``colour`` says what the colour decided).
+
+        """
+        rows = list(rows)
+        choices = rerank_by_colour(self.estimator, image, observed, R, t, {}, rows)
+        icp = replace(self.estimator.config.icp, iterations=self.config.track_icp_iterations)
+        out, _failed = self.estimator.finish_poses(observed, R, t, frame, rows, icp)
+        return [replace(e, colour=choices[e.segment_index].reason)
+                if e.segment_index in choices else e for e in out]
 
     def _due(self, track):
         period = self.config.research_period
@@ -431,7 +463,7 @@ class Tracker:
             floor = max(floor, float(np.median(track.scores)) - cfg.score_drop)
         return estimate.score >= floor
 
-    def _track_poses(self, observed, frame, rows, pairs, stamp):
+    def _track_poses(self, observed, frame, rows, pairs, stamp, image=None):
         """Cheap path: the search's ICP stages from predicted and last poses, then ICP."""
         est = self.estimator
         R0 = np.stack([np.stack([pairs[k].predict(stamp, self.config.velocity)[0], pairs[k].R])
@@ -441,8 +473,7 @@ class Tracker:
         sub = [observed[k] for k in rows]
         frame_sub = _subset(frame, rows)
         R, t, _score = est.search.refine_starts(sub, R0, t0, frame_sub)
-        icp = replace(est.config.icp, iterations=self.config.track_icp_iterations)
-        out, _failed = est.finish_poses(sub, R[:, 0], t[:, 0], frame_sub, range(len(rows)), icp)
+        out = self._finish(sub, R[:, 0], t[:, 0], frame_sub, range(len(rows)), image)
         return {rows[e.segment_index]: replace(e, segment_index=rows[e.segment_index])
                 for e in out}
 
@@ -466,8 +497,9 @@ class Tracker:
         return cheap
 
     def _twin(self, estimate, R_ref):
+        """The estimate's symmetry twin nearest ``R_ref`` (the estimate if colour chose it)."""
         twins = self.estimator.twins(estimate.class_id)
-        return (estimate.R, estimate.t) if twins.trivial else \
+        return (estimate.R, estimate.t) if twins.trivial or estimate.colour == 'colour' else \
             twins.nearest(estimate.R, estimate.t, R_ref)
 
     def _commit(self, k, estimate, track, prepared, stamp, searched):

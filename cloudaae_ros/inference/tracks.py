@@ -228,6 +228,7 @@ class DeferredSearch:
         track_ids: list of int, each segment's track.
         cheap: list of PoseEstimate, each track's pose in that frame (its cheap path).
         stamp: float seconds of the frame.
+        color: colour_check.ColourImage of the frame, or None.
 
     """
 
@@ -236,6 +237,7 @@ class DeferredSearch:
     track_ids: list
     cheap: list
     stamp: float
+    color: object = None
 
 
 def past_view(track, stamp):
