@@ -3,6 +3,7 @@
 # Parameters of the pose_estimator node (cloudaae_ros.ros.pose_estimator_node).
 # ros2 run cloudaae_ros pose_estimator --ros-args --params-file config/pose_estimator.yaml
 # `ros2 param describe /pose_estimator <name>` shows each description and range.
+# Inputs (remap them to your camera): depth, camera_info, mask (or detections_2d), color.
 /**:
   ros__parameters:
     checkpoint: ''            # '' = bundled model (models/ycbv_default); read-only
@@ -32,6 +33,8 @@
     publish_markers: true
     publish_overlay: true     # overlay image, drawn only while someone subscribes
     segmentation_input: mask  # mask (label image) | boxes (Detection2DArray on detections_2d)
+    use_color: true           # subscribe to color (rgb8|bgr8|rgba8|bgra8, registered to depth);
+                              # used when there for the frame's stamp, never waited for
     publish_tf: true          # object frames on /tf: <tf_prefix><class>_<id> in the depth frame
     tf_prefix: ''             # before every child frame id, e.g. 'cloudaae/'
     input_qos: auto           # auto (follow the publishers) | sensor_data | reliable

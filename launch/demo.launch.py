@@ -8,9 +8,10 @@
 
 The scene player plays a BOP dataset (``dataset``, default the bundled demo scenes) or a
 recording (``bag``, e.g. written by ``python -m cloudaae_ros bag --from-bop``) on
-``depth``, ``camera_info`` and ``mask``, which the pose estimator reads with its default
-names; its outputs (``poses``, ``detections``, ``pose/<class>``, ``markers``, ``overlay``,
-``/tf``) are there for RViz or ``python -m cloudaae_ros record``. Both processes get the
+``depth``, ``camera_info``, ``mask`` and, where the scenes have ``rgb/`` images (or the
+recording ``/color``), ``color``, which the pose estimator reads with its default names;
+its outputs (``poses``, ``detections``, ``pose/<class>``, ``markers``, ``overlay``, ``/tf``)
+are there for RViz or ``python -m cloudaae_ros record``. Both processes get the
 bundled large-image Fast DDS profile unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` is set.
 """
 

@@ -4,12 +4,13 @@ r"""Launch the pose estimator with its parameter file and its inputs remapped.
 
     ros2 launch cloudaae_ros pose_estimator.launch.py \\
         depth:=/camera/depth/image_rect_raw camera_info:=/camera/depth/camera_info \\
-        mask:=/segmentation/labels
+        mask:=/segmentation/labels color:=/camera/color/image_raw
 
 Arguments (``ros2 launch cloudaae_ros pose_estimator.launch.py --show-args``): the
 parameter file (default: the installed ``config/pose_estimator.yaml``), the namespace, the
-node's name, the topics its inputs ``depth``, ``camera_info``, ``mask`` and
-``detections_2d`` (boxes) read, ``use_sim_time`` (true when playing a recording with
+node's name, the topics its inputs ``depth``, ``camera_info``, ``mask``,
+``detections_2d`` (boxes) and ``color`` (the colour image registered to the depth image,
+optional) read, ``use_sim_time`` (true when playing a recording with
 ``--clock``) and the log level.
 """
 
@@ -22,7 +23,7 @@ from launch_ros.substitutions import FindPackageShare
 
 PACKAGE = 'cloudaae_ros'
 #: the node's input topics, each remapped to the launch argument of its name
-INPUTS = ('depth', 'camera_info', 'mask', 'detections_2d')
+INPUTS = ('depth', 'camera_info', 'mask', 'detections_2d', 'color')
 
 
 def generate_launch_description():

@@ -142,13 +142,13 @@ def test_nodes_name_declared_executables_and_existing_files(launch_api):
 
 
 def test_estimator_inputs_are_remapped_by_arguments(launch_api):
-    from cloudaae_ros.ros.node_inputs import INPUTS
+    from cloudaae_ros.ros.node_inputs import BOX_INPUT, COLOR_INPUT, INPUTS
     actions = _load(REPO / 'launch' / 'pose_estimator.launch.py').args[0]
     declared = {a.args[0]: a.kwargs['default_value'] for a in actions
                 if isinstance(a, Argument)}
     node = next(a for a in actions if isinstance(a, Node))
     remaps = {src: dst.args[0] for src, dst in node.kwargs['remappings']}
-    for name, _ in INPUTS:
+    for name in [name for name, _ in INPUTS] + [BOX_INPUT[0], COLOR_INPUT[1]]:
         assert remaps[name] == name and declared[name] == name  # default: unchanged
     assert declared['namespace'] == '' and declared['use_sim_time'] == 'false'
     assert _config_file(declared['params_file']).name == 'pose_estimator.yaml'

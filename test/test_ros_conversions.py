@@ -295,6 +295,80 @@ def test_bgr_image_round_trip_and_errors():
         conv.bgr_to_image(image[:, :, 0], HEADER)
 
 
+def _colour_message(rgb, encoding, pad=0):
+    """An Image of (H, W, 3) uint8 RGB pixels in ``encoding``, ``pad`` bytes after each row."""
+    order = {'rgb8': [0, 1, 2], 'bgr8': [2, 1, 0], 'rgba8': [0, 1, 2], 'bgra8': [2, 1, 0]}
+    pixels = rgb[:, :, order[encoding]]
+    if encoding.endswith('a8'):  # alpha 200, dropped by the reader
+        pixels = np.concatenate([pixels, np.full(rgb.shape[:2] + (1,), 200, np.uint8)], 2)
+    rows = pixels.reshape(rgb.shape[0], -1)
+    rows = np.hstack([rows, np.full((rows.shape[0], pad), 9, np.uint8)])
+    return Image(header=HEADER, height=rgb.shape[0], width=rgb.shape[1], encoding=encoding,
+                 step=rows.shape[1], data=rows.tobytes())
+
+
+@pytest.mark.parametrize('encoding', ['rgb8', 'bgr8', 'rgba8', 'bgra8'])
+def test_colour_images_decode_to_rgb(encoding):
+    rgb = np.random.default_rng(4).integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    rgb[2, 3] = (250, 20, 5)  # a known red pixel
+    for pad in (0, 3):  # honours step (row padding)
+        out = conv.image_to_rgb(_colour_message(rgb, encoding, pad))
+        assert out.shape == (5, 7, 3) and out.dtype == np.uint8
+        assert tuple(out[2, 3]) == (250, 20, 5)
+        np.testing.assert_array_equal(out, rgb)
+        np.testing.assert_array_equal(conv.image_to_bgr(_colour_message(rgb, encoding, pad)),
+                                      rgb[:, :, ::-1])
+
+
+def test_colour_images_refused_with_the_reason():
+    rgb = np.zeros((4, 6, 3), np.uint8)
+    msg = conv.rgb_to_image(rgb, HEADER)
+    assert (msg.encoding, msg.step, msg.width, msg.height) == ('rgb8', 18, 6, 4)
+    np.testing.assert_array_equal(conv.image_to_rgb(msg), rgb)
+    mono = conv.labels_to_image(np.zeros((4, 6), np.uint8), HEADER, 'mono8')
+    with pytest.raises(conv.MessageError, match="unsupported colour encoding 'mono8'; expected "
+                       'one of rgb8, bgr8, rgba8, bgra8') as info:
+        conv.image_to_rgb(mono)
+    assert info.value.problem == 'encoding'
+    short = _colour_message(rgb, 'rgba8')
+    short.step = 20  # 6 pixels of 4 bytes need 24
+    with pytest.raises(conv.MessageError, match=r'step 20 is smaller than width \* bytes per '
+                       r'pixel = 6 \* 4 = 24') as info:
+        conv.image_to_rgb(short)
+    assert info.value.problem == 'step'
+    cut = _colour_message(rgb, 'bgr8')
+    cut.data = bytes(cut.data)[:50]
+    with pytest.raises(conv.MessageError, match='colour image data is truncated: 50 bytes'):
+        conv.image_to_rgb(cut)
+    with pytest.raises(conv.MessageError, match='more than max_pixels = 10') as info:
+        conv.image_to_rgb(msg, max_pixels=10)
+    assert info.value.problem == 'too_large'
+    with pytest.raises(ValueError, match=r'\(H, W, 3\) uint8 RGB'):
+        conv.rgb_to_image(rgb[:, :, :2], HEADER)
+
+
+def test_a_colour_image_is_checked_against_its_depth_image():
+    from types import SimpleNamespace
+    from cloudaae_ros.ros import input_checks
+    params, bad = SimpleNamespace(max_pixels=None), []
+    report = (lambda kind, text: bad.append((kind, text)))
+    rgb = np.full((4, 6, 3), 7, np.uint8)
+    np.testing.assert_array_equal(input_checks.parse_color(
+        conv.rgb_to_image(rgb, HEADER), (4, 6), params, report), rgb)
+    assert input_checks.parse_color(conv.rgb_to_image(rgb, HEADER), (8, 12), params,
+                                    report) is None
+    assert bad[-1][0] == 'color_size_mismatch'
+    assert 'colour image 6x4 and depth image 12x8 (width x height) must agree' in bad[-1][1]
+    assert bad[-1][1].endswith(input_checks.COLOR_IGNORED)
+    mono = conv.labels_to_image(np.zeros((4, 6), np.uint8), HEADER, 'mono8')
+    assert input_checks.parse_color(mono, (4, 6), params, report) is None
+    assert bad[-1][0] == 'color_encoding' and "'mono8'" in bad[-1][1]
+    assert not input_checks.check_message('color', mono, params, report)
+    assert bad[-1][0] == 'color_encoding' and len(bad) == 3
+    assert {'color_encoding', 'color_size_mismatch', 'color_step'} <= set(
+        input_checks.BAD_KINDS)
+
+
 def test_runtime_error_text_and_input_qos():
     from rclpy.qos import ReliabilityPolicy
     from cloudaae_ros.ros import input_qos

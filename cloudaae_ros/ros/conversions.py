@@ -10,17 +10,17 @@ honours ``step`` (row padding) and ``is_bigendian`` and raises :class:`MessageEr
 truncated image or a too-small ``step``; :func:`check_image` runs the same checks on the
 message fields alone, before any pixel is copied.
 
-Poses map object points into the message's frame: ``x_frame = R @ x_object + t``, ``t`` in
-metres; quaternions are ``(x, y, z, w)``.
+Colour images (``rgb8``, ``bgr8``, ``rgba8``, ``bgra8``) decode to RGB
+(:func:`image_to_rgb`). Poses (``pose_to_msg``, ``msg_to_pose``) live in
+:mod:`cloudaae_ros.ros.pose_conversions` and are re-exported here.
 """
 
 import numpy as np
-from geometry_msgs.msg import Pose, PoseStamped
 from sensor_msgs.msg import CameraInfo, Image
 
 from cloudaae_ros.data.bop_dataset import label_image
 from cloudaae_ros.geometry.backprojection import check_intrinsics
-from cloudaae_ros.geometry.rotations import matrix_to_quaternion, quaternion_to_matrix
+from cloudaae_ros.ros.pose_conversions import msg_to_pose, pose_to_msg  # noqa: F401
 
 #: depth encoding -> (numpy dtype, metres per unit or None for metres)
 DEPTH_ENCODINGS = {'16UC1': (np.dtype(np.uint16), 0.001), '32FC1': (np.dtype(np.float32), None)}
@@ -28,6 +28,10 @@ DEPTH_ENCODINGS = {'16UC1': (np.dtype(np.uint16), 0.001), '32FC1': (np.dtype(np.
 LABEL_ENCODINGS = {'mono8': np.dtype(np.uint8), '8UC1': np.dtype(np.uint8),
                    'mono16': np.dtype(np.uint16), '16UC1': np.dtype(np.uint16),
                    '32SC1': np.dtype(np.int32)}
+
+#: colour encoding -> (numpy dtype of one pixel, the byte of R, G and B in a pixel)
+COLOR_ENCODINGS = {'rgb8': (np.dtype('V3'), (0, 1, 2)), 'bgr8': (np.dtype('V3'), (2, 1, 0)),
+                   'rgba8': (np.dtype('V4'), (0, 1, 2)), 'bgra8': (np.dtype('V4'), (2, 1, 0))}
 
 #: the ``problem`` of a :class:`MessageError`
 PROBLEMS = ('encoding', 'empty', 'too_large', 'step', 'truncated', 'intrinsics')
@@ -237,6 +241,23 @@ def labels_to_image(labels, header, encoding='16UC1'):
     return _fill_image(Image(), labels.astype(dtype), encoding, header)
 
 
+def _colour_to_image(image, header, encoding):
+    """Encode (H, W, 3) uint8 pixels (in ``encoding``'s channel order), tightly packed."""
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        order = encoding[:3].upper()
+        raise ValueError(f'image must be (H, W, 3) uint8 {order}, got {image.shape} '
+                         f'{image.dtype}')
+    msg = Image()
+    msg.header = header
+    msg.height, msg.width = image.shape[:2]
+    msg.encoding = encoding
+    msg.is_bigendian = 0
+    msg.step = 3 * image.shape[1]
+    msg.data = np.ascontiguousarray(image).tobytes()
+    return msg
+
+
 def bgr_to_image(image, header):
     """Encode a colour image as ``bgr8``.
 
@@ -248,39 +269,58 @@ def bgr_to_image(image, header):
         sensor_msgs/Image, tightly packed (step = 3 W).
 
     """
-    image = np.asarray(image)
-    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-        raise ValueError(f'image must be (H, W, 3) uint8 BGR, got {image.shape} {image.dtype}')
-    msg = Image()
-    msg.header = header
-    msg.height, msg.width = image.shape[:2]
-    msg.encoding = 'bgr8'
-    msg.is_bigendian = 0
-    msg.step = 3 * image.shape[1]
-    msg.data = np.ascontiguousarray(image).tobytes()
-    return msg
+    return _colour_to_image(image, header, 'bgr8')
 
 
-def image_to_bgr(msg, max_pixels=None):
-    """Decode a ``bgr8`` or ``rgb8`` image.
+def rgb_to_image(image, header):
+    """Encode a colour image as ``rgb8``.
+
+    Args:
+        image: (H, W, 3) uint8, RGB (e.g. ``BopFrame.color()``).
+        header: std_msgs/Header to copy into the message.
+
+    Returns:
+        sensor_msgs/Image, tightly packed (step = 3 W).
+
+    """
+    return _colour_to_image(image, header, 'rgb8')
+
+
+def image_to_rgb(msg, max_pixels=None):
+    """Decode a colour image: ``rgb8``, ``bgr8``, ``rgba8`` or ``bgra8`` (alpha dropped).
 
     Args:
         msg: sensor_msgs/Image.
         max_pixels: int, largest accepted width * height, or None for no limit.
 
     Returns:
+        (H, W, 3) uint8 RGB (a copy).
+
+    Raises:
+        MessageError: too large, another encoding (mono8, 16UC1, yuv422, ...), empty, step
+            too small or truncated.
+
+    """
+    # the checks of a single-channel image whose 'pixel' is 3 or 4 bytes
+    dtype = check_image(msg, COLOR_ENCODINGS, 'colour', max_pixels)
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    channels = dtype.itemsize
+    rows = np.frombuffer(msg.data, dtype=np.uint8)[:step * height].reshape(height, step)
+    pixels = rows[:, :channels * width].reshape(height, width, channels)
+    return np.ascontiguousarray(pixels[:, :, list(COLOR_ENCODINGS[msg.encoding][1])])
+
+
+def image_to_bgr(msg, max_pixels=None):
+    """Decode a colour image as :func:`image_to_rgb` does, in BGR (OpenCV) order.
+
+    Returns:
         (H, W, 3) uint8 BGR (a copy).
 
     Raises:
-        MessageError: too large, another encoding, empty, step too small or truncated.
+        MessageError: as :func:`image_to_rgb`.
 
     """
-    # the checks of a 24-bit single-channel image: one 'pixel' of 3 bytes per column
-    check_image(msg, {'bgr8': np.dtype('V3'), 'rgb8': np.dtype('V3')}, 'colour', max_pixels)
-    height, width, step = int(msg.height), int(msg.width), int(msg.step)
-    rows = np.frombuffer(msg.data, dtype=np.uint8)[:step * height].reshape(height, step)
-    image = rows[:, :3 * width].reshape(height, width, 3).copy()
-    return image[:, :, ::-1].copy() if msg.encoding == 'rgb8' else image
+    return np.ascontiguousarray(image_to_rgb(msg, max_pixels)[:, :, ::-1])
 
 
 #: ``camera_matrix`` choices: the CameraInfo matrix whose intrinsics are used
@@ -439,48 +479,3 @@ def frame_to_messages(frame, header, depth_encoding='16UC1', step=1):
     return (depth_to_image(depth, header, depth_encoding),
             matrix_to_camera_info(K, width, height, header),
             labels_to_image(labels, header, '16UC1'))
-
-
-def pose_to_msg(R, t):
-    """Convert a rotation and translation to a geometry_msgs/Pose.
-
-    Args:
-        R: (3, 3) float rotation matrix (object -> frame).
-        t: (3,) float translation, metres.
-
-    Returns:
-        geometry_msgs/Pose, orientation (x, y, z, w) with w >= 0.
-
-    """
-    R = np.asarray(R, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64).reshape(-1)
-    if R.shape != (3, 3) or t.shape != (3,):
-        raise ValueError(f'pose needs R (3, 3) and t (3,), got {R.shape} and {t.shape}')
-    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
-        raise ValueError('pose R and t must be finite')
-    q = matrix_to_quaternion(R)
-    msg = Pose()
-    msg.position.x, msg.position.y, msg.position.z = (float(v) for v in t)
-    (msg.orientation.x, msg.orientation.y, msg.orientation.z,
-     msg.orientation.w) = (float(v) for v in q)
-    return msg
-
-
-def msg_to_pose(msg):
-    """Convert a geometry_msgs/Pose (or PoseStamped) to a rotation and translation.
-
-    Args:
-        msg: geometry_msgs/Pose or PoseStamped.
-
-    Returns:
-        (R, t): (3, 3) float64 rotation and (3,) float64 translation, metres.
-
-    Raises:
-        ValueError: the quaternion is zero or not finite.
-
-    """
-    if isinstance(msg, PoseStamped):
-        msg = msg.pose
-    o, p = msg.orientation, msg.position
-    R = quaternion_to_matrix(np.array([o.x, o.y, o.z, o.w], dtype=np.float64))
-    return R, np.array([p.x, p.y, p.z], dtype=np.float64)

@@ -22,6 +22,17 @@ TRACKING_COUNTERS = (
     'tracks_dropped', 'late_masks_used', 'late_masks_ignored', 'mask_waits',
     'mask_wait_hits', 'deferred_searches', 'deferred_segments', 'deferred_switched',
     'deferred_dropped', 'deferred_failed')
+#: counters of the colour input (:meth:`PipelineStats.add_colour`), each a /diagnostics
+#: value: frames (and late masks) estimated with / without a colour image matched by stamp,
+#: colour images refused (also ``bad_color_<problem>``), and the estimates by what colour
+#: decided (``PoseEstimate.colour``: 'colour' replaced the depth choice, 'kept', 'flat',
+#: 'few_points', 'single')
+COLOR_COUNTERS = ('color_frames_used', 'color_frames_without', 'color_images_refused',
+                  'color_replaced', 'color_kept', 'color_flat', 'color_few_points',
+                  'color_single')
+#: ``PoseEstimate.colour`` -> its counter of :data:`COLOR_COUNTERS`
+COLOR_DECISIONS = {'colour': 'color_replaced', 'kept': 'color_kept', 'flat': 'color_flat',
+                   'few_points': 'color_few_points', 'single': 'color_single'}
 
 
 class PipelineStats:
@@ -42,6 +53,7 @@ class PipelineStats:
             tracks_max, tracked_seconds, search_seconds; and those of :meth:`add_tracking`
             (:data:`TRACKING_COUNTERS`, the gauge coasting).
         tracking_mode: str, 'on' or 'off (<why>)'.
+        colour: Counter of :data:`COLOR_COUNTERS`.
 
     """
 
@@ -58,6 +70,7 @@ class PipelineStats:
         self.last_bad = ''
         self.tracking = Counter()
         self.tracking_mode = 'off'
+        self.colour = Counter()
 
     def add_estimation(self, searched, tracked=0, cheap=0, search_seconds=0.0,
                        tracked_seconds=0.0, tracks=None, reset=False):
@@ -105,6 +118,27 @@ class PipelineStats:
             if coasting is not None:
                 self.tracking['coasting'] = int(coasting)
 
+    def add_colour(self, used, estimates=(), refused=False):
+        """Count one estimated frame's colour input and decisions (thread-safe).
+
+        Args:
+            used: bool, the frame was estimated with a colour image; None: colour is off
+                (``use_color`` false), only ``refused`` counts.
+            estimates: iterable of PoseEstimate; each non-empty ``colour`` counts under
+                :data:`COLOR_DECISIONS` (an unknown one is not counted).
+            refused: bool, the frame's colour image was refused (bad encoding, size, ...).
+
+        """
+        with self.lock:
+            c = self.colour
+            if used is not None:
+                c['color_frames_used' if used else 'color_frames_without'] += 1
+            c['color_images_refused'] += int(bool(refused))
+            for e in estimates:
+                key = COLOR_DECISIONS.get(getattr(e, 'colour', ''))
+                if key is not None:
+                    c[key] += 1
+
     def add_latency(self, timings):
         """Record one frame's stage timings (dict stage -> seconds)."""
         with self.lock:
@@ -147,6 +181,7 @@ class PipelineStats:
         values['deferred_object_ms'] = 1000.0 * t['deferred_seconds'] / \
             t['deferred_segments'] if t['deferred_segments'] else float('nan')
         values['deferred_total_ms'] = 1000.0 * t['deferred_seconds']
+        values.update({key: self.colour[key] for key in COLOR_COUNTERS})
         return values
 
     def status(self, name, sync, extra, device):

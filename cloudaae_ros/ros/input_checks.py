@@ -10,10 +10,12 @@ nothing here raises for bad input. ``kind`` is one of :data:`BAD_KINDS`.
 from cloudaae_ros.ros import conversions as conv
 
 #: ``bad_<kind>`` counters of /diagnostics: '<topic>_<problem>' for a message that cannot be
-#: decoded (topic depth, mask or camera_info; problem one of conversions.PROBLEMS), then
+#: decoded (topic depth, mask, color or camera_info; problem one of conversions.PROBLEMS;
+#: ``color_size_mismatch``: a colour image of another size than its depth image), then
 #: frame-level problems and internal failures (a frame or callback that raised).
-BAD_KINDS = tuple(f'{topic}_{problem}' for topic in ('depth', 'mask')
+BAD_KINDS = tuple(f'{topic}_{problem}' for topic in ('depth', 'mask', 'color')
                   for problem in conv.PROBLEMS if problem != 'intrinsics') + (
+    'color_size_mismatch',
     'camera_info_intrinsics', 'frame_id_mismatch', 'size_mismatch', 'depth_no_valid',
     'detections_2d_malformed', 'estimator_error', 'callback_error')
 
@@ -22,7 +24,7 @@ def check_message(key, msg, params, bad):
     """Check one message on its own, without decoding its pixels.
 
     Args:
-        key: 'depth', 'camera_info' or 'mask'.
+        key: 'depth', 'camera_info', 'mask' or 'color'.
         msg: the message.
         params: PoseEstimatorParams (camera_matrix, max_pixels).
         bad: callable (kind, text) -> None.
@@ -34,14 +36,47 @@ def check_message(key, msg, params, bad):
     try:
         if key == 'camera_info':
             conv.camera_info_to_matrix(msg, params.camera_matrix)
+        elif key == 'color':
+            conv.check_image(msg, conv.COLOR_ENCODINGS, 'colour', params.max_pixels)
         else:
             conv.check_image(msg, conv.DEPTH_ENCODINGS if key == 'depth'
                              else conv.LABEL_ENCODINGS, 'depth' if key == 'depth'
                              else 'label', params.max_pixels)
     except conv.MessageError as exc:
-        bad(f'{key}_{exc.problem}', str(exc))
+        bad(f'{key}_{exc.problem}', str(exc) + (COLOR_IGNORED if key == 'color' else ''))
         return False
     return True
+
+
+#: what a refused colour image's warning adds: the frame goes on without it
+COLOR_IGNORED = '; colour image ignored, posing on depth alone'
+
+
+def parse_color(color_msg, depth_shape, params, bad):
+    """Decode a frame's colour image and check it against its depth image.
+
+    Args:
+        color_msg: sensor_msgs/Image (rgb8, bgr8, rgba8 or bgra8) matched to the frame.
+        depth_shape: (H, W) of the frame's depth image, pixels.
+        params: PoseEstimatorParams (max_pixels).
+        bad: callable (kind, text) -> None.
+
+    Returns:
+        (H, W, 3) uint8 RGB image registered to the depth image, or None after reporting
+        (kinds 'color_<problem>', 'color_size_mismatch'): the frame is posed on depth alone.
+
+    """
+    height, width = (int(v) for v in depth_shape)
+    if (int(color_msg.height), int(color_msg.width)) != (height, width):
+        bad('color_size_mismatch', f'colour image {color_msg.width}x{color_msg.height} and '
+            f'depth image {width}x{height} (width x height) must agree: the colour image '
+            'must be registered to the depth image' + COLOR_IGNORED)
+        return None
+    try:
+        return conv.image_to_rgb(color_msg, params.max_pixels)
+    except conv.MessageError as exc:
+        bad(f'color_{exc.problem}', str(exc) + COLOR_IGNORED)
+        return None
 
 
 def check_frame(depth_msg, info_msg, mask_msg, bad):

@@ -7,9 +7,11 @@ image's segments, through the tracker or frame by frame), or a depth-only one (n
 the tracks are updated from the depth image, only their verified poses are published).
 :meth:`FrameProcessing.correct` uses a late mask: the tracks are started or corrected as
 of its stamp and nothing is published (its poses are older than those published since),
-unless no newer frame was answered meanwhile (then it is a plain masked frame). The mixin
-uses the node's attributes (params, _applied, estimator, stats, _tracking, _label_ids) and
-methods (parse, publish, _apply_params, _bad, _throttled).
+unless no newer frame was answered meanwhile (then it is a plain masked frame, published
+again under its stamp). Either takes the colour image of its stamp when one came
+(:meth:`FrameInputs.frame_color`): the estimator, the tracker and the overlay use it. The
+mixin uses the node's attributes (params, _applied, estimator, stats, _tracking,
+_label_ids) and methods (parse, frame_color, publish, _apply_params, _bad, _throttled).
 """
 
 from collections import Counter
@@ -71,7 +73,11 @@ class FrameProcessing:
         return segments, skipped
 
     def _frame_segments(self, depth_msg, info_msg, mask_msg):
-        """Return (params, depth, scale, K, segments, skipped) of a frame, or None (refused)."""
+        """Return (params, depth, scale, K, segments, skipped, color) of a frame, or None.
+
+        None: the frame is refused. ``color`` is the (H, W, 3) uint8 RGB image of its stamp,
+        or None (none came, or refused: the frame goes on with depth alone).
+        """
         params = self.params
         if params is None:
             return None
@@ -81,7 +87,11 @@ class FrameProcessing:
         if parsed is None:
             return None
         depth, scale, K, labels = parsed
-        return (params, depth, scale, K, *self._segments(depth, scale, labels, params, K))
+        color, refused = self.frame_color(depth_msg, depth.shape)
+        if params.use_color:
+            self.stats.add_colour(color is not None, refused=refused)
+        return (params, depth, scale, K, *self._segments(depth, scale, labels, params, K),
+                color)
 
     def process(self, depth_msg, info_msg, mask_msg=None):
         """Estimate and publish the poses of one matched frame (worker thread).
@@ -102,14 +112,14 @@ class FrameProcessing:
         frame = self._frame_segments(depth_msg, info_msg, mask_msg)
         if frame is None:
             return None
-        params, depth, scale, K, segments, skipped = frame
+        params, depth, scale, K, segments, skipped, color = frame
         t1 = time.perf_counter()
         result = self._tracking.estimate(self.estimator, depth, scale, K, segments,
-                                         depth_msg.header.stamp)
+                                         depth_msg.header.stamp, color)
         if result is None:
             return None  # a depth-only frame, and tracking went off meanwhile
-        return self._publish_result(depth_msg.header, result, params, (depth, scale, K),
-                                    segments, skipped, (t0, t1))
+        return self._publish_result(depth_msg.header, result, params,
+                                    (depth, scale, K, color), segments, skipped, (t0, t1))
 
     def correct(self, depth_msg, info_msg, mask_msg):
         """Use a late mask: start or correct the tracks as of its stamp (worker thread).
@@ -119,7 +129,8 @@ class FrameProcessing:
 
         Args:
             depth_msg, info_msg, mask_msg: the mask's frame (its depth image and
-                camera_info were kept since they were answered without it).
+                camera_info were kept since they were answered without it; its colour
+                image is looked up by its stamp).
 
         Returns:
             TrackingResult (``late`` True: not published), or None (refused, or no tracker).
@@ -129,13 +140,15 @@ class FrameProcessing:
         frame = self._frame_segments(depth_msg, info_msg, mask_msg)
         if frame is None:
             return None
-        params, depth, scale, K, segments, skipped = frame
+        params, depth, scale, K, segments, skipped, color = frame
         t1 = time.perf_counter()
-        result = self._tracking.correct(depth, scale, K, segments, depth_msg.header.stamp)
+        result = self._tracking.correct(depth, scale, K, segments, depth_msg.header.stamp,
+                                        color)
         if result is None or not result.late:
             return result if result is None else self._publish_result(
-                depth_msg.header, result, params, (depth, scale, K), segments, skipped,
-                (t0, t1))
+                depth_msg.header, result, params, (depth, scale, K, color), segments,
+                skipped, (t0, t1))
+        self.stats.add_colour(None, result.estimates)
         with self.stats.lock:
             for _, exc in result.rejected:
                 self.stats.rejected[getattr(exc, 'reason', 'rejected')] += 1
@@ -156,6 +169,7 @@ class FrameProcessing:
         t0, t1 = clock
         kept = [e for e in result.estimates if not e.score < params.min_score]
         skipped['low_score'] += len(result.estimates) - len(kept)
+        self.stats.add_colour(None, result.estimates)
         result = dataclasses.replace(result, estimates=kept)
         t2 = time.perf_counter()
         self.publish(header, result, params.publish_markers,

@@ -10,9 +10,12 @@ at most ``tracking_mask_wait`` for a mask that usually comes; the newest late ma
 worker loop, and the counting and throttled logging of bad input. With
 ``segmentation_input`` 'boxes' the ``detections_2d`` subscription (vision_msgs/
 Detection2DArray) takes the mask's place: its messages are matched under the 'mask' key
-and turned into boxes when the frame is decoded (:meth:`FrameInputs.parse`). The mixin uses the
-node's attributes (params, stats, sync, _tracking, _inputs, _cv, _mailbox, _late, _slots,
-_busy, _stop, _kind_loggers, _hinted).
+and turned into boxes when the frame is decoded (:meth:`FrameInputs.parse`). With
+``use_color`` the ``color`` subscription keeps each checked colour image in a
+:class:`~cloudaae_ros.ros.sync.StampBuffer` that no frame waits for: the worker looks the
+frame's stamp up when it estimates it (:meth:`FrameInputs.frame_color`). The mixin uses the
+node's attributes (params, stats, sync, colors, _tracking, _inputs, _cv, _mailbox, _late,
+_slots, _busy, _stop, _kind_loggers, _hinted).
 """
 
 import itertools
@@ -32,16 +35,20 @@ INPUTS = (('depth', Image), ('camera_info', CameraInfo), ('mask', Image))
 BOX_INPUT = ('detections_2d', Detection2DArray)
 #: ``bad_<kind>`` of a Detection2DArray whose boxes cannot be read (rotated, not finite)
 BOX_BAD_KIND = 'detections_2d_malformed'
+#: the optional colour input (``use_color``): key, topic and message type
+COLOR_INPUT = ('color', 'color', Image)
 
 
-def input_topics(segmentation_input):
+def input_topics(segmentation_input, use_color=False):
     """Return the node's inputs, (key, topic, message type), for a ``segmentation_input``.
 
     The key is the matcher's ('depth', 'camera_info', 'mask'); with 'boxes' the 'mask' key
-    is the ``detections_2d`` topic of vision_msgs/Detection2DArray.
+    is the ``detections_2d`` topic of vision_msgs/Detection2DArray. ``use_color`` adds
+    :data:`COLOR_INPUT` (matched by stamp, never waited for).
     """
-    return tuple((key, *(BOX_INPUT if key == 'mask' and segmentation_input == 'boxes'
-                         else (key, msg_type))) for key, msg_type in INPUTS)
+    topics = tuple((key, *(BOX_INPUT if key == 'mask' and segmentation_input == 'boxes'
+                           else (key, msg_type))) for key, msg_type in INPUTS)
+    return topics + ((COLOR_INPUT,) if use_color else ())
 
 
 class FrameInputs:
@@ -61,7 +68,11 @@ class FrameInputs:
         on activation and every :data:`QOS_CHECK_PERIOD` seconds while active (a graph poll).
         """
         mode = self.params.input_qos
-        for key, topic, msg_type in input_topics(self.params.segmentation_input):
+        topics = input_topics(self.params.segmentation_input, self.params.use_color)
+        for key in set(self._inputs) - {key for key, _, _ in topics}:  # use_color went off
+            self.destroy_subscription(self._inputs.pop(key)[0])
+            self.get_logger().info(f'input {key!r}: unsubscribed')
+        for key, topic, msg_type in topics:
             sub, current = self._inputs.get(key, (None, None))
             try:
                 endpoints = self.get_publishers_info_by_topic(sub.topic_name) \
@@ -106,8 +117,9 @@ class FrameInputs:
         a frame goes to the worker's mailbox, a late mask to its late slot.
 
         Args:
-            key: 'depth', 'camera_info' or 'mask' (a Detection2DArray with
-                ``segmentation_input`` 'boxes': checked when its frame is decoded).
+            key: 'depth', 'camera_info', 'mask' (a Detection2DArray with
+                ``segmentation_input`` 'boxes': checked when its frame is decoded) or
+                'color' (kept for the frame of its stamp, see :meth:`frame_color`).
             msg: the message.
 
         """
@@ -115,6 +127,13 @@ class FrameInputs:
             self.stats.received[key] += 1
         params = self.params
         if params is None:
+            return
+        if key == 'color':
+            if input_checks.check_message(key, msg, params, self._bad):
+                self._hint_large_image(msg)
+                self.colors.add(msg)
+            else:
+                self.stats.add_colour(None, refused=True)
             return
         boxes = key == 'mask' and params.segmentation_input == 'boxes'
         if not boxes and not input_checks.check_message(key, msg, params, self._bad):
@@ -181,15 +200,20 @@ class FrameInputs:
     def _take_job(self):
         """Wait for and return the worker's next job, ('frame' | 'late', frame), or None.
 
-        The older of the two slots goes first; a held depth-only frame only once its wait
-        is over (its mask did not come). Called with ``_cv`` held; None when stopping.
+        A late mask goes first: its stamp is older than the mailbox's frame (frames are
+        handed out in stamp order), so while its depth frame is still the newest answered
+        its result is published (see :meth:`FrameTracking.correct`) before the newer frame,
+        which then follows the corrected tracks; taken after the newer frame it could only
+        correct the tracks, unpublished (stamps never go back). A held depth-only frame goes
+        only once its wait is over (its mask did not come). Called with ``_cv`` held; None
+        when stopping.
         """
         while not self._stop:
             frame, late = self._mailbox, self._late
             now = time.monotonic()
-            order, ready_at, held = self._slots['frame'] if frame is not None else (0, 0, 0)
+            _, ready_at, held = self._slots['frame'] if frame is not None else (0, 0, 0)
             ready = frame is not None and (frame[2] is not None or now >= ready_at)
-            if ready and (late is None or order < self._slots['late']):
+            if ready and late is None:
                 self._mailbox = None
                 if held and frame[2] is None:
                     self.stats.add_tracking({'mask_waits': 1})
@@ -237,6 +261,29 @@ class FrameInputs:
                       'frame_id')
             return False
         return input_checks.check_frame(depth_msg, info_msg, None, self._bad)
+
+    def frame_color(self, depth_msg, shape):
+        """Return the colour image of a frame if one with its stamp is there (no waiting).
+
+        Args:
+            depth_msg: sensor_msgs/Image, the frame's depth image (its stamp is looked up
+                within ``sync_slop``).
+            shape: (H, W) of the decoded depth image, pixels.
+
+        Returns:
+            (color, refused): (H, W, 3) uint8 RGB registered to the depth image, or None (no
+            colour image of that stamp, ``use_color`` false, or refused: ``refused`` True,
+            counted as bad input ``color_<problem>``).
+
+        """
+        params = self.params
+        if params is None or not params.use_color:
+            return None, False
+        msg = self.colors.find(depth_msg.header.stamp)
+        if msg is None:
+            return None, False
+        color = input_checks.parse_color(msg, shape, params, self._bad)
+        return color, color is None
 
     def _bad(self, kind, text):
         """Count a bad input of ``kind`` (one of :data:`BAD_KINDS`) and log it, throttled."""

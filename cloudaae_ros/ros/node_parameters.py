@@ -8,7 +8,7 @@ configure) and applied by the worker before its next frame
 (:meth:`ParameterChanges._apply_params`: the estimator, the mesh-only objects and their
 ``pose/<name>`` publishers, the tracker, the labels, the latched info topics). The mixin
 uses the node's attributes (params, estimator, outputs, _tracking, _bop_ids, _label_ids,
-sync); it holds no state of its own.
+sync, colors); it holds no state of its own.
 """
 
 from rcl_interfaces.msg import SetParametersResult
@@ -42,6 +42,8 @@ class ParameterChanges:
         old, self.params = self.params, new
         self.sync.slop_sec = new.sync_slop
         self.sync.max_age_sec = new.sync_max_latency
+        self.colors.slop_sec = new.sync_slop
+        self.colors.max_age_sec = new.sync_max_latency
         if (new.min_score, new.refinement) != (old.min_score, old.refinement):
             self.publish_info()
         return SetParametersResult(successful=True)

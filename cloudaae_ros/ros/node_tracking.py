@@ -98,7 +98,7 @@ class FrameTracking:
             self._next_id = self.tracker.next_id
         self.tracker, self._stamp = None, None
 
-    def estimate(self, estimator, depth, scale, K, segments, stamp):
+    def estimate(self, estimator, depth, scale, K, segments, stamp, color=None):
         """Estimate one frame: through the tracker when tracking, else frame by frame.
 
         Args:
@@ -109,6 +109,8 @@ class FrameTracking:
             segments: list of (class_id, (H, W) bool mask), or None: a depth-only frame
                 (answered from the tracks; None is returned without a tracker).
             stamp: builtin_interfaces/Time of the depth image.
+            color: (H, W, 3) uint8 RGB image registered to ``depth``, or None (depth only;
+                not passed to the estimator then).
 
         Returns:
             TrackingResult (estimates with track ids) or the estimator's FrameResult, or
@@ -116,10 +118,11 @@ class FrameTracking:
 
         """
         tracker = self.tracker
+        colour = {} if color is None else {'color': color}
         if tracker is None:
             if segments is None:
                 return None
-            result = estimator.estimate_frame(depth, K, segments, depth_scale=scale)
+            result = estimator.estimate_frame(depth, K, segments, depth_scale=scale, **colour)
             t = result.timings
             self._stats.add_estimation(len(result.estimates), search_seconds=t.get(
                 'total', 0.0) - t.get('backprojection', 0.0))
@@ -127,7 +130,7 @@ class FrameTracking:
         seconds = stamp.sec + 1e-9 * stamp.nanosec
         with self.lock:
             known = {tr.track_id for tr in tracker.tracks}
-            result = tracker.update(depth, K, segments, seconds, depth_scale=scale)
+            result = tracker.update(depth, K, segments, seconds, depth_scale=scale, **colour)
             job = tracker.take_deferred() if tracker.config.defer_research else None
             tracks = len(tracker.tracks)
         if job is not None:
@@ -145,11 +148,16 @@ class FrameTracking:
         self._stats.add_tracking(_counts(result, masked), coasting=result.coasting)
         return result
 
-    def correct(self, depth, scale, K, segments, stamp):
+    def correct(self, depth, scale, K, segments, stamp, color=None):
         """Use a late mask (its depth frame was answered without it), as of its stamp.
 
+        While its depth frame is still the newest the tracker has seen (the newest answer
+        published, possibly with nothing), the mask is a plain masked frame and its result
+        is published again under that stamp; after a newer frame it only corrects the
+        tracks (published stamps never go back).
+
         Args:
-            depth, scale, K, segments: as :meth:`estimate` (``segments`` a list).
+            depth, scale, K, segments, color: as :meth:`estimate` (``segments`` a list).
             stamp: builtin_interfaces/Time of the mask's depth image.
 
         Returns:
@@ -165,9 +173,10 @@ class FrameTracking:
         seconds = stamp.sec + 1e-9 * stamp.nanosec
         last = self._stamp
         if last is None or seconds >= last:
-            return self.estimate(tracker.estimator, depth, scale, K, segments, stamp)
+            return self.estimate(tracker.estimator, depth, scale, K, segments, stamp, color)
         with self.lock:
-            result = tracker.correct(depth, K, segments, seconds, depth_scale=scale)
+            result = tracker.correct(depth, K, segments, seconds, depth_scale=scale,
+                                     **({} if color is None else {'color': color}))
             tracks = len(tracker.tracks)
         used = last - seconds <= tracker.config.max_mask_delay
         self._stats.add_tracking({'late_masks_used' if used else 'late_masks_ignored': 1,

@@ -26,6 +26,14 @@ or fixed ``sensor_data`` / ``reliable``):
   ``segmentation_input`` is 'boxes': axis-aligned boxes, matched by stamp as the mask, each
   cut to its object's depth (:mod:`cloudaae_ros.inference.box_segments`); class by the
   best hypothesis's ``class_id`` (a class name, or a label as the mask's).
+- ``color`` (sensor_msgs/Image, rgb8/bgr8/rgba8/bgra8; optional, ``use_color``): the
+  colour image registered to the depth image (same size and intrinsics). Kept a while
+  (``sync_max_latency``) and taken by the frame (or late mask) of its stamp, within
+  ``sync_slop``, when the frame is estimated: nothing ever waits for it. Colour then
+  settles the poses depth cannot tell apart (symmetry twins, near ties:
+  :mod:`cloudaae_ros.inference.colour_check`), and the overlay is drawn on it. Another
+  encoding or size is refused (``bad_color_<problem>``, one throttled warning per kind)
+  and the frame is posed on depth alone.
 
 Objects: the network's classes plus mesh-only objects from ``objects_dir`` (a BOP models
 folder) and ``objects`` ('name:path:unit' entries, their symmetries in
@@ -45,7 +53,9 @@ While the tracker has tracks (``tracking``, ``tracking_depth_only``) a depth fra
 wait for its mask: it is answered at once from the tracks (held at most
 ``tracking_mask_wait`` when the recent masks came that soon after their depth images), and
 a mask that comes after it was answered corrects the tracks as of its stamp without being
-published (a late mask), so published stamps never go back. Without tracks a depth frame
+published (a late mask), so published stamps never go back; while that depth frame is
+still the newest answered, its masked result is published again under its stamp (the
+worker takes a late mask before a newer frame). Without tracks a depth frame
 waits for its mask. Only then does the frame go to a single-slot mailbox read by a worker
 thread (a late mask to a second single slot), so callbacks never block, a bad message
 never displaces a good frame, and a frame that is overwritten before the worker takes it
@@ -74,9 +84,10 @@ outputs are published only while active, see :mod:`cloudaae_ros.ros.publishing`)
   change is accepted, and loses it when the object is removed.
 - ``markers`` (visualization_msgs/MarkerArray): the model points at each pose plus a text
   label 'class #id score' (when ``publish_markers``).
-- ``overlay`` (sensor_msgs/Image, ``bgr8``, sensor-data QoS): the depth image as a colour
-  map with each estimate's model points projected in its class colour and 'class score'
-  beside them; the plain colour map for a frame without estimate. Drawn only while it has a
+- ``overlay`` (sensor_msgs/Image, ``bgr8``, sensor-data QoS): the frame's colour image
+  (or, without one, the depth image as a colour map) with each estimate's model points
+  projected in its class colour and 'class score' beside them; the plain image for a
+  frame without estimate. Drawn only while it has a
   subscriber (and ``publish_overlay``); the publisher exists from configure.
 - ``/tf`` (tf2_msgs/TFMessage, a TransformBroadcaster's QoS; when ``publish_tf``): one
   transform per estimate of a frame with estimates, parent the depth image's frame_id,
@@ -89,7 +100,10 @@ outputs are published only while active, see :mod:`cloudaae_ros.ros.publishing`)
   each input subscription has now (``input_qos_<topic>``); estimates below ``min_score``
   count as ``rejected_low_score``; the tracker's depth-only updates, coasts, drops, late
   masks, mask waits and deferred searches (``TRACKING_COUNTERS`` of
-  :mod:`cloudaae_ros.ros.diagnostics`). Published from configure to cleanup.
+  :mod:`cloudaae_ros.ros.diagnostics`); the colour input: frames with and without a
+  colour image, images refused, unmatched and held, and what colour decided per estimate
+  (``COLOR_COUNTERS``: ``color_replaced`` counts the poses colour changed). Published from
+  configure to cleanup.
 
 Estimates scoring below ``min_score`` are dropped from every frame output.
 
@@ -123,6 +137,7 @@ from cloudaae_ros.ros.pose_estimator_params import (parse_label_map,  # noqa: F4
                                                     PoseEstimatorParams)
 from cloudaae_ros.ros.publishing import PoseOutputs
 from cloudaae_ros.ros.runtime import run_node
+from cloudaae_ros.ros.sync import StampBuffer
 
 #: seconds between looks at the input topics' publishers (``input_qos`` auto)
 QOS_CHECK_PERIOD = 0.5
@@ -171,6 +186,7 @@ class PoseEstimatorNode(FrameInputs, FrameProcessing, ParameterChanges, Lifecycl
         self.stats = PipelineStats()
         self._tracking = FrameTracking(self.get_logger(), self.stats)
         self.sync = FrameMatcher(0.01)  # replaced by configure
+        self.colors = StampBuffer(0.01)  # the colour images by stamp; replaced by configure
         self._inputs = {}  # key -> (subscription, 'reliable' | 'best_effort')
         self._hinted = False
         self._node_timers = {}  # 'diagnostics' (configured), 'qos' (active) -> Timer
@@ -281,6 +297,7 @@ class PoseEstimatorNode(FrameInputs, FrameProcessing, ParameterChanges, Lifecycl
         self.params = self._applied = params
         self._tracking.rebuild(self.estimator, params)
         self.sync = FrameMatcher(params.sync_slop, max_age_sec=params.sync_max_latency)
+        self.colors = StampBuffer(params.sync_slop, max_age_sec=params.sync_max_latency)
         self.outputs = PoseOutputs(self, self.estimator.class_table.names)
         self.pub_poses, self.pub_markers = self.outputs.poses, self.outputs.markers
         self.pub_overlay, self.pub_class = self.outputs.overlay, self.outputs.pose_class
@@ -343,6 +360,7 @@ class PoseEstimatorNode(FrameInputs, FrameProcessing, ParameterChanges, Lifecycl
         """
         self._join_worker()
         self._empty_slots()
+        self.colors.clear()
         if forget:
             self._worker = None
         if self.outputs is not None:
@@ -370,8 +388,9 @@ class PoseEstimatorNode(FrameInputs, FrameProcessing, ParameterChanges, Lifecycl
             header: std_msgs/Header of the depth image (stamp and frame_id are copied).
             result: FrameResult of the estimator or TrackingResult of the tracker.
             markers: also publish the MarkerArray.
-            overlay: (depth, depth_scale, K) of the frame to draw the overlay on while the
-                overlay topic has a subscriber (see :meth:`overlay_image`), or None.
+            overlay: (depth, depth_scale, K, color) of the frame to draw the overlay on
+                while the overlay topic has a subscriber (see :meth:`overlay_image`), or
+                None.
             tf_prefix: str, also broadcast the estimates on ``/tf`` with this child frame
                 prefix, or None for no ``/tf``. A depth image without frame_id (no parent
                 frame) gives no transforms and a throttled warning.
@@ -398,26 +417,29 @@ class PoseEstimatorNode(FrameInputs, FrameProcessing, ParameterChanges, Lifecycl
                              getattr(estimator, 'checkpoint_dir', params.checkpoint),
                              self._info_version)
 
-    def overlay_image(self, result, depth, depth_scale, K):
-        """Draw one frame's estimates on its depth colour map.
+    def overlay_image(self, result, depth, depth_scale, K, color=None):
+        """Draw one frame's estimates on its colour image, or on its depth colour map.
 
         Args:
             result: FrameResult of the estimator.
             depth: (H, W) uint16 (times ``depth_scale`` metres) or float32 metres.
             depth_scale: metres per unit, or None for float metres.
             K: (3, 3) float intrinsics, pixels.
+            color: (H, W, 3) uint8 RGB image registered to ``depth``, or None.
 
         Returns:
-            (H, W, 3) uint8 BGR image (the plain colour map when nothing was estimated).
+            (H, W, 3) uint8 BGR image (the plain image when nothing was estimated).
 
         """
         poses = [OverlayPose(e.class_id, self.estimator.model_points(e.class_id), e.R, e.t,
                              marker_conv.estimate_label(e)) for e in result.estimates]
-        return draw_overlay(depth, K, poses, depth_scale)
+        return draw_overlay(depth, K, poses, depth_scale, color=color)
 
     def diagnostics(self):
         """Return the DiagnosticStatus of the pipeline (counters, latencies, input QoS)."""
         extra = {f'input_qos_{k}': r for k, (_, r) in self._inputs.items()}
+        extra.update(color_images_unmatched=self.colors.dropped,
+                     color_images_held=len(self.colors))
         return self.stats.status(f'{self.get_name()}: pipeline', self.sync, extra,
                                  str(getattr(self.estimator, 'device', 'none')))
 

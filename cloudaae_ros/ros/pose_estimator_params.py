@@ -115,6 +115,14 @@ class PoseEstimatorParams:
                                     "best hypothesis's class_id, a class name or a label as "
                                     "in label_map).", choices=SEGMENTATION_INPUTS,
                                     read_only=True)
+    use_color: bool = param(True, 'Subscribe to color (sensor_msgs/Image rgb8, bgr8, rgba8 '
+                            'or bgra8, registered to the depth image: same size and '
+                            'intrinsics). A frame takes the colour image of its stamp (within '
+                            'sync_slop) when it is there, never waiting for one, and colour '
+                            'then settles the poses depth cannot tell apart (symmetry twins, '
+                            'near ties); a refused colour image (another encoding or size) '
+                            'is counted and the frame is posed on depth alone. false: no '
+                            'subscription.')
     label_map: tuple = param((), "Label image values to class names, entries 'L:class_name'; "
                              'labels not listed are ignored (an objects_dir object still '
                              'answers to its obj_id). Empty: label L is class L - 1 for the '
@@ -260,6 +268,14 @@ class PoseEstimatorParams:
         'objects (tracking_research_period) on a thread of their own, beside the frames, and '
         'apply them to the tracks when done, so that a frame costs the same whichever tracks '
         "are due (false: inside the frame, the library's default).")
+    tracking_colour_decay: float = param(TrackerConfig.colour_decay, "With a colour image: "
+                                         "weight of a track's past colour evidence about its "
+                                         'symmetry twins on each new frame '
+                                         '(inference.twin_evidence).', range=(0.0, 0.99))
+    tracking_colour_threshold: float = param(TrackerConfig.colour_threshold, 'Summed colour '
+                                             'lead of a twin over the pose that moves a track '
+                                             'to that twin (colour score units).',
+                                             range=(0.001, 2.0))
     tracking_mask_wait: float = param(0.5, 'Seconds a depth frame with tracks waits for its '
                                       'mask when the recent masks came within this of their '
                                       'depth images (masks every frame), so that it takes one '

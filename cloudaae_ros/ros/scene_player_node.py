@@ -10,6 +10,11 @@ Topics (all messages of one frame share one header: stamp = publish time, frame_
 - ``mask`` (sensor_msgs/Image, '16UC1'): label image; pixel = BOP ``obj_id`` of the
   ground-truth instance whose ``mask_visib`` covers it (first instance wins on overlaps),
   0 = background. For YCB-V, label L is class L - 1, the estimator's default mapping.
+- ``color`` (sensor_msgs/Image, 'rgb8'): the frame's ``rgb/`` image (PNG or JPG,
+  registered to the depth image), for the frames that have one; none for the others (the
+  bundled demo scenes and sequence have none; ``data/ycbv_real_video`` has them). An
+  unreadable one is skipped with a warning and the frame goes out without it. The first
+  frame does not wait for its subscribers (colour is optional).
 - ``ground_truth/poses`` (geometry_msgs/PoseArray): the ground-truth poses in
   ``scene_gt.json`` order.
 - ``ground_truth/labels`` (std_msgs/String): JSON ``{"stamp": [sec, nanosec], "frame_id",
@@ -55,7 +60,7 @@ from cloudaae_ros.data.object_models import default_class_table
 from cloudaae_ros.resources import config_path, data_path
 from cloudaae_ros.ros import parameters
 from cloudaae_ros.ros.bag_playback import BagPlayback
-from cloudaae_ros.ros.conversions import frame_to_messages, pose_to_msg
+from cloudaae_ros.ros.conversions import frame_to_messages, pose_to_msg, rgb_to_image
 from cloudaae_ros.ros.node_help import usage
 from cloudaae_ros.ros.parameters import param
 from cloudaae_ros.ros.runtime import run_node
@@ -198,7 +203,8 @@ class ScenePlayerNode(Node):
         """Create the publishers of the recording's topics."""
         self.playback = BagPlayback(self, self.params.bag)
         for name, topic in (('pub_depth', 'depth'), ('pub_info', 'camera_info'),
-                            ('pub_mask', 'mask'), ('pub_gt', 'ground_truth/poses'),
+                            ('pub_mask', 'mask'), ('pub_color', 'color'),
+                            ('pub_gt', 'ground_truth/poses'),
                             ('pub_labels', 'ground_truth/labels')):
             setattr(self, name, self.playback.publisher(topic))
         topics = ', '.join(f'{t} ({n})' for t, (_, n) in sorted(self.playback.topics.items()))
@@ -220,6 +226,7 @@ class ScenePlayerNode(Node):
         self.pub_depth = self.create_publisher(Image, 'depth', 5)
         self.pub_info = self.create_publisher(CameraInfo, 'camera_info', 5)
         self.pub_mask = self.create_publisher(Image, 'mask', 5)
+        self.pub_color = self.create_publisher(Image, 'color', 5)
         self.pub_gt = self.create_publisher(PoseArray, 'ground_truth/poses', 10)
         self.pub_labels = self.create_publisher(String, 'ground_truth/labels', 10)
         self._cache = {}
@@ -361,8 +368,21 @@ class ScenePlayerNode(Node):
                 self._cache[key] = frame
         return frame
 
+    def _color(self, frame, header):
+        """The frame's ``color`` message (rgb8), or None (no ``rgb/`` image, or unreadable)."""
+        try:
+            rgb = frame.color()
+        except (OSError, ValueError) as exc:
+            self.get_logger().warning(f'scene {frame.scene_id} image {frame.im_id} goes '
+                                      f'without colour: {exc}', throttle_duration_sec=5.0)
+            return None
+        return None if rgb is None else rgb_to_image(rgb, header)
+
     def publish_frame(self, frame):
         """Publish one frame on every topic with one shared header.
+
+        The depth image goes last (after the colour image, when the frame has one), so an
+        estimator that answers at its depth image has the rest.
 
         Args:
             frame: cloudaae_ros.data.bop_dataset.BopFrame.
@@ -373,6 +393,7 @@ class ScenePlayerNode(Node):
         """
         header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.params.frame_id)
         depth, info, mask = frame_to_messages(frame, header, self.params.depth_encoding)
+        color = self._color(frame, header)
         gt = PoseArray(header=header, poses=[pose_to_msg(g.R, g.t) for g in frame.gts])
         obj_ids = [int(g.obj_id) for g in frame.gts]
         labels = String(data=json.dumps({
@@ -383,6 +404,8 @@ class ScenePlayerNode(Node):
         self.pub_labels.publish(labels)
         self.pub_info.publish(info)
         self.pub_mask.publish(mask)
+        if color is not None:
+            self.pub_color.publish(color)
         self.pub_depth.publish(depth)
         self.published += 1
         return header

@@ -188,3 +188,95 @@ class StampSynchronizer:
         """Return dict key -> number of queued messages."""
         with self._lock:
             return {k: len(q) for k, q in self._queues.items()}
+
+
+class StampBuffer:
+    """The recent messages of one optional topic (the colour image), looked up by stamp.
+
+    Unlike :class:`StampSynchronizer` nothing waits for these messages: a frame takes the
+    one stamped within ``slop_sec`` of it if it is there when the frame is estimated
+    (:meth:`find`, which leaves it for a late mask of the same frame), else goes on without
+    it. A message is kept ``max_age_sec`` seconds of stamp time behind the newest one and at
+    most ``queue_size`` of them (by default as :func:`default_queue_size`); stamps that
+    jump back by more than ``max_age_sec`` (a bag played again) empty the buffer. Messages
+    that leave without being found count as ``dropped``.
+
+    Args:
+        slop_sec: float >= 0, largest stamp difference (seconds) of a match.
+        max_age_sec: float > 0, seconds of stamp time a message is kept.
+        queue_size: int >= 1 messages kept at most, or None (follows ``max_age_sec``).
+
+    Attributes:
+        dropped: int, messages that left the buffer without being found.
+
+    """
+
+    def __init__(self, slop_sec, max_age_sec=1.0, queue_size=None):
+        """Create an empty buffer (see the class docstring)."""
+        self._limits = StampSynchronizer(slop_sec, ('buffer',), max_age_sec, queue_size)
+        self._lock = threading.Lock()
+        self._items = deque()  # [stamp ns, msg, found], oldest first
+        self.dropped = 0
+
+    @property
+    def slop_sec(self):
+        """Largest stamp difference of a match, seconds."""
+        return self._limits.slop_sec
+
+    @slop_sec.setter
+    def slop_sec(self, value):
+        self._limits.slop_sec = value
+
+    @property
+    def max_age_sec(self):
+        """Seconds of stamp time a message is kept behind the newest one."""
+        return self._limits.max_age_sec
+
+    @max_age_sec.setter
+    def max_age_sec(self, value):
+        self._limits.max_age_sec = value
+
+    def __len__(self):
+        """Messages held now."""
+        with self._lock:
+            return len(self._items)
+
+    def add(self, msg):
+        """Keep a message (with ``header.stamp``); older ones beyond the limits leave."""
+        stamp = stamp_to_ns(msg.header.stamp)
+        max_age = int(round(self.max_age_sec * 1e9))
+        with self._lock:
+            if self._items and stamp < self._items[-1][0] - max_age:
+                self._leave(len(self._items))  # stamps went back: start afresh
+            self._items.append([stamp, msg, False])
+            if len(self._items) > 1 and stamp < self._items[-2][0]:  # out of order
+                self._items = deque(sorted(self._items, key=lambda item: item[0]))
+            newest = self._items[-1][0]
+            old = sum(1 for item in self._items if item[0] < newest - max_age)
+            self._leave(max(old, len(self._items) - self._limits.queue_size))
+
+    def _leave(self, count):
+        """Drop the ``count`` oldest messages (locked), counting those never found."""
+        for _ in range(count):
+            self.dropped += not self._items.popleft()[2]
+
+    def find(self, stamp):
+        """Return the message stamped nearest ``stamp`` within the slop, or None.
+
+        Args:
+            stamp: builtin_interfaces/Time (or anything with sec, nanosec) of the frame.
+
+        """
+        stamp, slop = stamp_to_ns(stamp), int(round(self.slop_sec * 1e9))
+        with self._lock:
+            near = [item for item in self._items if abs(item[0] - stamp) <= slop]
+            if not near:
+                return None
+            best = min(near, key=lambda item: abs(item[0] - stamp))
+            best[2] = True
+            return best[1]
+
+    def clear(self):
+        """Forget every message (not counted as dropped)."""
+        with self._lock:
+            self._items.clear()
