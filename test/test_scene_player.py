@@ -7,7 +7,8 @@ in the same process (inputs only, ground truth never subscribed, nobody at all),
 ``ros`` test of the case the review found: a pose_estimator process running on its own
 (best-effort subscriptions until it sees a publisher) and a player started beside it by
 hand with no ``start_delay``, of whose 5 frames the estimator had received 1 or 2. It must
-receive every frame.
+receive every frame. And the player publishes ``color`` (rgb8) where a scene has ``rgb/``
+images, none where it has not.
 """
 
 import os
@@ -176,6 +177,33 @@ def test_ground_truth_waited_for_only_with_wait_for_subscribers(capfd):
         assert 'waits for subscribers' not in err and '[WARN]' not in err
     finally:
         run.close()
+
+
+def test_color_is_published_where_a_scene_has_rgb_images():
+    """data/ycbv_real_video has rgb/ (JPG): rgb8 on color, the frame's header, before depth."""
+    import numpy as np
+    from cloudaae_ros.resources import data_path
+    from cloudaae_ros.ros import conversions as conv
+    for dataset, has_rgb in ((str(data_path('ycbv_real_video')), True), ('', False)):
+        run = _Run(dataset=dataset, max_frames=1, wait_for_inputs=False)
+        try:
+            sent = []
+            for name in ('pub_info', 'pub_mask', 'pub_color', 'pub_depth'):
+                getattr(run.player, name).publish = \
+                    lambda msg, name=name: sent.append((name, msg))
+            frame = run.player.dataset.load_frame(*run.player.frame_ids[0])
+            header = run.player.publish_frame(frame)
+            names = [name for name, _ in sent]
+            if not has_rgb:  # the bundled demo scenes have no rgb/ images: no color
+                assert names == ['pub_info', 'pub_mask', 'pub_depth']
+                continue
+            assert names == ['pub_info', 'pub_mask', 'pub_color', 'pub_depth']
+            color = dict(sent)['pub_color']
+            assert (color.encoding, color.width, color.height) == ('rgb8', 640, 480)
+            assert color.header == header == dict(sent)['pub_depth'].header
+            np.testing.assert_array_equal(conv.image_to_rgb(color), frame.color())
+        finally:
+            run.close()
 
 
 # -- over DDS: a player started by hand beside a running estimator -----------------------------

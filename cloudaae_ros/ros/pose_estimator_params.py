@@ -162,10 +162,11 @@ class PoseEstimatorParams:
                              'image.')
     tf_prefix: str = param('', "Put before every child frame id on /tf (e.g. 'cloudaae/'); "
                            "'' = none; no leading '/' and no whitespace.")
-    input_qos: str = param('auto', 'Reliability of the depth, camera_info and mask '
-                           'subscriptions: auto = that of their publishers (reliable when '
-                           'all are, followed when a publisher with another QoS appears), '
-                           'sensor_data = best effort, reliable. Keep-last 5 in every case.',
+    input_qos: str = param('auto', 'Reliability of the depth, camera_info, mask (or '
+                           'detections_2d) and color subscriptions: auto = that of their '
+                           'publishers (reliable when all are, followed when a publisher with '
+                           'another QoS appears), sensor_data = best effort, reliable. '
+                           'Keep-last 5 in every case.',
                            choices=INPUT_QOS_CHOICES)
     tracking: bool = param(True, 'Track objects across frames (stable ids, steady object '
                            'frames, a cheap update per tracked object); applies only with '

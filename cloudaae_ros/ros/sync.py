@@ -18,6 +18,9 @@ Age is judged by stamps, not by the wall clock, so bag playback and simulated ti
 key whose stamps jump back by more than ``max_age_sec`` (a bag played again from its start)
 empties every queue (counted as dropped) and matching starts afresh.
 
+:class:`StampBuffer` keeps the recent messages of an optional topic (the colour image)
+that nothing waits for: a frame looks its stamp up there when it is estimated.
+
 Pure Python: it only reads ``msg.header.stamp`` (``sec``, ``nanosec``).
 """
 
