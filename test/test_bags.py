@@ -62,6 +62,9 @@ def test_recorded_messages_are_the_players_bytes(bag):
         for topic, msg in expected.items():
             assert deserialize_message(got[topic][k].data, type(msg)) == msg, topic
             assert got[topic][k].timestamp == stamp
+        # the node's colour input reads the recorded bgr8 as the frame's RGB image
+        np.testing.assert_array_equal(conv.image_to_rgb(deserialize_message(
+            got['/color'][k].data, type(depth))), frame.color())
         labels = json.loads(bop_bags.deserialize(got['/ground_truth/labels'][k]).data)
         assert labels == {'stamp': [header.stamp.sec, header.stamp.nanosec],
                           'frame_id': 'camera_color_optical_frame', 'scene_id': scene_id,
