@@ -61,7 +61,7 @@ def _twin():
 
 
 def test_config_and_image_are_checked():
-    with pytest.raises(ValueError, match='margin and min_difference must be >= 0'):
+    with pytest.raises(ValueError, match='min_difference and depth_margin must be >= 0'):
         cc.ColourConfig(margin=-0.1)
     with pytest.raises(ValueError, match='turn_step in'):
         cc.ColourConfig(turn_step=0.0)
@@ -222,3 +222,37 @@ def test_class_colour_models_of_the_estimator(estimator, caplog):
     model = class_colours.class_colour_model(estimator, 1)  # cracker box, from object_colours.npz
     assert isinstance(model, cc.ColourModel) and len(model.points) == 16384
     assert class_colours.class_colour_model(estimator, 1) is model  # cached
+
+
+def _estimate(index, score, R):
+    from cloudaae_ros.inference.results import PoseEstimate
+    return PoseEstimate(0, 'box', R, np.zeros(3), score, 1.0, 0.0, R, np.zeros(3), index)
+
+
+class _Refiner:
+    """finish_poses of an estimator whose depth choice verifies with given scores."""
+
+    def __init__(self, scores):
+        self.scores, self.rows = scores, None
+
+    def finish_poses(self, observed, R0, t0, frame, rows):
+        self.rows = list(rows)
+        return [_estimate(i, self.scores[i], R0[i]) for i in rows], {}
+
+
+def test_a_colour_choice_that_depth_separates_is_undone():
+    twin = axis_angle_to_matrix(np.array([0.0, 0.0, np.pi]))
+    depth_choice = (np.stack([np.eye(3)] * 3), np.zeros((3, 3)))
+    choices = {0: cc.ColourChoice(1, 'colour', np.zeros(2), np.zeros(2, int)),
+               1: cc.ColourChoice(1, 'colour', np.zeros(2), np.zeros(2, int)),
+               2: cc.ColourChoice(0, 'kept', np.zeros(2), np.zeros(2, int))}
+    coloured = [_estimate(0, 0.80, twin), _estimate(1, 0.62, twin), _estimate(2, 0.9, np.eye(3))]
+    refiner = _Refiner({0: 0.85, 1: 0.80})  # the depth choices of 0 and 1, refined
+    out = class_colours.keep_depth_choice(refiner, [(0, None)] * 3, depth_choice, None,
+                                          choices, coloured)
+    assert refiner.rows == [0, 1]  # only the rows colour replaced are refined again
+    assert out[0] is coloured[0] and choices[0].reason == 'colour'  # within 0.1: a twin
+    assert out[1].score == 0.80 and np.array_equal(out[1].R, np.eye(3))  # 0.18 worse: undone
+    assert choices[1].reason == 'separable' and out[2] is coloured[2]
+    assert class_colours.keep_depth_choice(refiner, [], None, None, choices, coloured) \
+        is coloured  # without colour nothing is undone

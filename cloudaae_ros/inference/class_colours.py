@@ -9,6 +9,7 @@ their meshes; a class without colour is posed on depth alone, said once.
 :func:`rerank_by_colour` is what ``Estimator.estimate_segments`` calls after the search.
 """
 
+from dataclasses import replace
 import logging
 from pathlib import Path
 import threading
@@ -118,6 +119,46 @@ def rerank_by_colour(estimator, image, observed, R, t, alternatives, rows,
             continue
         R[i], t[i], out[i] = rerank_pose(image, points, model, estimator.twins(class_id),
                                          R[i], t[i], alternatives.get(i, ()), config)
+    return out
+
+
+def keep_depth_choice(estimator, observed, depth_choice, frame, choices, estimates,
+                      config=ColourConfig()):
+    """Undo the colour choices that depth tells apart from the depth choice.
+
+    Colour decides only among poses depth cannot separate: a twin of an object that is
+    only nearly symmetric (the large marker about its axis) can fit the depth worse once
+    refined. Each segment whose pose colour replaced is refined again from the depth
+    choice; the colour's pose stays only when it verifies within ``depth_margin`` of it.
+
+    Args:
+        estimator: inference.estimator.Estimator.
+        observed: list of (class_id, (M, 3) float metres) per segment.
+        depth_choice: (R (S, 3, 3), t (S, 3) metres) of the search before colour, or None
+            (no colour: nothing to undo).
+        frame: verification.FrameTensors of the segments, or None.
+        choices: dict position -> ColourChoice (:func:`rerank_by_colour`); an undone one
+            becomes reason 'separable'.
+        estimates: list of PoseEstimate (``segment_index`` = position), after ICP.
+
+    Returns:
+        list of PoseEstimate, in the order of ``estimates``.
+
+    """
+    rows = [e.segment_index for e in estimates if depth_choice is not None and
+            getattr(choices.get(e.segment_index), 'reason', '') == 'colour']
+    if not rows:
+        return estimates
+    back, _failed = estimator.finish_poses(observed, depth_choice[0], depth_choice[1], frame,
+                                           rows)
+    back = {e.segment_index: e for e in back}
+    out = []
+    for e in estimates:
+        other = back.get(e.segment_index)
+        if other is not None and e.score < other.score - config.depth_margin:
+            choices[e.segment_index] = replace(choices[e.segment_index], reason='separable')
+            e = other
+        out.append(e)
     return out
 
 

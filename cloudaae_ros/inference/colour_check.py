@@ -35,7 +35,7 @@ from scipy.spatial import cKDTree
 from cloudaae_ros.geometry.rotations import axis_angle_to_matrix
 
 CHROMA_EPS = 0.03  # added to r + g + b: dark pixels' chromaticity is noise
-REASONS = ('colour', 'kept', 'flat', 'few_points', 'single')
+REASONS = ('colour', 'kept', 'flat', 'few_points', 'single', 'separable')
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,8 @@ class ColourConfig:
         min_difference: mean absolute difference (0..1 RGB) of the two candidates'
             predicted colours below which they look the same (a flat model).
         min_points: fewest scored points of either candidate.
+        depth_margin: a pose colour chose must verify (by depth, after its ICP) within
+            this of the depth choice (``class_colours.keep_depth_choice``).
 
     """
 
@@ -66,6 +68,7 @@ class ColourConfig:
     margin: float = 0.03
     min_difference: float = 0.04
     min_points: int = 50
+    depth_margin: float = 0.1
 
     def __post_init__(self):
         """Validate ranges."""
@@ -78,8 +81,9 @@ class ColourConfig:
         if not (self.tolerance > 0 and 0 < self.turn_step <= 180):
             raise ValueError(f'tolerance must be > 0 m and turn_step in (0, 180] degrees, got '
                              f'{self.tolerance}, {self.turn_step}')
-        if not (self.image_sigma >= 0 and self.margin >= 0 and self.min_difference >= 0):
-            raise ValueError('image_sigma, margin and min_difference must be >= 0')
+        if not (self.image_sigma >= 0 and self.margin >= 0 and self.min_difference >= 0 and
+                self.depth_margin >= 0):
+            raise ValueError('image_sigma, margin, min_difference and depth_margin must be >= 0')
 
 
 class ColourImage:
@@ -217,7 +221,9 @@ class ColourChoice:
     Attributes:
         index: the chosen candidate (0: the depth choice kept).
         reason: 'colour' (replaced), 'kept' (the depth choice scores best or within the
-            margin), 'flat' (the two look the same), 'few_points', 'single' (one candidate).
+            margin), 'flat' (the two look the same), 'few_points', 'single' (one candidate),
+            'separable' (replaced, then undone: depth tells the two apart, see
+            ``class_colours.keep_depth_choice``).
         scores: (C,) float64 colour scores in [-1, 1] (-inf: too few points).
         counts: (C,) int64 scored points per candidate.
         difference: mean absolute difference (0..1) of the best's and the depth choice's

@@ -34,7 +34,8 @@ from cloudaae_ros.model.device import resolve_device, synchronize
 from cloudaae_ros.geometry.backprojection import (
     depth_to_metres, prepare_segment, SegmentConfig, SegmentRejected)
 from cloudaae_ros.geometry.icp import IcpConfig, refine_pose
-from cloudaae_ros.inference.class_colours import colour_image, rerank_by_colour
+from cloudaae_ros.inference.class_colours import colour_image, keep_depth_choice, \
+    rerank_by_colour
 from cloudaae_ros.inference.covariance import pose_covariance
 from cloudaae_ros.inference.symmetry import SymmetryTwins
 from cloudaae_ros.inference.hypotheses import (
@@ -340,12 +341,14 @@ class Estimator:
         if searched:  # mesh-only objects always: their start is only a guess
             alternatives = self._search_isolated(search or self.search, observed, R, t, frame,
                                                  R_start, t_start, failed, searched)
+        depth_choice = (R_start.copy(), t_start.copy()) if color is not None else None
         choices = rerank_by_colour(self, color, observed, R_start, t_start, alternatives,
                                    [i for i in range(len(segments)) if i not in failed])
         clock.append(time.perf_counter())
         out, late = self.finish_poses(observed, R_start, t_start, frame,
                                       [i for i in range(len(segments)) if i not in failed],
                                       alternatives=alternatives)
+        out = keep_depth_choice(self, observed, depth_choice, frame, choices, out)
         failed.update(late)
         raise_if_all_failed(failed, len(segments))
         out = [replace(e, R_network=R[e.segment_index], t_network=t[e.segment_index],

@@ -41,14 +41,16 @@ Each frame (:meth:`Tracker.update`):
    left for :meth:`Tracker.take_deferred` (another thread), not run in the frame.
 
 **Colour** (``color`` of :meth:`Tracker.update`, a registered RGB image): the full
-searches re-rank their poses by colour (``inference.colour_check``), and every tracked
-pose (3 and 5) is compared with its symmetry twins by colour before its final ICP; a twin
-that colour clearly prefers replaces the track's pose, and the report of 6 keeps the
-twin colour chose instead of the one nearest the previous estimate. Without colour
-nothing changes.
+searches re-rank their poses by colour (``inference.colour_check``: a new track starts on
+the twin its first image shows), and every tracked pose (3 and 5) is compared with its
+symmetry twins by colour before its final ICP; the leads are summed over the track's
+frames (``inference.twin_evidence``) and move the track to a twin only when they add up
+to ``colour_threshold``; the report of 6 keeps the twin colour chose instead of the one
+nearest the previous estimate. Without colour nothing changes.
 """
 
 from collections import deque
+import copy
 from dataclasses import replace
 import math
 import time
@@ -58,12 +60,14 @@ from scipy.optimize import linear_sum_assignment
 
 from cloudaae_ros.geometry.backprojection import backproject, depth_to_metres
 from cloudaae_ros.geometry.rotations import geodesic_angle, matrix_to_axis_angle
-from cloudaae_ros.inference.class_colours import colour_image, rerank_by_colour
+from cloudaae_ros.inference.class_colours import class_colour_model, colour_image
+from cloudaae_ros.inference.colour_check import ColourConfig
 from cloudaae_ros.inference.predicted_segments import predicted_segments
 from cloudaae_ros.inference.results import PreparedFrame
 from cloudaae_ros.inference.tracks import (  # noqa: F401
     box_iou, carry_correction, DeferredSearch, mask_box, past_view, Track, TrackerConfig,
     TrackingResult)
+from cloudaae_ros.inference.twin_evidence import twin_leads, TwinEvidence
 
 _NO_MATCH = 1e9  # cost of a gated-out pair
 _QUICK_POINTS = 1024  # points of a depth-only track's first (wide) cut
@@ -312,7 +316,8 @@ class Tracker:
         observed = [(c, o) for c, _s, o in prepared.segments]
         R0 = np.stack([moved[id(owners[j])][0] for j in rows])  # (S, 3, 3)
         t0 = np.stack([moved[id(owners[j])][1] for j in rows])  # (S, 3)
-        final = self._finish(observed, R0, t0, prepared.tensors, rows, image)
+        final = self._finish(observed, R0, t0, prepared.tensors, rows, image,
+                             [owners[j] for j in rows])
         return [replace(self._commit(e.segment_index, e, owners[e.segment_index], prepared,
                                      stamp, False), segment_index=-1)
                 for e in final if self._holds(owners[e.segment_index], e)]
@@ -428,25 +433,57 @@ class Tracker:
             rejected.pop(k, None)
         return out, sorted(rejected.items()), len(search), t_cheap
 
-    def _finish(self, observed, R, t, frame, rows, image):
-        """A tracked pose's final ICP and score, its twin chosen by colour first.
+    def _finish(self, observed, R, t, frame, rows, image, tracks):
+        """Tracked poses' final ICP and score, their twins weighed by colour first.
+
+        A twin that colour moves a track to must verify as well as the pose it replaces
+        (within ``ColourConfig.depth_margin``): one that depth can tell apart is not a twin
+        (an object only nearly symmetric), and the track stays.
 
         Args:
             observed: list of (class_id, (M, 3) metres) per segment; R: (S, 3, 3) and
                 t: (S, 3) metres, one start per segment (changed in place by the colour).
             frame: FrameTensors of the segments or None; rows: positions to finish.
             image: ColourImage or None.
+            tracks: the Track of each row (its colour evidence).
 
         Returns:
-            list of PoseEstimate (``colour`` says what the colour decided).
+            list of PoseEstimate (``colour``: 'colour' when the track moved to a twin,
+            'kept' when colour was weighed, '' without).
 
         """
-        rows = list(rows)
-        choices = rerank_by_colour(self.estimator, image, observed, R, t, {}, rows)
+        rows, owner = list(rows), dict(zip(rows, tracks))
+        R_depth, t_depth, said, before = R.copy(), t.copy(), {}, {}
+        for i in rows if image is not None else ():
+            before[i] = copy.deepcopy(owner[i].evidence)
+            said[i] = self._weigh_twins(image, observed[i], R, t, i, owner[i])
         icp = replace(self.estimator.config.icp, iterations=self.config.track_icp_iterations)
         out, _failed = self.estimator.finish_poses(observed, R, t, frame, rows, icp)
-        return [replace(e, colour=choices[e.segment_index].reason)
-                if e.segment_index in choices else e for e in out]
+        out = {e.segment_index: e for e in out}
+        moved = [i for i in rows if said.get(i) == 'colour']
+        if moved:
+            back, _failed = self.estimator.finish_poses(observed, R_depth, t_depth, frame,
+                                                        moved, icp)
+            for e in back:
+                i = e.segment_index
+                if i not in out or out[i].score < e.score - ColourConfig.depth_margin:
+                    out[i], said[i], owner[i].evidence = e, 'kept', before[i]
+        return [replace(out[i], colour=said.get(i, '')) for i in rows if i in out]
+
+    def _weigh_twins(self, image, observed, R, t, i, track):
+        """Add a frame's colour leads to the track's evidence; move R[i], t[i] if it wins."""
+        class_id, points = observed
+        model = class_colour_model(self.estimator, class_id)
+        twins = self.estimator.twins(class_id)
+        if model is None or twins.trivial:
+            return ''
+        R_c, t_c, lead = twin_leads(image, points, model, twins, R[i], t[i])
+        if track.evidence is None:
+            track.evidence = TwinEvidence(self.config.evidence)
+        move = track.evidence.update(R_c, lead)
+        if move:
+            R[i], t[i] = R_c[move], t_c[move]
+        return 'colour' if move else 'kept'
 
     def _due(self, track):
         period = self.config.research_period
@@ -473,7 +510,8 @@ class Tracker:
         sub = [observed[k] for k in rows]
         frame_sub = _subset(frame, rows)
         R, t, _score = est.search.refine_starts(sub, R0, t0, frame_sub)
-        out = self._finish(sub, R[:, 0], t[:, 0], frame_sub, range(len(rows)), image)
+        out = self._finish(sub, R[:, 0], t[:, 0], frame_sub, range(len(rows)), image,
+                           [pairs[k] for k in rows])
         return {rows[e.segment_index]: replace(e, segment_index=rows[e.segment_index])
                 for e in out}
 

@@ -60,6 +60,9 @@ class TrackerConfig:
         defer_research: the scheduled full searches of tracked objects leave
             :meth:`Tracker.update` (see :meth:`Tracker.take_deferred`): a frame's cost does
             not depend on which tracks are due.
+        colour_decay, colour_threshold: with a colour image, each track's colour evidence
+            about its symmetry twins (``inference.twin_evidence.EvidenceConfig``,
+            :attr:`evidence`).
 
     """
 
@@ -92,6 +95,8 @@ class TrackerConfig:
     segment_verify_band: float = 0.01
     segment_support_distance: float = 0.005
     defer_research: bool = False
+    colour_decay: float = 0.7
+    colour_threshold: float = 0.06
 
     def __post_init__(self):
         """Validate ranges."""
@@ -114,8 +119,9 @@ class TrackerConfig:
                                 f'{getattr(self, name)!r}')
         try:
             self.segment
+            self.evidence
         except (TypeError, ValueError) as exc:
-            raise type(exc)(f'TrackerConfig.segment_*: {exc}') from None
+            raise type(exc)(f'TrackerConfig.segment_* / colour_*: {exc}') from None
         for name in ('gate_distance', 'max_age', 'reset_gap', 'max_angular_speed', 'max_speed',
                      'max_unmasked', 'max_mask_delay'):
             if not getattr(self, name) > 0:
@@ -124,6 +130,12 @@ class TrackerConfig:
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f'TrackerConfig.{name} must be in [0, 1], got '
                                  f'{getattr(self, name)}')
+
+    @property
+    def evidence(self):
+        """The EvidenceConfig of the ``colour_*`` fields."""
+        from cloudaae_ros.inference.twin_evidence import EvidenceConfig
+        return EvidenceConfig(self.colour_decay, self.colour_threshold)
 
     @property
     def segment(self):
@@ -155,6 +167,8 @@ class Track:
         box: (4,) int mask bounding box (x0, y0, x1, y1) of the last hit, pixels.
         poses: deque of (stamp, R (3, 3), t (3,) metres) of the recent hits, oldest first
             (a late mask corrects the track as of its own stamp).
+        evidence: inference.twin_evidence.TwinEvidence of its colour (None until a colour
+            image is seen).
 
     """
 
@@ -174,6 +188,7 @@ class Track:
     since_search: int = 0
     votes: int = 0
     poses: deque = field(default_factory=lambda: deque(maxlen=64))
+    evidence: object = None
 
     def predict(self, stamp, use_velocity=True):
         """Return the (R (3, 3), t (3,) metres) expected at ``stamp`` seconds."""
@@ -248,8 +263,8 @@ def past_view(track, stamp):
         stamp: float seconds.
 
     Returns:
-        Track (a copy: pose, stamp and centre then, no velocity), or None when the track
-        has no recorded pose.
+        Track (a copy: pose, stamp and centre then, no velocity, a copy of the colour
+        evidence), or None when the track has no recorded pose.
 
     """
     if not track.poses:
@@ -259,6 +274,7 @@ def past_view(track, stamp):
     view.R, view.t, view.stamp = np.array(R), np.array(t), float(then)
     view.centre = np.asarray(track.centre) + (np.asarray(t) - np.asarray(track.t))
     view.velocity, view.scores = None, deque(track.scores, maxlen=track.scores.maxlen)
+    view.evidence = copy.deepcopy(track.evidence)
     return view
 
 
