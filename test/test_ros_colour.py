@@ -217,9 +217,11 @@ def test_a_late_mask_is_published_before_the_newer_frame(make_node):
     frames = node_driver.sequence_frames()
     node = make_node(tracking_mask_wait=0.0)
     node._stop = False  # its worker has ended: the test takes the jobs itself
-    published = []
+    published, frames_on_tf = [], []
     node.pub_poses.publish = lambda msg: published.append(
         (node_driver.stamp_ns(msg.header), len(msg.poses)))
+    node.outputs.tf.publish = lambda msg: frames_on_tf.extend(
+        (node_driver.stamp_ns(t.header), t.child_frame_id) for t in msg.transforms)
 
     def run():
         with node._cv:
@@ -241,6 +243,9 @@ def test_a_late_mask_is_published_before_the_newer_frame(make_node):
     stamps = [s for s, _ in published]
     assert stamps == sorted(stamps) and stamps.count(stamps[2]) == 2
     assert [n for _, n in published] == [4, 4, 4, 5, 5]
+    # /tf: each child frame once per stamp (tf2 warns of a repeated one); the box's is new
+    assert len(frames_on_tf) == len(set(frames_on_tf)) == 4 + 4 + 5 + 5
+    assert [s for s, _ in frames_on_tf].count(stamps[2]) == 5
 
 
 # -- over DDS, a separate process -------------------------------------------------------------

@@ -87,6 +87,7 @@ class PoseOutputs:
         self.label_info = node.create_publisher(LabelInfo, 'label_info', LATCHED)
         self.overlay = node.create_publisher(Image, 'overlay', qos_profile_sensor_data)
         self.tf = tf_conversions.create_tf_publisher(node)
+        self._tf_sent = (None, frozenset())  # (stamp, child frame ids) of the newest /tf
         # every class's publisher now: one created on demand loses its first messages to
         # discovery
         self.pose_class = {}
@@ -180,7 +181,10 @@ class PoseOutputs:
                 topic has a subscriber, or None.
             tf_prefix: str, also publish the estimates on ``/tf`` (child frames
                 ``<tf_prefix><class>_<id>``, see :mod:`cloudaae_ros.ros.tf_conversions`;
-                nothing for a frame without estimates), or None for no ``/tf``.
+                nothing for a frame without estimates), or None for no ``/tf``. A frame
+                published again under the same stamp (a late mask) sends only the child
+                frames not sent at that stamp yet: tf2 ignores a repeated (child, stamp)
+                and warns TF_REPEATED_DATA.
 
         Returns:
             True if the frame was published.
@@ -205,8 +209,18 @@ class PoseOutputs:
             if overlay is not None and self.overlay.get_subscription_count() > 0:
                 self.overlay.publish(conv.bgr_to_image(overlay(), header))
             if tf_prefix is not None and estimates:
-                self.tf.publish(tf_conversions.estimates_to_tf(estimates, header, tf_prefix))
+                self._publish_tf(tf_conversions.estimates_to_tf(estimates, header, tf_prefix),
+                                 header)
         return True
+
+    def _publish_tf(self, msg, header):
+        """Publish a frame's TFMessage without the child frames sent at its stamp already."""
+        stamp = (header.stamp.sec, header.stamp.nanosec, header.frame_id)
+        sent = self._tf_sent[1] if self._tf_sent[0] == stamp else frozenset()
+        msg.transforms = [t for t in msg.transforms if t.child_frame_id not in sent]
+        self._tf_sent = (stamp, sent | {t.child_frame_id for t in msg.transforms})
+        if msg.transforms:
+            self.tf.publish(msg)
 
     def _marker_array(self, estimator, header, estimates):
         array = MarkerArray(markers=[marker_conv.delete_all_marker(header)])
