@@ -353,20 +353,25 @@ def test_a_colour_image_is_checked_against_its_depth_image():
     params, bad = SimpleNamespace(max_pixels=None), []
     report = (lambda kind, text: bad.append((kind, text)))
     rgb = np.full((4, 6, 3), 7, np.uint8)
+    depth = conv.depth_to_image(np.ones((4, 6)), HEADER)
     np.testing.assert_array_equal(input_checks.parse_color(
-        conv.rgb_to_image(rgb, HEADER), (4, 6), params, report), rgb)
-    assert input_checks.parse_color(conv.rgb_to_image(rgb, HEADER), (8, 12), params,
+        conv.rgb_to_image(rgb, HEADER), depth, (4, 6), params, report), rgb)
+    assert input_checks.parse_color(conv.rgb_to_image(rgb, HEADER), depth, (8, 12), params,
                                     report) is None
     assert bad[-1][0] == 'color_size_mismatch'
     assert 'colour image 6x4 and depth image 12x8 (width x height) must agree' in bad[-1][1]
     assert bad[-1][1].endswith(input_checks.COLOR_IGNORED)
+    other = conv.rgb_to_image(rgb, Header(stamp=HEADER.stamp, frame_id='color_optical'))
+    assert input_checks.parse_color(other, depth, (4, 6), params, report) is None
+    assert bad[-1][0] == 'color_frame_id_mismatch'
+    assert "frame_id 'color_optical' and depth image frame_id 'cam' must be one" in bad[-1][1]
     mono = conv.labels_to_image(np.zeros((4, 6), np.uint8), HEADER, 'mono8')
-    assert input_checks.parse_color(mono, (4, 6), params, report) is None
+    assert input_checks.parse_color(mono, depth, (4, 6), params, report) is None
     assert bad[-1][0] == 'color_encoding' and "'mono8'" in bad[-1][1]
     assert not input_checks.check_message('color', mono, params, report)
-    assert bad[-1][0] == 'color_encoding' and len(bad) == 3
-    assert {'color_encoding', 'color_size_mismatch', 'color_step'} <= set(
-        input_checks.BAD_KINDS)
+    assert bad[-1][0] == 'color_encoding' and len(bad) == 4
+    assert {'color_encoding', 'color_size_mismatch', 'color_frame_id_mismatch',
+            'color_step'} <= set(input_checks.BAD_KINDS)
 
 
 def test_runtime_error_text_and_input_qos():

@@ -11,11 +11,12 @@ from cloudaae_ros.ros import conversions as conv
 
 #: ``bad_<kind>`` counters of /diagnostics: '<topic>_<problem>' for a message that cannot be
 #: decoded (topic depth, mask, color or camera_info; problem one of conversions.PROBLEMS;
-#: ``color_size_mismatch``: a colour image of another size than its depth image), then
+#: ``color_size_mismatch`` / ``color_frame_id_mismatch``: a colour image of another size or
+#: frame than its depth image, not registered to it), then
 #: frame-level problems and internal failures (a frame or callback that raised).
 BAD_KINDS = tuple(f'{topic}_{problem}' for topic in ('depth', 'mask', 'color')
                   for problem in conv.PROBLEMS if problem != 'intrinsics') + (
-    'color_size_mismatch',
+    'color_size_mismatch', 'color_frame_id_mismatch',
     'camera_info_intrinsics', 'frame_id_mismatch', 'size_mismatch', 'depth_no_valid',
     'detections_2d_malformed', 'estimator_error', 'callback_error')
 
@@ -52,20 +53,32 @@ def check_message(key, msg, params, bad):
 COLOR_IGNORED = '; colour image ignored, posing on depth alone'
 
 
-def parse_color(color_msg, depth_shape, params, bad):
+def parse_color(color_msg, depth_msg, depth_shape, params, bad):
     """Decode a frame's colour image and check it against its depth image.
+
+    Registered to the depth image means one frame_id (a depth image aligned to the colour
+    camera takes the colour camera's frame) and one size.
 
     Args:
         color_msg: sensor_msgs/Image (rgb8, bgr8, rgba8 or bgra8) matched to the frame.
+        depth_msg: sensor_msgs/Image, the frame's depth image (its ``header.frame_id``).
         depth_shape: (H, W) of the frame's depth image, pixels.
         params: PoseEstimatorParams (max_pixels).
         bad: callable (kind, text) -> None.
 
     Returns:
         (H, W, 3) uint8 RGB image registered to the depth image, or None after reporting
-        (kinds 'color_<problem>', 'color_size_mismatch'): the frame is posed on depth alone.
+        (kinds 'color_<problem>', 'color_frame_id_mismatch', 'color_size_mismatch'): the
+        frame is posed on depth alone.
 
     """
+    if color_msg.header.frame_id != depth_msg.header.frame_id:
+        bad('color_frame_id_mismatch', f'colour image frame_id '
+            f'{color_msg.header.frame_id!r} and depth image frame_id '
+            f'{depth_msg.header.frame_id!r} must be one: the colour image must be registered '
+            'to the depth image (e.g. a depth image aligned to the colour camera)'
+            + COLOR_IGNORED)
+        return None
     height, width = (int(v) for v in depth_shape)
     if (int(color_msg.height), int(color_msg.width)) != (height, width):
         bad('color_size_mismatch', f'colour image {color_msg.width}x{color_msg.height} and '

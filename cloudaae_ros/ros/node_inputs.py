@@ -273,7 +273,8 @@ class FrameInputs:
         Returns:
             (color, refused): (H, W, 3) uint8 RGB registered to the depth image, or None (no
             colour image of that stamp, ``use_color`` false, or refused: ``refused`` True,
-            counted as bad input ``color_<problem>``).
+            counted as bad input ``color_<problem>``; another frame_id or size than the
+            depth image's is refused, see :func:`input_checks.parse_color`).
 
         """
         params = self.params
@@ -282,7 +283,7 @@ class FrameInputs:
         msg = self.colors.find(depth_msg.header.stamp)
         if msg is None:
             return None, False
-        color = input_checks.parse_color(msg, shape, params, self._bad)
+        color = input_checks.parse_color(msg, depth_msg, shape, params, self._bad)
         return color, color is None
 
     def _bad(self, kind, text):

@@ -32,7 +32,7 @@ or fixed ``sensor_data`` / ``reliable``):
   ``sync_slop``, when the frame is estimated: nothing ever waits for it. Colour then
   settles the poses depth cannot tell apart (symmetry twins, near ties:
   :mod:`cloudaae_ros.inference.colour_check`), and the overlay is drawn on it. Another
-  encoding or size is refused (``bad_color_<problem>``, one throttled warning per kind)
+  encoding, size or frame_id is refused (``bad_color_<problem>``, one throttled warning per kind)
   and the frame is posed on depth alone.
 
 Objects: the network's classes plus mesh-only objects from ``objects_dir`` (a BOP models

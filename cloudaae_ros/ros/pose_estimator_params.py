@@ -120,9 +120,9 @@ class PoseEstimatorParams:
                             'intrinsics). A frame takes the colour image of its stamp (within '
                             'sync_slop) when it is there, never waiting for one, and colour '
                             'then settles the poses depth cannot tell apart (symmetry twins, '
-                            'near ties); a refused colour image (another encoding or size) '
-                            'is counted and the frame is posed on depth alone. false: no '
-                            'subscription.')
+                            'near ties); a refused colour image (another encoding, size or '
+                            'frame_id) is counted and the frame is posed on depth alone. '
+                            'false: no subscription.')
     label_map: tuple = param((), "Label image values to class names, entries 'L:class_name'; "
                              'labels not listed are ignored (an objects_dir object still '
                              'answers to its obj_id). Empty: label L is class L - 1 for the '
