@@ -307,7 +307,10 @@ def image_to_rgb(msg, max_pixels=None):
     channels = dtype.itemsize
     rows = np.frombuffer(msg.data, dtype=np.uint8)[:step * height].reshape(height, step)
     pixels = rows[:, :channels * width].reshape(height, width, channels)
-    return np.ascontiguousarray(pixels[:, :, list(COLOR_ENCODINGS[msg.encoding][1])])
+    rgb = np.empty((height, width, 3), np.uint8)
+    for channel, byte in enumerate(COLOR_ENCODINGS[msg.encoding][1]):
+        rgb[:, :, channel] = pixels[:, :, byte]  # 1.2 ms at 640x480; a reversed view: 8
+    return rgb
 
 
 def image_to_bgr(msg, max_pixels=None):
