@@ -130,6 +130,12 @@ def test_depth_normals_face_the_camera():
     np.testing.assert_allclose(sc.lambert_shading(normals, (0, 0, 1), 0.3, 0.5)[20, 25], 0.3)
 
 
+def _far_from_valid_depth(depth, px=1):
+    """(H, W) bool: no valid depth within ``px`` pixels (a square window)."""
+    valid = (depth > 0).astype(np.uint8)
+    return cv2.dilate(valid, np.ones((2 * px + 1, 2 * px + 1), np.uint8)) == 0
+
+
 def _nearby_colour_bounds(frame, owner_gt, image, object_colours, config):
     """Share of an object's pixels within the shading bounds of its nearby model colours."""
     names = default_class_table().names
@@ -156,7 +162,8 @@ def test_rendered_frame_has_the_model_colours_near_each_pixel(object_colours):
     config = sc.SceneColourConfig()
     image = sc.frame_colour_image(frame, object_colours, np.random.default_rng(0))
     assert image.shape == frame.depth.shape + (3,)
-    assert np.all(image[frame.depth <= 0].reshape(-1, 3).max(1) <= 255)
+    unseen = _far_from_valid_depth(frame.depth)
+    assert unseen.sum() > 100 and np.all(image[unseen] == 0)  # beyond the table: black
     for gt in frame.gts:
         share, count = _nearby_colour_bounds(frame, gt, image, object_colours, config)
         assert count > 100 and share > 0.9, (gt.obj_id, share, count)
@@ -236,7 +243,8 @@ def test_bop_dataset_reads_the_committed_colour_images(name):
         colour = frame.color()
         assert colour is not None and colour.dtype == np.uint8
         assert colour.shape == frame.depth.shape + (3,)
-        assert np.all(colour[frame.depth == 0].max(1) <= 255)
+        unseen = _far_from_valid_depth(frame.depth, 3)  # JPEG rings 1..2 px into it
+        assert not unseen.any() or colour[unseen].mean() < 3.0
         inside = np.any([g.mask_visib for g in frame.gts], axis=0) & (frame.depth > 0)
         assert np.abs(colour[inside].mean(0) - colour[~inside & (frame.depth > 0)].mean(0)
                       ).max() > 5  # the objects are not the table's colour
