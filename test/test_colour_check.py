@@ -256,3 +256,12 @@ def test_a_colour_choice_that_depth_separates_is_undone():
     assert choices[1].reason == 'separable' and out[2] is coloured[2]
     assert class_colours.keep_depth_choice(refiner, [], None, None, choices, coloured) \
         is coloured  # without colour nothing is undone
+
+
+def test_colour_points_are_checked_against_the_sparse_model_points(estimator):
+    pitcher = estimator.class_table.names.index('pitcher_base')
+    colours = load_object_colours(data_path('ycbv', 'object_colours.npz'))['pitcher_base']
+    sparse = estimator.model_points(pitcher)  # 2048 points of a 24 cm model
+    assert class_colours._model_points_agree(colours[0], sparse)  # dense colour, sparse model
+    assert not class_colours._model_points_agree(colours[0] + [0.006, 0.0, 0.0], sparse)
+    assert class_colours.class_colour_model(estimator, pitcher) is not None

@@ -26,8 +26,13 @@ _models, _warned, _lock = {}, set(), threading.Lock()
 
 
 def _model_points_agree(points, reference, tolerance=0.003):
-    """True if the median distance from ``points`` to ``reference`` is below tolerance (m)."""
-    dist = cKDTree(np.asarray(reference, np.float64)).query(np.asarray(points[::8]))[0]
+    """True if the median distance from ``reference`` to ``points`` is below tolerance (m).
+
+    ``reference`` (the class's sparse model points, e.g. 2048) are looked up among the dense
+    colour ``points`` (16,384): the other way round the spacing of a large model's sparse
+    points alone (the pitcher: 3.1 mm median) would fail the check.
+    """
+    dist = cKDTree(np.asarray(points, np.float64)).query(np.asarray(reference, np.float64))[0]
     return float(np.median(dist)) <= tolerance
 
 
