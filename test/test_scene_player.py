@@ -8,7 +8,7 @@ in the same process (inputs only, ground truth never subscribed, nobody at all),
 (best-effort subscriptions until it sees a publisher) and a player started beside it by
 hand with no ``start_delay``, of whose 5 frames the estimator had received 1 or 2. It must
 receive every frame. And the player publishes ``color`` (rgb8) where a scene has ``rgb/``
-images, none where it has not.
+images (data/ycbv_real_video, the demo scenes), none where it has not (data/real_video).
 """
 
 import os
@@ -180,11 +180,15 @@ def test_ground_truth_waited_for_only_with_wait_for_subscribers(capfd):
 
 
 def test_color_is_published_where_a_scene_has_rgb_images():
-    """data/ycbv_real_video has rgb/ (JPG): rgb8 on color, the frame's header, before depth."""
+    """data/ycbv_real_video and the demo scenes have rgb/: rgb8 on color, first of a frame.
+
+    data/real_video (the tests' 10 real frames) has none: nothing on color.
+    """
     import numpy as np
     from cloudaae_ros.resources import data_path
     from cloudaae_ros.ros import conversions as conv
-    for dataset, has_rgb in ((str(data_path('ycbv_real_video')), True), ('', False)):
+    for dataset, has_rgb in ((str(data_path('ycbv_real_video')), True), ('', True),
+                             (str(data_path('real_video')), False)):
         run = _Run(dataset=dataset, max_frames=1, wait_for_inputs=False)
         try:
             sent = []
@@ -194,12 +198,14 @@ def test_color_is_published_where_a_scene_has_rgb_images():
             frame = run.player.dataset.load_frame(*run.player.frame_ids[0])
             header = run.player.publish_frame(frame)
             names = [name for name, _ in sent]
-            if not has_rgb:  # the bundled demo scenes have no rgb/ images: no color
+            if not has_rgb:  # no rgb/ images: no color
                 assert names == ['pub_info', 'pub_mask', 'pub_depth']
                 continue
-            assert names == ['pub_info', 'pub_mask', 'pub_color', 'pub_depth']
+            assert names == ['pub_color', 'pub_info', 'pub_mask', 'pub_depth']
             color = dict(sent)['pub_color']
-            assert (color.encoding, color.width, color.height) == ('rgb8', 640, 480)
+            depth = dict(sent)['pub_depth']
+            assert (color.encoding, color.width, color.height) == ('rgb8', depth.width,
+                                                                   depth.height)
             assert color.header == header == dict(sent)['pub_depth'].header
             np.testing.assert_array_equal(conv.image_to_rgb(color), frame.color())
         finally:

@@ -9,10 +9,9 @@ estimated pose with its ADD(-S) error, writes each frame's overlay (the node's `
 topic) as a PNG and names their folder, and ends with the summary line. The estimates are
 deterministic: the same summary every run as long as every frame reaches the estimator
 (the player waits for its subscribers; a frame lost on the way is named in the summary's
-"objects answered"). Colour passes through: where the scenes have ``rgb/`` images (``--dataset
-data/ycbv_real_video``) the player publishes ``color`` and the estimator (``use_color``
-default) takes it, the overlays are drawn on it; the bundled demo scenes have none, so
-``make demo`` poses on depth alone.
+"objects answered"). Colour passes through: where the scenes have ``rgb/`` images (the
+bundled demo scenes do, and ``--dataset data/ycbv_real_video``) the player publishes
+``color``, the estimator (``use_color`` default true) takes it and draws the overlays on it.
 """
 
 import argparse

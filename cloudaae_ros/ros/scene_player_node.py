@@ -11,8 +11,8 @@ Topics (all messages of one frame share one header: stamp = publish time, frame_
   ground-truth instance whose ``mask_visib`` covers it (first instance wins on overlaps),
   0 = background. For YCB-V, label L is class L - 1, the estimator's default mapping.
 - ``color`` (sensor_msgs/Image, 'rgb8'): the frame's ``rgb/`` image (PNG or JPG,
-  registered to the depth image), for the frames that have one; none for the others (the
-  bundled demo scenes and sequence have none; ``data/ycbv_real_video`` has them). An
+  registered to the depth image), for the frames that have one (the bundled demo scenes,
+  the demo sequence and ``data/ycbv_real_video`` have them); none for the others. An
   unreadable one is skipped with a warning and the frame goes out without it. The first
   frame does not wait for its subscribers (colour is optional).
 - ``ground_truth/poses`` (geometry_msgs/PoseArray): the ground-truth poses in
@@ -381,8 +381,9 @@ class ScenePlayerNode(Node):
     def publish_frame(self, frame):
         """Publish one frame on every topic with one shared header.
 
-        The depth image goes last (after the colour image, when the frame has one), so an
-        estimator that answers at its depth image has the rest.
+        The colour image (when the frame has one) goes first and the depth image last: an
+        estimator answers a frame when its depth image and mask are there and never waits
+        for the colour image, so the largest message gets the longest head start.
 
         Args:
             frame: cloudaae_ros.data.bop_dataset.BopFrame.
@@ -402,10 +403,10 @@ class ScenePlayerNode(Node):
             'classes': [self.class_names.get(i, '') for i in obj_ids]}))
         self.pub_gt.publish(gt)
         self.pub_labels.publish(labels)
+        if color is not None:  # first: the largest message, and the frame never waits for it
+            self.pub_color.publish(color)
         self.pub_info.publish(info)
         self.pub_mask.publish(mask)
-        if color is not None:
-            self.pub_color.publish(color)
         self.pub_depth.publish(depth)
         self.published += 1
         return header
