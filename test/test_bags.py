@@ -119,7 +119,7 @@ def test_cli(tmp_path, capsys, bag):
                      '--rate', '5', '--quiet']) == 0
     printed = capsys.readouterr().out
     assert '6 frames at 5 Hz (1.00 s)' in printed and '/depth (6)' in printed
-    assert '/color' not in printed  # the demo scenes have no rgb/
+    assert '/color (6)' in printed  # the demo scenes have rgb/ (rendered colour images)
     assert cli.main(['bag', '--info', str(out)]) == 0
     listing = capsys.readouterr().out
     assert '/mask' in listing and 'sensor_msgs/msg/CameraInfo' in listing
