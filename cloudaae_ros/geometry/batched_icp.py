@@ -18,6 +18,11 @@ come from:
   larger bound) instead of an unbounded build;
 * dense distances (``torch.cdist``) on CUDA, or on the CPU when asked (exact).
 
+Each step is a Kabsch fit of the pairs or, given the model's normals (:func:`point_normals`),
+a point-to-plane step with a small point-to-point term (:func:`plane_step`): point-to-point
+pairs pull little along a surface, so a turn that slides a body along itself (a pitcher's
+spin, which only its handle reveals) takes many steps and stalls as the radius shrinks.
+
 Shapes: S segments, H hypotheses, P observed points per segment (padded, with a validity
 mask), M model points per segment (padded by repetition).
 """
@@ -37,6 +42,12 @@ k-d tree queries on one core); a model whose box (plus margin) needs more at the
 voxel gets the smallest coarser voxel that fits."""
 
 _BUILD_CHUNK = 2 ** 17  # voxel centres queried at a time (bounds the build's memory)
+
+POINT_WEIGHT = 0.1
+"""Weight of the point-to-point term in a point-to-plane step (:func:`plane_step`)."""
+
+PLANE_DAMPING = 1e-6
+"""Damping of a point-to-plane step, as a fraction of its normal matrix's mean diagonal."""
 
 
 def grid_voxel(extent, voxel, max_cells=MAX_GRID_CELLS):
@@ -125,6 +136,31 @@ def _nearest_to_centres(tree, origin, voxel, dims):
     return table
 
 
+def point_normals(points, neighbours=16):
+    """Unit normals of a point set from its neighbourhoods (the least-variance direction).
+
+    Args:
+        points: (M, 3) float, metres, M >= 3.
+        neighbours: points per neighbourhood (at most M), >= 3.
+
+    Returns:
+        (M, 3) float32 unit normals, sign free (point-to-plane distances do not need one).
+
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 3:
+        raise ValueError(f'points must have shape (M, 3) with M >= 3, got {pts.shape}')
+    if not np.all(np.isfinite(pts)):
+        raise ValueError('points must be finite')
+    if isinstance(neighbours, bool) or not isinstance(neighbours, (int, np.integer)) \
+            or neighbours < 3:
+        raise ValueError(f'neighbours must be an int >= 3, got {neighbours!r}')
+    _d, idx = cKDTree(pts).query(pts, min(int(neighbours), len(pts)))  # (M, k)
+    near = pts[idx] - pts[idx].mean(1, keepdims=True)  # (M, k, 3)
+    _w, vectors = np.linalg.eigh(np.einsum('mki,mkj->mij', near, near))  # ascending
+    return vectors[:, :, 0].astype(np.float32)
+
+
 @dataclass(frozen=True)
 class GridStack:
     """Grids of several models, one per segment, for one batched lookup.
@@ -211,8 +247,8 @@ def kabsch_batched(source, target, weights):
     return R, t
 
 
-def nearest_model_points(local, models, grids=None):
-    """Nearest model point of each object-frame point.
+def nearest_model_indices(local, models, grids=None):
+    """Index of the nearest model point of each object-frame point.
 
     Args:
         local: (S, H, P, 3) float tensor, metres, object frame.
@@ -220,7 +256,8 @@ def nearest_model_points(local, models, grids=None):
         grids: :class:`GridStack` for the grid lookup, or None for dense distances.
 
     Returns:
-        (matched (S, H, P, 3) model points, dist (S, H, P) metres, exact to ``matched``).
+        (S, H, P) int64 tensor, rows of ``models.reshape(-1, 3)`` (segment s's model
+        points are rows ``s M .. s M + M - 1``).
 
     """
     S, H, P, _ = local.shape
@@ -229,13 +266,89 @@ def nearest_model_points(local, models, grids=None):
     else:
         idx = torch.cat([torch.cdist(local[s].reshape(1, H * P, 3), models[s:s + 1]).argmin(-1)
                          for s in range(S)]).reshape(S, H, P)  # (H P, M) distances at a time
-    flat = idx + (torch.arange(S, device=idx.device) * models.shape[1])[:, None, None]
-    matched = models.reshape(-1, 3)[flat]  # (S, H, P, 3)
+    return idx + (torch.arange(S, device=idx.device) * models.shape[1])[:, None, None]
+
+
+def nearest_model_points(local, models, grids=None):
+    """Nearest model point of each object-frame point.
+
+    Args:
+        local, models, grids: as :func:`nearest_model_indices`.
+
+    Returns:
+        (matched (S, H, P, 3) model points, dist (S, H, P) metres, exact to ``matched``).
+
+    """
+    matched = models.reshape(-1, 3)[nearest_model_indices(local, models, grids)]
     return matched, (local - matched).norm(dim=-1)
 
 
-def coarse_icp(observed, valid, models, R, t, radii, grids=None):
+def rotation_vectors_to_matrices(w):
+    """(B, 3) rotation vectors, radians -> (B, 3, 3) rotations (Rodrigues)."""
+    theta = w.norm(dim=-1, keepdim=True)  # (B, 1)
+    k = w / theta.clamp_min(1e-12)
+    cross = torch.zeros(w.shape[0], 3, 3, dtype=w.dtype, device=w.device)
+    cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    cross = cross - cross.transpose(1, 2)
+    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand_as(cross)
+    return eye + theta.sin()[..., None] * cross + (1 - theta.cos())[..., None] * (cross @ cross)
+
+
+def plane_step(source, target, normals, weights, point_weight=POINT_WEIGHT):
+    """One Gauss-Newton step of weighted point-to-plane plus point-to-point distances, batched.
+
+    Minimises ``sum_i w_i (((x_i - q_i) . n_i)^2 + point_weight |x_i - q_i|^2)`` over a
+    small motion ``x_i = c + dR (p_i - c) + dt'`` of the source points about their weighted
+    centroid ``c``, linearised in the rotation; the point term keeps the directions that the
+    planes leave free (a cylinder's axis, a plane's drift) tied to the pairs. A tiny
+    damping (``PLANE_DAMPING`` of the mean diagonal) keeps the solve regular.
+
+    Args:
+        source: (B, P, 3) float tensor, metres: the posed model points.
+        target: (B, P, 3) float tensor, metres, paired row by row with ``source``.
+        normals: (B, P, 3) float tensor, unit normals of the source points (sign free).
+        weights: (B, P) float tensor >= 0 (0 = unpaired).
+        point_weight: float >= 0, weight of the point-to-point term.
+
+    Returns:
+        R (B, 3, 3), t (B, 3) metres: the step, ``target ~ source @ R.T + t``; batches with
+        a total weight below 3 get the identity.
+
+    """
+    w_sum = weights.sum(1)  # (B,)
+    centre = (weights[..., None] * source).sum(1) / w_sum.clamp_min(1e-12)[:, None]  # (B, 3)
+    p = source - centre[:, None]  # (B, P, 3)
+    e = source - target  # (B, P, 3)
+    a = torch.cat([torch.cross(p, normals, dim=-1), normals], -1)  # (B, P, 6)
+    aw = a * weights[..., None]
+    hess = aw.transpose(1, 2) @ a  # (B, 6, 6)
+    grad = (aw * (e * normals).sum(-1, keepdim=True)).sum(1)  # (B, 6)
+    if point_weight > 0:
+        wp = weights[..., None] * point_weight  # (B, P, 1)
+        spread = (wp * p).transpose(1, 2) @ p  # (B, 3, 3)
+        eye3 = torch.eye(3, dtype=p.dtype, device=p.device)
+        hess[:, :3, :3] += spread.diagonal(dim1=1, dim2=2).sum(-1)[:, None, None] * eye3 \
+            - spread
+        hess[:, 3:, 3:] += (w_sum * point_weight)[:, None, None] * eye3
+        grad = grad + torch.cat([(wp * torch.cross(p, e, dim=-1)).sum(1), (wp * e).sum(1)], -1)
+    scale = hess.diagonal(dim1=1, dim2=2).mean(-1).clamp_min(1e-12)  # (B,)
+    hess = hess + (PLANE_DAMPING * scale)[:, None, None] * torch.eye(
+        6, dtype=hess.dtype, device=hess.device)
+    x = -torch.linalg.solve(hess, grad[..., None])[..., 0]  # (B, 6): rotation vector, shift
+    ok = (w_sum >= 3)[:, None]  # (B, 1)
+    x = torch.where(ok, x, torch.zeros_like(x))
+    R = rotation_vectors_to_matrices(x[:, :3])
+    return R, centre - (R @ centre[..., None])[..., 0] + x[:, 3:]
+
+
+def coarse_icp(observed, valid, models, R, t, radii, grids=None, normals=None,
+               point_weight=POINT_WEIGHT):
     """Observed-to-model ICP of all hypotheses at once.
+
+    Each step is the Kabsch fit of the pairs (point-to-point) or, with ``normals``, a
+    point-to-plane step (:func:`plane_step`): point-to-point pairs pull little along a
+    surface, so a turn about a near-symmetry axis (a pitcher's spin about its body, with
+    only the handle to tell) takes many steps, and the shrinking radius ends it first.
 
     Args:
         observed: (S, P, 3) float tensor, metres, camera frame, segments padded to P.
@@ -246,6 +359,9 @@ def coarse_icp(observed, valid, models, R, t, radii, grids=None):
         radii: sequence of correspondence radii, metres, one per iteration: floats, or
             (S,) arrays (one radius per segment).
         grids: :class:`GridStack` (CPU grid lookup) or None (dense distances).
+        normals: (S, M, 3) float tensor, unit normals of ``models`` (object frame, sign
+            free), or None (point-to-point steps).
+        point_weight: float >= 0, the point-to-point term of a point-to-plane step.
 
     Returns:
         (R (S, H, 3, 3), t (S, H, 3), dist (S, H, P) metres): the refined poses and the
@@ -257,13 +373,21 @@ def coarse_icp(observed, valid, models, R, t, radii, grids=None):
     obs = observed[:, None].expand(S, H, -1, -1)  # (S, H, P, 3)
     for radius in radii:
         local = (obs - t[:, :, None]) @ R  # R^T (x - t), (S, H, P, 3)
-        matched, dist = nearest_model_points(local, models, grids)
+        flat = nearest_model_indices(local, models, grids)  # (S, H, P)
+        matched = models.reshape(-1, 3)[flat]
+        dist = (local - matched).norm(dim=-1)
         radius = torch.as_tensor(radius, dtype=dist.dtype, device=dist.device)
         radius = radius.reshape(-1, 1, 1) if radius.ndim else radius
         w = ((dist < radius) & valid[:, None]).to(observed.dtype)  # (S, H, P)
         posed = matched @ R.transpose(-1, -2) + t[:, :, None]  # (S, H, P, 3) camera frame
-        dR, dt = kabsch_batched(posed.reshape(S * H, -1, 3), obs.reshape(S * H, -1, 3),
-                                w.reshape(S * H, -1))  # step; degenerate pairs: R = I
+        if normals is None:
+            dR, dt = kabsch_batched(posed.reshape(S * H, -1, 3), obs.reshape(S * H, -1, 3),
+                                    w.reshape(S * H, -1))  # step; degenerate pairs: R = I
+        else:
+            turned = normals.reshape(-1, 3)[flat] @ R.transpose(-1, -2)  # camera frame
+            dR, dt = plane_step(posed.reshape(S * H, -1, 3), obs.reshape(S * H, -1, 3),
+                                turned.reshape(S * H, -1, 3), w.reshape(S * H, -1),
+                                point_weight)
         R_flat, t_flat = R.reshape(S * H, 3, 3), t.reshape(S * H, 3)
         R_new, t_new = dR @ R_flat, (dR @ t_flat[..., None])[..., 0] + dt
         keep = (w.sum(-1) < 3).reshape(S * H)

@@ -15,24 +15,34 @@ each rotation starting twice (``translation_start`` 'both'): with the model's ce
 where the network puts it (or, when that is more than a diameter from the segment, behind
 the segment's centroid along the viewing ray), and with the model's near side on the
 segment (:func:`surface_translations`). All hypotheses of all segments then go through
-observed-to-model ICP from a wide radius at once (``geometry.batched_icp``) in three
-stages: half the coarse iterations on all of them, ranked by the explained fraction; the
-other half on the ``survivors``, scored against the depth frame
-(``inference.verification``); a fine stage on the ``top_k``, scored again. The best of
-each segment is returned for the paper's ICP.
+observed-to-model ICP from a wide radius at once (``geometry.batched_icp``; point-to-plane
+steps, ``icp_metric``) in three stages: half the coarse iterations on all of them, ranked by
+the explained fraction; the other half on the ``survivors``, scored against the depth frame
+(``inference.verification``); a fine stage on the ``top_k``, scored again, its explained
+fraction over every segment point, exactly, as the final score. The best of each segment is
+returned for the paper's ICP.
+
+Measured on the demo's pitcher (issue 28 item 5: lying on its side, the handle toward the
+camera; its body fits any spin about its axis): with point-to-point steps no start within
+30 degrees of the true spin converged (from 20 degrees the steps stall 10-17 degrees off),
+and the subsampled score of the last stage ranked its mirror image (handle hidden, ADD 44-76
+% of the diameter) above the true pose, whose final score is higher (0.84-0.89 against
+0.77-0.82).
 """
 
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 import torch
 
 from cloudaae_ros.data.object_models import model_diameter, subsample_evenly
-from cloudaae_ros.geometry.batched_icp import coarse_icp, GridStack, NearestPointGrid
+from cloudaae_ros.geometry.batched_icp import (
+    coarse_icp, GridStack, NearestPointGrid, point_normals)
 from cloudaae_ros.geometry.rotation_sets import (
     align_principal_axes, half_turns, principal_axes, super_fibonacci_rotations)
-from cloudaae_ros.inference.verification import verify
+from cloudaae_ros.inference.verification import explained_fractions, verify
 
 EXTRA_HYPOTHESES = 8  # the network's rotation, its 3 half turns, 4 principal-axes ones
 
@@ -67,6 +77,10 @@ class HypothesisConfig:
         translation_start: 'network' (every hypothesis puts the model's centroid where
             the network puts it) or 'surface' (each puts the model's near side on the
             segment, see :func:`surface_translations`) or 'both' (every rotation twice).
+        icp_metric: 'plane' (point-to-plane steps with a point-to-point term,
+            ``batched_icp.plane_step``) or 'point' (point-to-point, Kabsch): a turn
+            about a near-symmetry axis, which only a small part (a handle) reveals,
+            converges from about 30 degrees with 'plane' and from about 5 with 'point'.
 
     """
 
@@ -86,6 +100,7 @@ class HypothesisConfig:
     fine_max_distance: float = 0.01
     fine_points: int = 256
     translation_start: str = 'both'
+    icp_metric: str = 'plane'
 
     def __post_init__(self):
         """Validate ranges."""
@@ -95,6 +110,8 @@ class HypothesisConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise TypeError(f'{name} must be an int, got {value!r}')
+        if self.icp_metric not in ('plane', 'point'):
+            raise ValueError(f"icp_metric must be 'plane' or 'point', got {self.icp_metric!r}")
         if self.translation_start not in ('network', 'surface', 'both'):
             raise ValueError("translation_start must be 'network', 'surface' or 'both', got "
                              f'{self.translation_start!r}')
@@ -148,8 +165,17 @@ class _ClassModel:
         self.turns = half_turns(self.axes)  # (3, 3, 3)
         self.diameter = model_diameter(self.points)
         self.visible = subsample_evenly(self.points, config.verify_points)
+        self.normals = point_normals(self.points)  # (M, 3)
         self._key = (class_id, config.voxel, config.first_radius(self.diameter) + 2 * config.voxel)
         self._grids = grids
+        self._tree = None
+
+    @property
+    def tree(self):
+        """Return the k-d tree of the model points (built on first use)."""
+        if self._tree is None:
+            self._tree = cKDTree(self.points)
+        return self._tree
 
     @property
     def grid(self):
@@ -374,6 +400,8 @@ class HypothesisSearch:
         cfg, dev = self.config, self.device
         cms = [self.class_model(c) for c, _o in segments]
         models = _padded([cm.points for cm in cms], dev, repeat=True)[0]
+        normals = _padded([cm.normals for cm in cms], dev, repeat=True)[0] \
+            if cfg.icp_metric == 'plane' else None
         grids = GridStack.of([cm.grid for cm in cms]) if dev.type == 'cpu' else None
         R = torch.from_numpy(np.asarray(R, np.float32)).to(dev)
         t = torch.from_numpy(np.asarray(t, np.float32)).to(dev)
@@ -382,12 +410,11 @@ class HypothesisSearch:
         stage = [(cfg.coarse_points, radii[:split], None, cfg.survivors if select else 0),
                  (cfg.coarse_points, radii[split:], frame, cfg.top_k if select else 0),
                  (cfg.fine_points, cfg.radii(), frame, 0)]
+        stage = [s for s in stage if s[1]]
         score = None
-        for points, stage_radii, stage_frame, survivors in stage:
-            if not stage_radii:
-                continue
-            R, t, score = self._stage(segments, cms, models, grids, R, t, stage_frame, points,
-                                      stage_radii)
+        for k, (points, stage_radii, stage_frame, survivors) in enumerate(stage):
+            R, t, score = self._stage(segments, cms, (models, normals), grids, R, t,
+                                      stage_frame, points, stage_radii, k == len(stage) - 1)
             if 0 < survivors < score.shape[1]:
                 keep = score.topk(survivors, dim=1).indices  # (S, K)
                 R = torch.gather(R, 1, keep[..., None, None].expand(-1, -1, 3, 3))
@@ -395,12 +422,25 @@ class HypothesisSearch:
                 score = torch.gather(score, 1, keep)
         return R, t, score
 
-    def _stage(self, segments, cms, models, grids, R, t, frame, points, radii):
-        """ICP iterations over (S, H) poses on ``points`` segment points; (S, H) scores."""
+    def _stage(self, segments, cms, models, grids, R, t, frame, points, radii, last=False):
+        """ICP iterations over (S, H) poses on ``points`` segment points; (S, H) scores.
+
+        ``models`` is ((S, M, 3) model points, their (S, M, 3) normals or None). The
+        ``last`` stage's explained fraction counts every segment point, exactly
+        (:func:`explained_fractions`), as the final score does: on ``points`` points and
+        the grid's nearest points its noise exceeds the margin of near ties (a pitcher's
+        handle, 10 % of its points, against its mirror image).
+        """
         observed, valid = _padded([subsample_evenly(np.asarray(o, np.float32), points)
                                    for _c, o in segments], self.device)
-        R, t, dist = coarse_icp(observed, valid, models, R, t, radii, grids)
-        explained = (dist < self.config.inlier_distance).sum(-1) / valid.sum(-1, keepdim=True)
+        R, t, dist = coarse_icp(observed, valid, models[0], R, t, radii, grids, models[1])
+        if last:
+            explained = torch.from_numpy(explained_fractions(
+                [o for _c, o in segments], [cm.tree for cm in cms], R.double().cpu().numpy(),
+                t.double().cpu().numpy(), self.config.inlier_distance)).to(R)
+        else:
+            inliers = (dist < self.config.inlier_distance).sum(-1)  # (S, H)
+            explained = inliers / valid.sum(-1, keepdim=True)
         return R, t, explained * self._consistency(cms, R, t, frame)  # (S, H)
 
     def _consistency(self, cms, R, t, frame):

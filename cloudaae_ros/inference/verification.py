@@ -21,6 +21,7 @@ everything the model shows is seen where it should be; near 0 for a wrong pose.
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -143,3 +144,31 @@ def verify(models, R, t, segment_index, extent, frame, depth_tolerance, cells=24
     posed = models @ R.transpose(1, 2) + t[:, None]  # (B, M, 3)
     visible = visible_surface(posed, frame.K, extent, cells, depth_tolerance)
     return consistency(posed, visible, segment_index, frame, depth_tolerance)
+
+
+def explained_fractions(segments, trees, R, t, inlier_distance):
+    """Fraction of each segment's points within ``inlier_distance`` of each posed model.
+
+    Exact (k-d tree) over every point, as ``Estimator.score`` computes the final score's.
+
+    Args:
+        segments: list of S (M_s, 3) float arrays, metres, camera frame.
+        trees: list of S scipy cKDTree of the model points, metres, object frame.
+        R: (S, K, 3, 3) float rotations; t: (S, K, 3) float translations, metres.
+        inlier_distance: metres.
+
+    Returns:
+        (S, K) float64 fractions in [0, 1].
+
+    """
+    R, t = np.asarray(R, np.float64), np.asarray(t, np.float64)
+    out = np.zeros(R.shape[:2])
+    bound = np.nextafter(inlier_distance, np.inf)  # the query's bound is strict
+    for s, (points, tree) in enumerate(zip(segments, trees)):
+        points = np.asarray(points, np.float64)
+        if not len(points):
+            continue
+        local = np.einsum('kpj,kji->kpi', points[None] - t[s][:, None], R[s])  # R^T (x - t)
+        dist, _ = tree.query(local.reshape(-1, 3), distance_upper_bound=bound)
+        out[s] = (dist.reshape(len(local), -1) <= inlier_distance).mean(1)
+    return out
