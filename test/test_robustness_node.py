@@ -221,7 +221,8 @@ def test_callbacks_never_raise(node, real_estimator, monkeypatch, capfd):
     callbacks = {s.topic_name.rsplit('/', 1)[-1]: s.callback for s in node.subscriptions}
     for key in callbacks:
         callbacks[key](object())  # not even a message
-    assert node.stats.bad['callback_error'] == 3
+    assert sorted(callbacks) == ['camera_info', 'color', 'depth', 'mask']
+    assert node.stats.bad['callback_error'] == len(callbacks)
     assert 'callback failed: AttributeError' in capfd.readouterr().err
     # a frame the estimator fails on is counted; the worker thread lives on
     monkeypatch.setattr(real_estimator, 'prepare_frame',

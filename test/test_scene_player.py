@@ -22,6 +22,8 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
+from geometry_msgs.msg import PoseArray  # noqa: E402
+import numpy as np  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -210,6 +212,32 @@ def test_color_is_published_where_a_scene_has_rgb_images():
             np.testing.assert_array_equal(conv.image_to_rgb(color), frame.color())
         finally:
             run.close()
+
+
+def test_pace_answers_holds_each_frame_for_the_answer_to_the_last(capfd):
+    """An estimator stand-in answers the first frame at once and the second never."""
+    run = _Run(pace_answers=True, pace_timeout=1.5, wait_for_inputs=False, rate_hz=50.0)
+    answerer = Node('answerer', context=run.ctx)
+    answers = answerer.create_publisher(PoseArray, 'poses', 10)
+    depth_stamps = []
+
+    def answer(msg):
+        depth_stamps.append(time.monotonic())
+        if len(depth_stamps) == 1:
+            answers.publish(PoseArray(header=msg.header))
+    answerer.create_subscription(Image, 'depth', answer, 10)
+    run.nodes.append(answerer)
+    try:
+        took = run.play(30.0)
+        assert run.player.published == 3 and len(depth_stamps) == 3
+        gaps = np.diff(depth_stamps)  # (2,) seconds between the frames
+        assert gaps[0] < 1.0  # answered: the next frame goes at the next tick
+        assert 1.4 <= gaps[1] < 3.0  # not answered: held for pace_timeout, then played on
+        assert took < 10.0
+        assert 'no answer to the last frame in 1.5 s: playing on' in \
+            run.logged(capfd.readouterr().err, 'WARN')
+    finally:
+        run.close()
 
 
 # -- over DDS: a player started by hand beside a running estimator -----------------------------

@@ -8,8 +8,9 @@ listens to ``pose/<class_name>``, ``ground_truth/*`` and ``overlay``, prints eve
 estimated pose with its ADD(-S) error, writes each frame's overlay (the node's ``overlay``
 topic) as a PNG and names their folder, and ends with the summary line. The estimates are
 deterministic: the same summary every run as long as every frame reaches the estimator
-(the player waits for its subscribers; a frame lost on the way is named in the summary's
-"objects answered"). Colour passes through: where the scenes have ``rgb/`` images (the
+(the player waits for its subscribers, then plays in lock step: each frame waits for the
+estimator's answer to the last, up to 30 s, so a busy machine does not make the node drop
+frames as stale; a frame lost on the way is named in the summary's "objects answered"). Colour passes through: where the scenes have ``rgb/`` images (the
 bundled demo scenes do, and ``--dataset data/ycbv_real_video``) the player publishes
 ``color``, the estimator (``use_color`` default true) takes it and draws the overlays on it.
 """
@@ -171,7 +172,7 @@ def build_parser():
     p.add_argument('--dataset', default='', help='BOP root; default: bundled demo scenes')
     p.add_argument('--rate', type=float, default=1.0, help='frames per second')
     p.add_argument('--depth-encoding', default='16UC1', choices=['16UC1', '32FC1'])
-    p.add_argument('--timeout', type=float, default=120.0, help='seconds in all')
+    p.add_argument('--timeout', type=float, default=300.0, help='seconds in all')
     p.add_argument('--overlays', default='', help='folder for the overlay PNGs (default: a '
                    'new folder under the temporary directory; named at the end)')
     p.add_argument('--refine', default=EstimatorConfig.refinement, choices=REFINEMENTS,
@@ -204,7 +205,9 @@ def main(argv=None):
         player = _spawn('cloudaae_ros.ros.scene_player_node', {
             'dataset': args.dataset or "''", 'rate_hz': args.rate, 'loop': 'false',
             'exit_when_done': 'true', 'depth_encoding': args.depth_encoding,
-            'wait_for_subscribers': 'true', 'start_delay': 1.0})
+            'wait_for_subscribers': 'true', 'start_delay': 1.0,
+            # lock step: a frame the busy estimator has not answered yet holds the next one
+            'pace_answers': 'true'})
         procs.append(player)
         _wait(listener, lambda: player.poll() is not None, args.timeout)
         _wait(listener, lambda: all(s in listener.estimates and s in listener.overlays

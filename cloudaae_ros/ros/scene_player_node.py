@@ -160,6 +160,13 @@ class ScenePlayerParams:
     cache_frames: int = param(32, 'Frames kept in memory after their first read, so a loop '
                               'does not decode PNGs again (0 = none).', range=(0, 100000),
                               read_only=True)
+    pace_answers: bool = param(False, "Hold each next frame until the estimator's poses topic "
+                               'has answered the last one (its stamp) or pace_timeout has '
+                               'passed: lock step with a slow estimator, as make demo plays, '
+                               'instead of frames it drops as stale (datasets only).',
+                               read_only=True)
+    pace_timeout: float = param(30.0, 'Seconds a frame waits for the answer to the last one at '
+                                'most (pace_answers), s.', range=(0.1, 3600.0), read_only=True)
 
     def __post_init__(self):
         """Validate the fields."""
@@ -229,6 +236,9 @@ class ScenePlayerNode(Node):
         self.pub_color = self.create_publisher(Image, 'color', 5)
         self.pub_gt = self.create_publisher(PoseArray, 'ground_truth/poses', 10)
         self.pub_labels = self.create_publisher(String, 'ground_truth/labels', 10)
+        self._pending = None  # (stamp ns, monotonic seconds) of the frame not answered yet
+        if self.params.pace_answers:
+            self.create_subscription(PoseArray, 'poses', self._on_answer, 10)
         self._cache = {}
         self.index = 0
         self.get_logger().info(
@@ -310,8 +320,8 @@ class ScenePlayerNode(Node):
                 self.done.set_result(True)
             return
         scene_id, im_id = self.frame_ids[self.index]
-        if not self.context.ok():  # shutting down (SIGINT/SIGTERM): publish nothing
-            return
+        if not self.context.ok() or self._awaiting_answer():
+            return  # shutting down (SIGINT/SIGTERM), or the last frame not answered yet
         try:
             self.publish_frame(self._frame(scene_id, im_id))
         except RuntimeError:  # rclpy's RCLError when the context closes mid-publish
@@ -326,6 +336,23 @@ class ScenePlayerNode(Node):
             self.index = 0
             # one more tick lets the last frame leave before 'done'
             self._finishing = not self.params.loop
+
+    def _on_answer(self, msg):
+        """An answer on poses: the frame of its stamp (or an earlier one) is answered."""
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self._pending is not None and stamp >= self._pending[0]:
+            self._pending = None
+
+    def _awaiting_answer(self):
+        """True while pace_answers holds the next frame for the last one's answer."""
+        if self._pending is None:
+            return False
+        if time.monotonic() - self._pending[1] <= self.params.pace_timeout:
+            return True
+        self.get_logger().warning(f'no answer to the last frame in {self.params.pace_timeout:g}'
+                                  ' s: playing on', throttle_duration_sec=5.0)
+        self._pending = None
+        return False
 
     def _tick_bag(self):
         """Publish the recording's messages now due; finish (or loop) at its end."""
@@ -393,6 +420,9 @@ class ScenePlayerNode(Node):
 
         """
         header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.params.frame_id)
+        if self.params.pace_answers:
+            self._pending = (header.stamp.sec * 1_000_000_000 + header.stamp.nanosec,
+                             time.monotonic())
         depth, info, mask = frame_to_messages(frame, header, self.params.depth_encoding)
         color = self._color(frame, header)
         gt = PoseArray(header=header, poses=[pose_to_msg(g.R, g.t) for g in frame.gts])
