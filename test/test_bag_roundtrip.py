@@ -29,7 +29,9 @@ from cloudaae_ros.resources import data_path  # noqa: E402
 from cloudaae_ros.ros import conversions as conv  # noqa: E402
 
 FRAMES, RATE = 4, 0.5  # frames of the sequence, Hz (slower than the node answers)
-ARGS = node_driver.NODE_ARGS + ('-p', 'tracking:=false')
+# the recording carries the sequence's colour images (rgb/); the direct frames have none:
+# both estimators pose on depth alone, so the answers compare
+ARGS = node_driver.NODE_ARGS + ('-p', 'tracking:=false', '-p', 'use_color:=false')
 
 
 class PoseDriver(node_driver.Driver):

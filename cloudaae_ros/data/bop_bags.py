@@ -35,8 +35,9 @@ TOPICS = {'depth': '/depth', 'camera_info': '/camera_info', 'mask': '/mask',
 TYPES = {'depth': 'sensor_msgs/msg/Image', 'camera_info': 'sensor_msgs/msg/CameraInfo',
          'mask': 'sensor_msgs/msg/Image', 'color': 'sensor_msgs/msg/Image',
          'poses': 'geometry_msgs/msg/PoseArray', 'labels': 'std_msgs/msg/String'}
-#: the order of a frame's messages (the scene player's: the depth image last)
-ORDER = ('poses', 'labels', 'camera_info', 'mask', 'color', 'depth')
+#: the order of a frame's messages (the scene player's: the colour image first, since no
+#: frame waits for it and it must be there when the depth image comes; the depth image last)
+ORDER = ('poses', 'labels', 'color', 'camera_info', 'mask', 'depth')
 DEPTH_ENCODINGS = ('16UC1', '32FC1')
 STORAGES = ('mcap', 'sqlite3')
 
