@@ -137,8 +137,9 @@ def test_a_lost_object_is_refound_by_the_search(estimator, real_frames):
     first = _run(tracker, real_frames[:2])[-1]
     later = real_frames[-1]  # 8 frames later: the object moved, the cheap path starts off
     track = tracker.tracks[0]
-    track.R = axis_angle_to_matrix(np.array([0.0, 0.6, 0.0])) @ track.R
-    track.t = track.t + np.array([0.03, 0.0, 0.0])
+    # far off (2.5 rad, 5 cm): beyond the cheap path's point-to-plane basin, so it fails
+    track.R = axis_angle_to_matrix(np.array([0.0, 2.5, 0.0])) @ track.R
+    track.t = track.t + np.array([0.05, 0.0, 0.0])
     res = _run(tracker, [later])[0]
     assert _ids(res) == _ids(first)
     for e in res.estimates:
