@@ -19,8 +19,8 @@ observed-to-model ICP from a wide radius at once (``geometry.batched_icp``; poin
 steps, ``icp_metric``) in three stages: half the coarse iterations on all of them, ranked by
 the explained fraction; the other half on the ``survivors``, scored against the depth frame
 (``inference.verification``); a fine stage on the ``top_k``, scored again, its explained
-fraction over every segment point, exactly, as the final score. The best of each segment is
-returned for the paper's ICP.
+fraction over up to ``EXACT_POINTS`` segment points with exact distances, as the final score.
+The best of each segment is returned for the paper's ICP.
 
 Measured on the demo's pitcher (issue 28 item 5: lying on its side, the handle toward the
 camera; its body fits any spin about its axis): with point-to-point steps no start within
@@ -44,6 +44,7 @@ from cloudaae_ros.geometry.rotation_sets import (
     align_principal_axes, half_turns, principal_axes, super_fibonacci_rotations)
 from cloudaae_ros.inference.verification import explained_fractions, verify
 
+EXACT_POINTS = 1024  # segment points the last stage's exact explained fraction counts
 EXTRA_HYPOTHESES = 8  # the network's rotation, its 3 half turns, 4 principal-axes ones
 
 
@@ -426,17 +427,18 @@ class HypothesisSearch:
         """ICP iterations over (S, H) poses on ``points`` segment points; (S, H) scores.
 
         ``models`` is ((S, M, 3) model points, their (S, M, 3) normals or None). The
-        ``last`` stage's explained fraction counts every segment point, exactly
-        (:func:`explained_fractions`), as the final score does: on ``points`` points and
-        the grid's nearest points its noise exceeds the margin of near ties (a pitcher's
-        handle, 10 % of its points, against its mirror image).
+        ``last`` stage's explained fraction counts up to ``EXACT_POINTS`` segment points
+        with exact distances (``verification.explained_fractions``), as the final score
+        does: on ``points`` points and the grid's nearest points its noise exceeds the
+        margin of near ties (a pitcher's handle, 10 % of its points, against its mirror).
         """
         observed, valid = _padded([subsample_evenly(np.asarray(o, np.float32), points)
                                    for _c, o in segments], self.device)
         R, t, dist = coarse_icp(observed, valid, models[0], R, t, radii, grids, models[1])
         if last:
             explained = torch.from_numpy(explained_fractions(
-                [o for _c, o in segments], [cm.tree for cm in cms], R.double().cpu().numpy(),
+                [subsample_evenly(np.asarray(o), EXACT_POINTS) for _c, o in segments],
+                [cm.tree for cm in cms], R.double().cpu().numpy(),
                 t.double().cpu().numpy(), self.config.inlier_distance)).to(R)
         else:
             inliers = (dist < self.config.inlier_distance).sum(-1)  # (S, H)
