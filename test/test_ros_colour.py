@@ -142,12 +142,14 @@ def test_a_real_frame_takes_its_colour_image(make_node, real_frame):
     coloured = node.process(*_restamped([depth, info, mask], 51.0))
     assert len(coloured.estimates) == 4
     decided = [e.colour for e in coloured.estimates]
-    assert all(d in ('colour', 'kept', 'flat', 'few_points', 'single') for d in decided)
+    assert all(d in ('colour', 'kept', 'flat', 'few_points', 'single', 'separable')
+               for d in decided)
     values = _values(node)
     assert values['color_frames_used'] == '1' and values['color_frames_without'] == '1'
     assert values['messages_color'] == '1' and values['color_images_held'] == '1'
     assert int(values['color_replaced']) == decided.count('colour') >= 1
     assert int(values['color_kept']) == decided.count('kept')
+    assert int(values.get('color_separable', 0)) == decided.count('separable')
     assert set(BOXES) <= _right_by_add(node, frame, coloured.estimates)
     assert len(_right_by_add(node, frame, coloured.estimates)) >= \
         len(_right_by_add(node, frame, plain.estimates))
@@ -285,7 +287,9 @@ def test_colour_over_dds_is_used_refused_or_missed(dds_node):
     assert driver.send_until(msgs[0], stamp_ns=stamps[0], tries=1, timeout=60.0)
     values = _received(driver, 'frames_processed', 1)  # counted after the answer
     assert values['color_frames_used'] == '1', values
-    assert int(values['color_replaced']) >= 1, values
+    weighed = ('color_replaced', 'color_kept', 'color_flat', 'color_few_points',
+               'color_single', 'color_separable')
+    assert sum(int(values.get(k, 0)) for k in weighed) >= 4, values  # its 4 objects
     # frame 2 with a mono8 'colour' image: refused, answered on depth
     mono = conv.labels_to_image(np.zeros((480, 640), np.uint8), Header(frame_id='cam'), 'mono8')
     mono.header.stamp.sec, mono.header.stamp.nanosec = divmod(stamps[1], 10**9)

@@ -32,7 +32,8 @@ COLOR_COUNTERS = ('color_frames_used', 'color_frames_without', 'color_images_ref
                   'color_single')
 #: ``PoseEstimate.colour`` -> its counter of :data:`COLOR_COUNTERS`
 COLOR_DECISIONS = {'colour': 'color_replaced', 'kept': 'color_kept', 'flat': 'color_flat',
-                   'few_points': 'color_few_points', 'single': 'color_single'}
+                   'few_points': 'color_few_points', 'single': 'color_single',
+                   'separable': 'color_separable'}
 
 
 class PipelineStats:
