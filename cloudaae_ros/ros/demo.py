@@ -10,9 +10,11 @@ topic) as a PNG and names their folder, and ends with the summary line. The esti
 deterministic: the same summary every run as long as every frame reaches the estimator
 (the player waits for its subscribers, then plays in lock step: each frame waits for the
 estimator's answer to the last, up to 30 s, so a busy machine does not make the node drop
-frames as stale; a frame lost on the way is named in the summary's "objects answered"). Colour passes through: where the scenes have ``rgb/`` images (the
-bundled demo scenes do, and ``--dataset data/ycbv_real_video``) the player publishes
-``color``, the estimator (``use_color`` default true) takes it and draws the overlays on it.
+frames as stale; a frame lost on the way is named in the summary's "objects answered").
+Colour passes through: where the scenes have ``rgb/`` images (the bundled demo scenes do,
+and ``--dataset data/ycbv_real_video``) the player publishes ``color``, the estimator
+(``use_color`` default true; ``--no-color`` turns it off) takes it and draws the overlays
+on it.
 """
 
 import argparse
@@ -175,6 +177,8 @@ def build_parser():
     p.add_argument('--timeout', type=float, default=300.0, help='seconds in all')
     p.add_argument('--overlays', default='', help='folder for the overlay PNGs (default: a '
                    'new folder under the temporary directory; named at the end)')
+    p.add_argument('--no-color', action='store_true', help="the estimator ignores the scenes' "
+                   'colour images (use_color false): depth alone')
     p.add_argument('--refine', default=EstimatorConfig.refinement, choices=REFINEMENTS,
                    help="the estimator's refinement (default: the node's default)")
     return p
@@ -195,7 +199,7 @@ def main(argv=None):
     try:
         procs.append(_spawn('cloudaae_ros.ros.pose_estimator_node', {
             'checkpoint': args.checkpoint or "''", 'device': 'auto',
-            'refinement': args.refine,
+            'refinement': args.refine, 'use_color': 'false' if args.no_color else 'true',
             # every demo frame has its mask: wait for it (a busy machine delivers it late)
             'tracking_mask_wait': 1.0}))
         if not _wait(listener, lambda: listener.count_subscribers('depth') > 0
