@@ -38,6 +38,10 @@ MASKS_HEADER = (
     '| masks | AUC ADD-S | ADD-S < 10 % | ADD(-S) < 10 % | instances answered % | '
     'flips > 90 deg % |',
     '|---|---|---|---|---|---|')
+COLOUR_HEADER = (
+    '| object | ADD(-S) < 10 %: depth, frame by frame | colour, frame by frame | depth, '
+    'tracking | colour, tracking | AUC ADD-S tracking: depth / colour |',
+    '|---|---|---|---|---|---|')
 REAL = 'data/ycbv_real_video'
 SEED7 = '/tmp/seq_seed7'
 SEED7_RENDER = ('scripts/render_ycbv_bop.py', '--output', SEED7, '--scenes', '3',
@@ -74,8 +78,9 @@ class Table:
         header: its two header lines.
         rows: tuple of Row.
         kind: 'results' (a line per mode, temporal columns), 'objects' (a line per set,
-            the modes side by side) or 'masks' (a line per set, one mode: accuracy, the
-            instances answered and the flips).
+            the modes side by side), 'masks' (a line per set, one mode: accuracy, the
+            instances answered and the flips) or 'colour' (one set: a line per object and
+            the mean, each mode's ADD(-S) side by side, then the AUC of modes 3 and 4).
 
     """
 
@@ -85,7 +90,9 @@ class Table:
     kind: str
 
     def row_lines(self, row):
-        """Return how many lines ``row`` takes."""
+        """Return how many lines ``row`` takes (None: as many as the set has objects)."""
+        if self.kind == 'colour':
+            return None
         return 1 if self.kind in ('objects', 'masks') else len(row.modes)
 
 
@@ -104,6 +111,14 @@ def _with_network(dataset):
 def _masks(*extra):
     """Return the one tracking mode of the real frames with ``extra`` mask arguments."""
     return (('tracking', ('--dataset', REAL, '--sequence') + extra),)
+
+
+def _colour_modes():
+    """Return the four modes of the colour table: depth, colour; frame by frame, tracking."""
+    base = ('--dataset', REAL)
+    return (('depth, frame by frame', base), ('colour, frame by frame', base + ('--color',)),
+            ('depth, tracking', base + ('--sequence',)),
+            ('colour, tracking', base + ('--sequence', '--color')))
 
 
 TABLES = {
@@ -126,6 +141,10 @@ TABLES = {
             _masks('--mask-drop', '0.2', '--seed', '0'), cheap=False),
         Row("a segmentation network's errors (`--mask-noise --seed 0`)",
             _masks('--mask-noise', '--seed', '0'), cheap=False)), 'masks'),
+    'colour': Table('README.md', COLOUR_HEADER, (Row(REAL, _colour_modes(), cheap=False),),
+                    'colour'),
+    'colour_card': Table('models/ycbv_default/README.md', COLOUR_HEADER,
+                         (Row(REAL, _colour_modes(), cheap=False),), 'colour'),
     'objects': Table('docs/objects.md', OBJECTS_HEADER, (
         Row(f'real YCB-V frames `{REAL}` (260 instances, ground-truth masks)',
             _with_network(REAL), cheap=False),
@@ -183,6 +202,8 @@ def row_lines(table, row, folder, log=print):
         log('preparing: ' + ' '.join(row.prepare))
         subprocess.run([sys.executable, *row.prepare], cwd=ROOT, check=True,
                        capture_output=True)
+    if table.kind == 'colour':
+        return colour_lines(row, folder, log)
     cells = []
     for mode, arguments in row.modes:
         log('evaluate ' + ' '.join(arguments))
@@ -195,6 +216,26 @@ def row_lines(table, row, folder, log=print):
             for i, (mode, got) in enumerate(cells)]
 
 
+def colour_lines(row, folder, log=print):
+    """Return the lines of a 'colour' table: one per object (symmetric ones starred), mean."""
+    runs = []
+    for _mode, arguments in row.modes:
+        log('evaluate ' + ' '.join(arguments))
+        runs.append(run_evaluate(arguments, folder))
+    per = [{o['name']: o for o in run['objects']} for run in runs]
+    lines = []
+    for obj in runs[0]['objects']:
+        name = obj['name'] + ('\\*' if obj['symmetric'] else '')
+        got = [p[obj['name']] for p in per]
+        cells = [name] + [f"{g['accuracy']:.1f}" for g in got]
+        cells.append(f"{got[2]['auc_adds']:.1f} / {got[3]['auc_adds']:.1f}")
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    means = [run['mean'] for run in runs]
+    lines.append('| **mean** | ' + ' | '.join(f"{m['accuracy']:.1f}" for m in means) +
+                 f" | {means[2]['auc_adds']:.1f} / {means[3]['auc_adds']:.1f} |")
+    return lines
+
+
 def table_lines(name, folder, cheap=False, log=print):
     """Return table ``name``'s lines, its rows run (with ``cheap``, the others as in the file)."""
     table = TABLES[name]
@@ -204,10 +245,13 @@ def table_lines(name, folder, cheap=False, log=print):
     lines, at = list(table.header), len(table.header)
     for row in table.rows:
         count = table.row_lines(row)
+        count = len(have) - at if count is None and have is not None else count
         if cheap and not row.cheap:
             lines.extend(have[at:at + count])
         else:
-            lines.extend(row_lines(table, row, folder, log))
+            got = row_lines(table, row, folder, log)
+            lines.extend(got)
+            count = len(got) if count is None else count
         at += count
     return lines
 
