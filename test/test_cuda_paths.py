@@ -84,9 +84,9 @@ def branches(monkeypatch):
         ran['gather'] += values.is_cuda
         return gather(values, idx)
 
-    def count_coarse(observed, valid, models, R, t, radii, grids=None):
+    def count_coarse(observed, valid, models, R, t, radii, grids=None, *args, **kwargs):
         ran['dense_search'] += observed.is_cuda and grids is None
-        return coarse(observed, valid, models, R, t, radii, grids)
+        return coarse(observed, valid, models, R, t, radii, grids, *args, **kwargs)
 
     def count_nearest(query, ref):
         ran['dense_loss'] += query.is_cuda

@@ -117,11 +117,11 @@ class TrackerConfig:
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f'TrackerConfig.{name} must be a bool, got '
                                 f'{getattr(self, name)!r}')
-        try:
-            self.segment
-            self.evidence
-        except (TypeError, ValueError) as exc:
-            raise type(exc)(f'TrackerConfig.segment_* / colour_*: {exc}') from None
+        for group, prefix in (('segment', 'segment_*'), ('evidence', 'colour_*')):
+            try:
+                getattr(self, group)
+            except (TypeError, ValueError) as exc:
+                raise type(exc)(f'TrackerConfig.{prefix}: {exc}') from None
         for name in ('gate_distance', 'max_age', 'reset_gap', 'max_angular_speed', 'max_speed',
                      'max_unmasked', 'max_mask_delay'):
             if not getattr(self, name) > 0:
