@@ -27,6 +27,10 @@ def test_every_generated_table_is_in_its_file(repo_root):
     for name, table in docs_numbers.TABLES.items():
         lines = docs_numbers.file_lines(name)
         assert lines[:2] == list(table.header), name
+        if table.kind == 'colour':  # a line per object of the set, then the mean
+            assert len(lines) > 3 and lines[-1].startswith('| **mean** |'), name
+            assert all(line.count('|') == lines[0].count('|') for line in lines), name
+            continue
         assert len(lines) == 2 + sum(table.row_lines(r) for r in table.rows), name
         for row in table.rows:
             assert any(row.label in line for line in lines), (name, row.label)

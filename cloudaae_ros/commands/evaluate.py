@@ -70,8 +70,8 @@ def build_parser():
                    'or shrinks by up to F (default: 0)')
     p.add_argument('--color', action='store_true', help="pass each image's rgb/ colour image "
                    '(PNG or JPG, registered to the depth) to the estimator: symmetry twins and '
-                   'near ties are re-ranked by colour (inference.colour_check; with --sequence the '
-                   "tracker's poses as well)")
+                   'near ties are re-ranked by colour (inference.colour_check; with --sequence '
+                   "the tracker's poses as well)")
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     return p
 
