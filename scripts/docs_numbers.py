@@ -133,7 +133,7 @@ TABLES = {
             '10 % (`--boxes --box-jitter 0.1 --seed 0`)',
             _pair(REAL, ('--boxes', '--box-jitter', '0.1', '--seed', '0')), cheap=False),),
         'results'),
-    'masks': Table('README.md', MASKS_HEADER, (
+    'masks': Table('docs/tracking.md', MASKS_HEADER, (
         Row('every image (`--mask-every 1`)', _masks()),
         Row('every 5th image (`--mask-every 5`)', _masks('--mask-every', '5'), cheap=False),
         Row('every 10th image (`--mask-every 10`)', _masks('--mask-every', '10'), cheap=False),
@@ -141,7 +141,7 @@ TABLES = {
             _masks('--mask-drop', '0.2', '--seed', '0'), cheap=False),
         Row("a segmentation network's errors (`--mask-noise --seed 0`)",
             _masks('--mask-noise', '--seed', '0'), cheap=False)), 'masks'),
-    'colour': Table('README.md', COLOUR_HEADER, (Row(REAL, _colour_modes(), cheap=False),),
+    'colour': Table('docs/colour.md', COLOUR_HEADER, (Row(REAL, _colour_modes(), cheap=False),),
                     'colour'),
     'colour_card': Table('models/ycbv_default/README.md', COLOUR_HEADER,
                          (Row(REAL, _colour_modes(), cheap=False),), 'colour'),
