@@ -230,14 +230,23 @@ def _estimate(index, score, R):
 
 
 class _Refiner:
-    """finish_poses of an estimator whose depth choice verifies with given scores."""
+    """An estimator whose depth choices verify with given scores (segment i's ``observed``
+    is i), and that records which it refines."""
 
     def __init__(self, scores):
-        self.scores, self.rows = scores, None
+        self.scores, self.rows, self.scored = scores, None, []
+        self.search = self
 
-    def finish_poses(self, observed, R0, t0, frame, rows):
+    def score(self, class_id, observed, R, t):
+        self.scored.append(observed)
+        return self.scores[observed]
+
+    def score_poses(self, segments, R, t, frame, explained):
+        return np.asarray(explained, np.float64)
+
+    def finish_poses(self, observed, R0, t0, frame, rows, icp=None):
         self.rows = list(rows)
-        return [_estimate(i, self.scores[i], R0[i]) for i in rows], {}
+        return [_estimate(i, self.scores[i] + 0.01, R0[i]) for i in rows], {}
 
 
 def test_a_colour_choice_that_depth_separates_is_undone():
@@ -247,15 +256,20 @@ def test_a_colour_choice_that_depth_separates_is_undone():
                1: cc.ColourChoice(1, 'colour', np.zeros(2), np.zeros(2, int)),
                2: cc.ColourChoice(0, 'kept', np.zeros(2), np.zeros(2, int))}
     coloured = [_estimate(0, 0.80, twin), _estimate(1, 0.62, twin), _estimate(2, 0.9, np.eye(3))]
-    refiner = _Refiner({0: 0.85, 1: 0.80})  # the depth choices of 0 and 1, refined
-    out = class_colours.keep_depth_choice(refiner, [(0, None)] * 3, depth_choice, None,
-                                          choices, coloured)
-    assert refiner.rows == [0, 1]  # only the rows colour replaced are refined again
+    refiner = _Refiner({0: 0.85, 1: 0.80})  # the depth choices of 0 and 1, as searched
+    out = class_colours.keep_depth_choice(refiner, [(0, 0), (0, 1), (0, 2)], depth_choice,
+                                          None, choices, coloured)
+    assert refiner.scored == [0, 1]  # only the rows colour replaced are scored again
+    assert refiner.rows == [1]  # and only the one depth wins is refined
     assert out[0] is coloured[0] and choices[0].reason == 'colour'  # within 0.1: a twin
-    assert out[1].score == 0.80 and np.array_equal(out[1].R, np.eye(3))  # 0.18 worse: undone
+    assert out[1].score == 0.81 and np.array_equal(out[1].R, np.eye(3))  # 0.18 worse: undone
     assert choices[1].reason == 'separable' and out[2] is coloured[2]
     assert class_colours.keep_depth_choice(refiner, [], None, None, choices, coloured) \
         is coloured  # without colour nothing is undone
+    refiner.rows = None
+    assert class_colours.depth_separates(refiner, [(0, 0)], *depth_choice, None,
+                                         [_estimate(0, 0.80, twin)], 0.1) == {}
+    assert refiner.rows is None  # nothing won: no ICP at all
 
 
 def test_colour_points_are_checked_against_the_sparse_model_points(estimator):

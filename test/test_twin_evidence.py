@@ -100,3 +100,36 @@ def test_tracker_moves_a_track_on_the_wrong_twin_back_by_colour(estimator):
         unseen = next(e for e in a.estimates if e.class_id == 1)
         assert np.degrees(geodesic_angle(unseen.R, gt.R)) < 15  # the plain track is right
     assert max(angles) < 15, angles  # colour turned the forced track back at once, and kept it
+
+
+def test_a_move_that_depth_separates_is_undone_and_its_evidence_restored(estimator, monkeypatch):
+    """When the depth choice verifies better than colour's twin, the track stays where it was."""
+    from cloudaae_ros.inference import tracked_updates
+    bop = BopDataset(data_path('ycbv_real_video'))
+    frames = [bop.load_frame(1, i) for i in (1, 2)]
+    tracker = Tracker(estimator, TrackerConfig(research_period=0))
+    segments = frame_segments(frames[0])
+    tracker.update(frames[0].depth_raw, frames[0].K, segments, 0.0, frames[0].depth_scale)
+    box = next(tr for tr in tracker.tracks if tr.class_id == 1)
+    R_k, t_k = cc.twin_poses(estimator.twins(1), box.R, box.t)
+    flip = int(np.argmax([geodesic_angle(R, box.R) for R in R_k]))
+    box.R, box.t, box.velocity = R_k[flip], t_k[flip], None
+    separates = tracked_updates.depth_separates
+    calls = []
+
+    def depth_wins(est, observed, R_depth, t_depth, frame, moved, margin, icp=None):
+        calls.append([e.segment_index for e in moved])
+        everything = {e.segment_index: e for e in moved}
+        won = separates(est, observed, R_depth, t_depth, frame, moved, -1.0, icp)  # margin -1
+        assert set(won) == set(everything)  # a margin below -1 lets every depth choice win
+        return won
+
+    monkeypatch.setattr(tracked_updates, 'depth_separates', depth_wins)
+    frame = frames[1]
+    out = tracker.update(frame.depth_raw, frame.K, frame_segments(frame), 1 / 30.0,
+                         frame.depth_scale, color=frame.color())
+    assert any(calls), 'colour moved the forced box track'
+    est = next(e for e in out.estimates if e.class_id == 1)
+    gt = next(g for g in frame.gts if g.obj_id == 2)
+    assert np.degrees(geodesic_angle(est.R, gt.R)) > 150  # depth won: the track stayed
+    assert est.colour == 'kept' and box.evidence is None  # its evidence as before the frame

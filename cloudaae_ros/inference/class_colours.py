@@ -133,8 +133,8 @@ def keep_depth_choice(estimator, observed, depth_choice, frame, choices, estimat
 
     Colour decides only among poses depth cannot separate: a twin of an object that is
     only nearly symmetric (the large marker about its axis) can fit the depth worse once
-    refined. Each segment whose pose colour replaced is refined again from the depth
-    choice; the colour's pose stays only when it verifies within ``depth_margin`` of it.
+    refined. Each segment whose pose colour replaced keeps it unless the depth choice
+    verifies more than ``depth_margin`` better (:func:`depth_separates`).
 
     Args:
         estimator: inference.estimator.Estimator.
@@ -154,17 +154,49 @@ def keep_depth_choice(estimator, observed, depth_choice, frame, choices, estimat
             getattr(choices.get(e.segment_index), 'reason', '') == 'colour']
     if not rows:
         return estimates
-    back, _failed = estimator.finish_poses(observed, depth_choice[0], depth_choice[1], frame,
-                                           rows)
-    back = {e.segment_index: e for e in back}
-    out = []
-    for e in estimates:
-        other = back.get(e.segment_index)
-        if other is not None and e.score < other.score - config.depth_margin:
-            choices[e.segment_index] = replace(choices[e.segment_index], reason='separable')
-            e = other
-        out.append(e)
-    return out
+    back = depth_separates(estimator, observed, depth_choice[0], depth_choice[1], frame,
+                           [e for e in estimates if e.segment_index in rows],
+                           config.depth_margin)
+    for i in back:
+        choices[i] = replace(choices[i], reason='separable')
+    return [back.get(e.segment_index, e) for e in estimates]
+
+
+def depth_separates(estimator, observed, R_depth, t_depth, frame, estimates, margin,
+                    icp=None):
+    """The depth choices that verify more than ``margin`` better than colour's poses.
+
+    The depth choices come out of the search (or the tracker's ICP stages) already refined,
+    so they are scored as they are: one batched verification, no ICP. Only those that win
+    are refined (rarely: the colour choice is usually a twin depth cannot see).
+
+    Args:
+        estimator: inference.estimator.Estimator.
+        observed: list of (class_id, (M, 3) float metres) per segment.
+        R_depth: (S, 3, 3) and t_depth: (S, 3) metres, the depth choice of each segment.
+        frame: verification.FrameTensors of the segments, or None.
+        estimates: list of PoseEstimate colour chose (``segment_index`` = position),
+            after ICP and their final score.
+        margin: score margin, in [0, 1].
+        icp: IcpConfig of the winners' ICP (None: the estimator's).
+
+    Returns:
+        dict position -> PoseEstimate of the depth choice, for the segments depth wins.
+
+    """
+    rows = [e.segment_index for e in estimates]
+    if not rows:
+        return {}
+    explained = [estimator.score(observed[i][0], observed[i][1], R_depth[i], t_depth[i])
+                 for i in rows]
+    scores = estimator.search.score_poses(
+        [observed[i] for i in rows], R_depth[rows], t_depth[rows],
+        None if frame is None else frame.subset(rows), explained)  # (len(rows),)
+    won = [e.segment_index for e, sc in zip(estimates, scores) if e.score < sc - margin]
+    if not won:
+        return {}
+    back, _failed = estimator.finish_poses(observed, R_depth, t_depth, frame, won, icp)
+    return {e.segment_index: e for e in back}
 
 
 def colour_image(color, K, shape, config=ColourConfig()):

@@ -18,7 +18,7 @@ from dataclasses import replace
 import numpy as np
 
 from cloudaae_ros.geometry.backprojection import backproject, depth_to_metres
-from cloudaae_ros.inference.class_colours import class_colour_model
+from cloudaae_ros.inference.class_colours import class_colour_model, depth_separates
 from cloudaae_ros.inference.colour_check import ColourConfig
 from cloudaae_ros.inference.predicted_segments import predicted_segments
 from cloudaae_ros.inference.results import PreparedFrame
@@ -130,14 +130,16 @@ class TrackedUpdates:
         icp = replace(self.estimator.config.icp, iterations=self.config.track_icp_iterations)
         out, _failed = self.estimator.finish_poses(observed, R, t, frame, rows, icp)
         out = {e.segment_index: e for e in out}
-        moved = [i for i in rows if said.get(i) == 'colour']
-        if moved:
-            back, _failed = self.estimator.finish_poses(observed, R_depth, t_depth, frame,
-                                                        moved, icp)
-            for e in back:
-                i = e.segment_index
-                if i not in out or out[i].score < e.score - ColourConfig.depth_margin:
-                    out[i], said[i], owner[i].evidence = e, 'kept', before[i]
+        moved = [out[i] for i in rows if said.get(i) == 'colour' and i in out]
+        back = depth_separates(self.estimator, observed, R_depth, t_depth, frame, moved,
+                               ColourConfig.depth_margin, icp)
+        lost = [i for i in rows if said.get(i) == 'colour' and i not in out]
+        if lost:  # colour's pose failed its ICP: the depth choice
+            found, _failed = self.estimator.finish_poses(observed, R_depth, t_depth, frame,
+                                                         lost, icp)
+            back.update({e.segment_index: e for e in found})
+        for i, e in back.items():
+            out[i], said[i], owner[i].evidence = e, 'kept', before[i]
         return [replace(out[i], colour=said.get(i, '')) for i in rows if i in out]
 
     def _weigh_twins(self, image, observed, R, t, i, track):
