@@ -28,12 +28,12 @@ import sys
 import tempfile
 import time
 
-import torch
 
 
 from benchmarks.common import machine, parser, result_line
 from reference_ops import edge_conv_naive
 from cloudaae_ros.model import losses, network
+from cloudaae_ros.model.fused_ops import compile_model
 from cloudaae_ros.data.batch_stream import BatchStream
 from cloudaae_ros.training.trainer import Trainer
 from cloudaae_ros.training.config import load_train_spec
@@ -185,7 +185,7 @@ def main(argv=None):
             network.EdgeConv.forward, losses.chamfer_distance = fwd_edge, chamfer
         extra = {}
         if args.compile:
-            trainer.model = torch.compile(trainer.net)
+            trainer.model = compile_model(trainer.net)
             t0 = time.perf_counter()
             run_steps(trainer, stream, 2)  # compiles forward and backward
             compile_s = time.perf_counter() - t0

@@ -500,3 +500,23 @@ print('mismatches', len(bad))
                           timeout=120)
     assert done.returncode == 0, done.stderr[-800:]
     assert 'mismatches 0' in done.stdout
+
+
+def test_compile_model_marks_the_kernels_entry_points_for_torch_compile(monkeypatch):
+    """compile_model applies torch.compiler.disable to the entry points, once; calls use it."""
+    compiled = []
+    monkeypatch.setattr(torch, 'compile', lambda model: compiled.append(model) or 'compiled')
+    entry = fused_ops.edge_bn_relu_mean
+    before = entry._eager_impl[0]
+    try:
+        entry._eager_impl[0] = entry.__wrapped__
+        model = torch.nn.Linear(2, 2)
+        assert fused_ops.compile_model(model) == 'compiled' and compiled == [model]
+        marked = entry._eager_impl[0]
+        assert marked is not entry.__wrapped__ and marked._torchdynamo_disable
+        fused_ops.compile_model(model)
+        assert entry._eager_impl[0] is marked  # marked once
+        entry._eager_impl[0] = lambda *args, **kwargs: ('called', args)
+        assert entry(1, 2) == ('called', (1, 2))  # the entry point calls what is marked
+    finally:
+        entry._eager_impl[0] = before

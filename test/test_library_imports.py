@@ -58,11 +58,15 @@ def test_importing_the_library_loads_no_ros_module():
         'import importlib, json, sys\n'
         f'for name in {names!r}:\n'
         '    importlib.import_module(name)\n'
-        "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy'\n"
-        "                        or any(p.endswith('_msgs') for p in m.split('.')))))\n")
+        "print(json.dumps([sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy'\n"
+        "                         or any(p.endswith('_msgs') for p in m.split('.'))),\n"
+        "                  'torch._dynamo' in sys.modules]))\n")
     env = {**os.environ, 'OMP_NUM_THREADS': '1',
            'PYTHONPATH': os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')])}
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             cwd=REPO, env=env, timeout=120)
     assert result.returncode == 0, result.stderr
-    assert json.loads(result.stdout.strip().splitlines()[-1]) == []
+    ros, dynamo = json.loads(result.stdout.strip().splitlines()[-1])
+    assert ros == []
+    # torch.compile's machinery (2.6 s) loads only when a model is compiled
+    assert not dynamo, 'a library module imports torch._dynamo (e.g. torch.compiler.disable)'

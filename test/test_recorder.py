@@ -150,7 +150,7 @@ def test_cli(tmp_path, capsys):
                'PYTHONPATH': os.pathsep.join([REPO, os.environ.get('PYTHONPATH', '')])}
         out = tmp_path / 'cli'
         proc = subprocess.Popen([sys.executable, '-m', 'cloudaae_ros', 'record', '--output',
-                                 str(out), '--duration', '3', '--only', '--topic', 'poses'],
+                                 str(out), '--duration', '8', '--only', '--topic', 'poses'],
                                 cwd=REPO, env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         end = time.monotonic() + 120.0

@@ -183,6 +183,7 @@ def test_worker_processes_give_the_same_batches(tiny):
     spec = load_train_spec(tiny)
     trainer = Trainer(spec, tiny.parent / 'unused', log=lambda m: None)
     args = (trainer.synthesizer, trainer.pose_source, 4, 3)
+    own = signal.getsignal(signal.SIGINT)  # (SIG_IGN where the suite runs in the background)
     with BatchStream(*args, start_step=2, workers=0) as inline, \
             BatchStream(*args, start_step=2, workers=1, prefetch=2) as pooled:
         for _ in range(3):
@@ -192,7 +193,7 @@ def test_worker_processes_give_the_same_batches(tiny):
             np.testing.assert_array_equal(b0.target, b1.target)
         # Ctrl-C reaches the workers too (one process group): they leave it to the trainer
         assert pooled._pool.apply(signal.getsignal, (signal.SIGINT,)) == signal.SIG_IGN
-    assert signal.getsignal(signal.SIGINT) != signal.SIG_IGN  # this process keeps its own
+    assert signal.getsignal(signal.SIGINT) is own  # this process keeps its own
 
 
 def test_loss_falls_and_checkpoint_reloads(tiny, tmp_path):

@@ -23,12 +23,45 @@ or saved); :func:`edge_bn_relu_mean_naive` is the autograd reference the tests c
 against.
 """
 
+import functools
+
 import torch
 
 from cloudaae_ros.model.kernels import (channel_moments, neighbour_sum, pool_relu_grad,
                                         pool_relu_mean,
                                         pool_relu_sums, relu_backward_sums, relu_mean,
                                         reverse_lists, reverse_sum)
+
+
+_EAGER = []  # the entry points to the Numba kernels, see :func:`compile_model`
+
+
+def _eager(fn):
+    """Mark ``fn`` as an entry point torch.compile must call, not trace.
+
+    ``torch.compiler.disable`` imports ``torch._dynamo`` (2.6 s on the shared CPU) as it
+    decorates, so every process that only runs the network would pay for it: the mark is
+    applied by :func:`compile_model`, when a model is compiled.
+    """
+    impl = [fn]
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        return impl[0](*args, **kwargs)
+    call._eager_impl = impl
+    _EAGER.append(call)
+    return call
+
+
+def compile_model(model):
+    """Return ``torch.compile(model)``, the fused kernels one clean graph break each.
+
+    Use it instead of a bare ``torch.compile`` on a network with these operations.
+    """
+    for call in _EAGER:
+        if call._eager_impl[0] is call.__wrapped__:
+            call._eager_impl[0] = torch.compiler.disable(call.__wrapped__)
+    return torch.compile(model)
 
 
 def _outputs(ctx, batch_stats, y, mean, var):
@@ -141,7 +174,7 @@ def _with_bn(bn, count, unit, apply):
     return y
 
 
-@torch.compiler.disable  # Numba kernels: one clean graph break under torch.compile
+@_eager  # Numba kernels: one clean graph break under torch.compile (compile_model)
 def edge_bn_relu_mean(v, c, idx, bn):
     """``mean_k relu(bn(v[idx] + c))`` per point, with ``bn``'s training semantics.
 
@@ -200,7 +233,7 @@ class _PoolNormReluMean(torch.autograd.Function):
         return dh, s2 * rstd, s1, None, None, None, None
 
 
-@torch.compiler.disable
+@_eager
 def pool_bn_relu_mean(h, bn):
     """``mean_i relu(bn(h[s, i]))`` per sample: batch norm over all points, then pooling.
 

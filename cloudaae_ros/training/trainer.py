@@ -11,6 +11,7 @@ import torch
 from cloudaae_ros.model import checkpoint as ckpt
 from cloudaae_ros.data.batch_stream import BatchStream
 from cloudaae_ros.model.device import keep_freed_memory
+from cloudaae_ros.model.fused_ops import compile_model
 from cloudaae_ros.model.kernels import HAVE_NUMBA
 from cloudaae_ros.model.losses import SymmetryTensors, total_loss
 from cloudaae_ros.model.network import CloudAAE, NetworkConfig
@@ -159,7 +160,7 @@ class Trainer:
             ids = [self.device.index] if self.device.type == 'cuda' else None
             model = torch.nn.parallel.DistributedDataParallel(
                 model, device_ids=ids, output_device=ids[0] if ids else None)
-        return torch.compile(model) if self.spec.train.compile else model
+        return compile_model(model) if self.spec.train.compile else model
 
     def _resume(self):
         runs = ckpt.list_checkpoints(self.output_dir)
