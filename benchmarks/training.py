@@ -29,7 +29,6 @@ import tempfile
 import time
 
 
-
 from benchmarks.common import machine, parser, result_line
 from reference_ops import edge_conv_naive
 from cloudaae_ros.model import losses, network
