@@ -28,7 +28,6 @@ import sys
 import tempfile
 import time
 
-
 from benchmarks.common import machine, parser, result_line
 from reference_ops import edge_conv_naive
 from cloudaae_ros.model import losses, network
