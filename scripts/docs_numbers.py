@@ -123,7 +123,8 @@ def _colour_modes():
 
 TABLES = {
     'results': Table('README.md', RESULTS_HEADER, (
-        Row(f'real YCB-V frames `{REAL}` (60 images, 260 instances)', _pair(REAL)),
+        Row(f'real YCB-V frames `{REAL}` (60 images, 260 instances)', _pair(REAL),
+            cheap=False),  # 1.5 minutes a mode on the shared CPU
         Row(f'rendered held-out sequence `{SEED7}` (90 images, 450 instances)', _pair(SEED7),
             cheap=False, prepare=SEED7_RENDER),
         Row('rendered `data/demo_sequence` (30 images, 150 instances)',
@@ -134,7 +135,7 @@ TABLES = {
             _pair(REAL, ('--boxes', '--box-jitter', '0.1', '--seed', '0')), cheap=False),),
         'results'),
     'masks': Table('docs/tracking.md', MASKS_HEADER, (
-        Row('every image (`--mask-every 1`)', _masks()),
+        Row('every image (`--mask-every 1`)', _masks(), cheap=False),
         Row('every 5th image (`--mask-every 5`)', _masks('--mask-every', '5'), cheap=False),
         Row('every 10th image (`--mask-every 10`)', _masks('--mask-every', '10'), cheap=False),
         Row('each dropped with probability 0.2 (`--mask-drop 0.2 --seed 0`)',

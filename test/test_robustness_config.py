@@ -91,13 +91,24 @@ def _check_error_output(code, stdout, stderr, expected, exit_code=2):
     assert expected in stderr, stderr
 
 
-def test_train_config_errors_exit_2_with_one_error_line(tmp_path):
+def test_train_config_errors_exit_2_with_one_error_line(tmp_path, capsys):
+    """Each bad config is one error line and status 2, before any training step.
+
+    The first case runs as a user runs it (its own process); the others call the same
+    ``cli.main`` in this process, which saves an interpreter start (8 s) each.
+    """
+    from cloudaae_ros import cli
     cases = _train_configs(tmp_path)
     names = sorted(cases)
-    results = _run_all([[sys.executable, '-m', 'cloudaae_ros', 'train', '--config',
-                         str(cases[n][0]), '--output', str(tmp_path / f'run_{n}'),
-                         '--max-steps', '1', '--no-progress', '--device', 'cpu']
-                        for n in names])
+
+    def argv(name):
+        return ['train', '--config', str(cases[name][0]), '--output',
+                str(tmp_path / f'run_{name}'), '--max-steps', '1', '--no-progress', '--device',
+                'cpu']
+    results = _run_all([[sys.executable, '-m', 'cloudaae_ros'] + argv(names[0])])
+    for name in names[1:]:
+        code = cli.main(argv(name))
+        results.append((code,) + tuple(capsys.readouterr()))
     for name, (code, stdout, stderr) in zip(names, results):
         _check_error_output(code, stdout, stderr, cases[name][1])
         assert not (tmp_path / f'run_{name}').exists() or not any(
