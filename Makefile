@@ -84,10 +84,8 @@ $(TF2_STAMP): $(STAMP) $(TF2_SRC)/CMakeLists.txt $(TF2_SRC)/package.xml \
 
 setup: $(STAMP) $(VISION_STAMP) $(TF2_STAMP)
 
-# two pytest workers (the suite is mostly one core per test); every test that opens DDS
-# runs on one of them, one at a time (test/conftest.py: xdist_group 'dds')
 test: setup
-	$(PY) -m pytest -q -n 2 --dist loadgroup test
+	$(PY) -m pytest -q test
 
 demo: setup
 	$(PY) -m cloudaae_ros demo

@@ -8,7 +8,7 @@ in a Markdown file; :data:`TABLES` says, for each NAME, the file, the header and
 label and ``evaluate`` command. ``--write`` runs the commands and rewrites the tables;
 ``--check`` runs them and exits 1 listing every row that differs from the file (nothing is
 written). ``--only NAME ...`` limits either to some tables; ``--cheap`` runs only the rows
-whose sets ship with the repository and take about a minute at most (the test suite checks
+whose sets ship with the repository and take half a minute at most (the test suite checks
 those) and keeps the others as the file has them.
 ``--list`` prints the tables and their commands. ``evaluate`` is deterministic on a given
 machine (same weights, same images: the same numbers every run).
@@ -57,7 +57,7 @@ class Row:
         label: the set's first cell.
         modes: tuple of (mode, evaluate arguments); each mode's cells are its ``evaluate``
             summary's numbers (:func:`format_cells`).
-        cheap: the set ships with the repository and its commands take about a minute at
+        cheap: the set ships with the repository and its commands take half a minute at
             most (the test suite checks these rows).
         prepare: a script and its arguments that make the set first (or None).
 
@@ -128,7 +128,7 @@ TABLES = {
         Row(f'rendered held-out sequence `{SEED7}` (90 images, 450 instances)', _pair(SEED7),
             cheap=False, prepare=SEED7_RENDER),
         Row('rendered `data/demo_sequence` (30 images, 150 instances)',
-            _pair('data/demo_sequence'))), 'results'),
+            _pair('data/demo_sequence'), cheap=False)), 'results'),  # 40 s a mode
     'boxes': Table('docs/ros_system.md', RESULTS_HEADER, (
         Row(f'real YCB-V frames `{REAL}`, boxes from the ground-truth masks moved by up to '
             '10 % (`--boxes --box-jitter 0.1 --seed 0`)',

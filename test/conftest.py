@@ -17,25 +17,6 @@ YCBV = REPO / 'data' / 'ycbv'
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
-# A module that mentions one of these opens DDS participants (nodes, drivers, node processes)
-DDS_WORDS = ('rclpy', 'ROS_DOMAIN_ID', 'node_driver', 'make_node', "'demo'")
-
-
-def pytest_collection_modifyitems(config, items):
-    """Put every test that opens DDS in xdist group 'dds' (one worker, one test at a time).
-
-    Under ``pytest -n N --dist loadgroup`` (``make test``) two DDS tests never run at once,
-    so two random ROS_DOMAIN_IDs never meet; the other tests share the workers.
-    """
-    uses_dds = {}
-    for item in items:
-        path = Path(str(item.fspath))
-        if path not in uses_dds:
-            uses_dds[path] = any(word in path.read_text() for word in DDS_WORDS)
-        if uses_dds[path] or 'make_node' in getattr(item, 'fixturenames', ()):
-            item.add_marker(pytest.mark.xdist_group('dds'))
-
-
 def pytest_configure(config):
     """Register the markers used across the suite."""
     config.addinivalue_line('markers', 'ros: needs rclpy and a ROS 2 environment')
