@@ -142,7 +142,7 @@ TABLES = {
             _masks('--mask-drop', '0.2', '--seed', '0'), cheap=False),
         Row("a segmentation network's errors (`--mask-noise --seed 0`)",
             _masks('--mask-noise', '--seed', '0'), cheap=False)), 'masks'),
-    'colour': Table('docs/colour.md', COLOUR_HEADER, (Row(REAL, _colour_modes(), cheap=False),),
+    'colour': Table('README.md', COLOUR_HEADER, (Row(REAL, _colour_modes(), cheap=False),),
                     'colour'),
     'colour_card': Table('models/ycbv_default/README.md', COLOUR_HEADER,
                          (Row(REAL, _colour_modes(), cheap=False),), 'colour'),
