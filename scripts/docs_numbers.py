@@ -128,7 +128,8 @@ TABLES = {
         Row(f'rendered held-out sequence `{SEED7}` (90 images, 450 instances)', _pair(SEED7),
             cheap=False, prepare=SEED7_RENDER),
         Row('rendered `data/demo_sequence` (30 images, 150 instances)',
-            _pair('data/demo_sequence'), cheap=False)), 'results'),  # 40 s a mode
+            _pair('data/demo_sequence'), cheap=False)),  # 40 s a mode
+        'results'),
     'boxes': Table('docs/ros_system.md', RESULTS_HEADER, (
         Row(f'real YCB-V frames `{REAL}`, boxes from the ground-truth masks moved by up to '
             '10 % (`--boxes --box-jitter 0.1 --seed 0`)',

@@ -130,10 +130,11 @@ class TrackedUpdates:
         icp = replace(self.estimator.config.icp, iterations=self.config.track_icp_iterations)
         out, _failed = self.estimator.finish_poses(observed, R, t, frame, rows, icp)
         out = {e.segment_index: e for e in out}
-        moved = [out[i] for i in rows if said.get(i) == 'colour' and i in out]
-        back = depth_separates(self.estimator, observed, R_depth, t_depth, frame, moved,
-                               ColourConfig.depth_margin, icp)
-        lost = [i for i in rows if said.get(i) == 'colour' and i not in out]
+        moved = [i for i in rows if said.get(i) == 'colour']
+        back = depth_separates(self.estimator, observed, R_depth, t_depth, frame,
+                               [out[i] for i in moved if i in out], ColourConfig.depth_margin,
+                               icp)
+        lost = [i for i in moved if i not in out]
         if lost:  # colour's pose failed its ICP: the depth choice
             found, _failed = self.estimator.finish_poses(observed, R_depth, t_depth, frame,
                                                          lost, icp)
