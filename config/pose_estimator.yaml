@@ -34,7 +34,9 @@
     publish_overlay: true     # overlay image, drawn only while someone subscribes
     segmentation_input: mask  # mask (label image) | boxes (Detection2DArray on detections_2d)
     use_color: true           # subscribe to color (rgb8|bgr8|rgba8|bgra8, registered to depth);
-                              # used when there for the frame's stamp, never waited for
+                              # used when there for the frame's stamp
+    color_wait: 0.1           # seconds a frame waits at most for its colour image on its way
+                              # (only while the colour stream is live); 0 = never wait
     publish_tf: true          # object frames on /tf: <tf_prefix><class>_<id> in the depth frame
     tf_prefix: ''             # before every child frame id, e.g. 'cloudaae/'
     input_qos: auto           # auto (follow the publishers) | sensor_data | reliable

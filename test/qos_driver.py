@@ -4,7 +4,7 @@
 
 ``python test/qos_driver.py --reliability reliable --malformed 200 --frames 4`` waits for
 the pose_estimator, publishes ``--malformed`` sets of malformed messages (bad encoding,
-truncated data, zero K, mismatched sizes), then ``--frames`` full-size (640x480) demo
+truncated data, zero K and P, mismatched sizes), then ``--frames`` full-size (640x480) demo
 frames at ``--rate`` Hz alternating 16UC1 and 32FC1 depth, each sent once, and prints one
 JSON line: frames sent and answered, the stamps never answered, latencies and the
 estimator's last diagnostics. ``--resend`` sends a frame up to 3 times, each after the
@@ -40,8 +40,8 @@ def malformed_sets(count, frames):
             depth.encoding = 'rgb8'
         elif kind == 1:
             depth.data = bytes(depth.data)[:1000]
-        elif kind == 2:
-            info.k = [0.0] * 9
+        elif kind == 2:  # uncalibrated: K and P all zero (P alone would still be used)
+            info.k, info.p = [0.0] * 9, [0.0] * 12
         else:
             mask = conv.labels_to_image(conv.image_to_labels(mask)[::2], mask.header)
         out.append((depth, info, mask))

@@ -2,22 +2,24 @@
 # Licensed under the Apache License, Version 2.0
 """The pose_estimator node's colour input (issue 28) and its late masks.
 
-Pure tests of :class:`~cloudaae_ros.ros.sync.StampBuffer` (the colour images by stamp,
-which no frame waits for) and of the ``use_color`` parameter; in-process tests of the node
-with the real estimator (bundled model, CPU): on a real frame of ``data/ycbv_real_video``
-(video 0001: master chef can, cracker box, sugar box, mustard bottle; it has ``rgb/`` and
-ground truth) the colour image of the frame's stamp is used (counted, what colour decided
-counted, the boxes right by ADD) and the overlay is drawn on it; a colour image of another
-size or encoding is refused with one warning per kind and the frame is still answered from
-depth; with no colour image, or ``use_color`` false, the answers are those of depth alone.
-The ``ros`` test does the same over Fast DDS with a pose_estimator process: a frame with
-its colour image, one with a mono8 image (refused, one log line) and one without colour
-are all answered.
-Last, on the rendered sequence ``data/demo_sequence``: a mask that comes after its depth
-frame was answered from the tracks, while a newer depth frame waits, is taken first and
-published again under its stamp (the object it adds is on both answers; stamps never go
-back).
+Pure tests of :class:`~cloudaae_ros.ros.sync.StampBuffer` (the colour images by stamp, which
+hold no frame back, and its bounded wait for one on its way) and of the ``use_color``
+parameter; in-process tests of the node with the real estimator (bundled model, CPU): on a real
+frame of ``data/ycbv_real_video`` (video 0001: master chef can, cracker box, sugar box, mustard
+bottle; it has ``rgb/`` and ground truth) the colour image of the frame's stamp is used
+(counted, what colour decided counted, the boxes right by ADD) and the overlay is drawn on it;
+a colour image of another size or encoding is refused with one warning per kind and the frame
+is still answered from depth; with no colour image, or ``use_color`` false, the answers are
+those of depth alone. The ``ros`` test does the same over Fast DDS with a pose_estimator
+process: a frame with its colour image, one with a mono8 image (refused, one log line) and one
+without colour are all answered.
+Last, on the rendered sequence ``data/demo_sequence``: a mask that comes after its depth frame
+was answered from the tracks, while a newer depth frame waits, is taken first and published
+again under its stamp (the object it adds is on both answers; stamps never go back).
 """
+
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -84,10 +86,27 @@ def test_stamp_buffer_finds_by_stamp_and_forgets_old_images():
     assert len(buffer) == 0
 
 
+def test_stamp_buffer_waits_a_bounded_time_for_an_image_on_its_way():
+    buffer = StampBuffer(0.01)
+    image = conv.rgb_to_image(np.zeros((2, 2, 3), np.uint8), _msg(20.0))
+    adder = threading.Timer(0.05, buffer.add, (image,))
+    adder.start()
+    start = time.monotonic()
+    assert buffer.find(_stamp(20.0), timeout=5.0) is image  # added by another thread
+    assert time.monotonic() - start < 4.0
+    adder.join()
+    start = time.monotonic()
+    assert buffer.find(_stamp(21.0), timeout=0.1) is None  # none comes: gives up
+    assert 0.09 <= time.monotonic() - start < 2.0
+    with pytest.raises(ValueError, match='timeout must be finite and >= 0'):
+        buffer.find(_stamp(21.0), timeout=-1.0)
+
+
 def test_use_color_is_a_parameter_and_an_input():
     field = {f.name: f for f in parameters.parameter_fields(PoseEstimatorParams)}['use_color']
     desc = parameters.descriptor(field)
-    assert field.default is True and not desc.read_only and 'never waiting' in desc.description
+    assert field.default is True and not desc.read_only
+    assert 'waiting at most color_wait' in desc.description
     assert input_topics('mask', True)[-1] == COLOR_INPUT == ('color', 'color', Image)
     assert [key for key, _, _ in input_topics('boxes', False)] == ['depth', 'camera_info',
                                                                    'mask']
@@ -186,6 +205,42 @@ def test_bad_colour_images_are_refused_and_depth_still_answers(make_node, real_f
     assert err.count('bad input (color_size_mismatch): colour image 320x240 and depth image '
                      '640x480 (width x height) must agree') == 1
     assert 'colour image ignored, posing on depth alone' in err
+
+
+@needs_model
+def test_a_live_colour_stream_is_waited_for_and_a_stopped_one_is_not(make_node, real_frame):
+    frame, depth, info, mask = real_frame
+    labels = conv.image_to_labels(mask)
+    labels[labels != 2] = 0  # the cracker box alone: a quicker frame
+    one = conv.labels_to_image(labels, mask.header, mask.encoding)
+    node = make_node(tracking=False, color_wait=1.0)
+    find, late = node.colors.find, []
+
+    def find_then_deliver(stamp, timeout=0.0):
+        if late and timeout == 0.0:  # the first look misses; the image comes 0.2 s later
+            threading.Timer(0.2, node.receive, ('color', late.pop())).start()
+        return find(stamp, timeout)
+    node.colors.find = find_then_deliver
+
+    def answer(sec, color_after=False):
+        if color_after:
+            late.append(conv.rgb_to_image(frame.color(), _msg(sec)))
+        return node.process(*_restamped([depth, info, one], sec))
+    answer(80.0)  # no colour publisher, no frame with colour yet: not waited for
+    assert _values(node).get('color_waits', '0') == '0'
+    node.receive('color', conv.rgb_to_image(frame.color(), _msg(81.0)))
+    answer(81.0)  # found at once: the stream is live
+    assert answer(82.0, color_after=True).estimates[0].colour != ''  # waited for: used
+    values = _values(node)
+    assert (values['color_waits'], values['color_wait_hits']) == ('1', '1'), values
+    assert values['color_frames_used'] == '2'
+    answer(83.0)  # the stream stops: one wait in vain ...
+    answer(84.0)  # ... then none
+    values = _values(node)
+    assert (values['color_waits'], values['color_wait_hits']) == ('2', '1'), values
+    assert values['color_frames_without'] == '3'
+    with pytest.raises(parameters.ParameterError, match='color_wait'):
+        PoseEstimatorParams(color_wait=-0.1)
 
 
 @needs_model

@@ -68,6 +68,9 @@ def test_reliable_publisher_every_frame_answered_after_malformed(no_profile):
     assert all(diag[f'input_qos_{k}'] == 'reliable' for k in ('depth', 'camera_info', 'mask'))
     assert report['answered'] == report['sent'] == 4, report
     assert int(diag['bad_depth_encoding']) >= 1 and int(diag['bad_depth_truncated']) >= 1
+    assert int(diag['bad_camera_info_intrinsics']) >= 1 and int(diag['bad_size_mismatch']) >= 1
+    # no malformed set reached the worker (one it estimated would hold back the first frame)
+    assert int(diag['frames_received']) <= 4, diag
     assert no_profile['proc'].poll() is None
     log = no_profile['log'].read_text()
     assert "input 'depth': reliable (input_qos auto" in log

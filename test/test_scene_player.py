@@ -86,13 +86,15 @@ def test_yaml_matches_the_defaults():
 class _Run:
     """A player (and optionally a subscriber node) on a private context and domain."""
 
-    def __init__(self, inputs=False, **params):
+    def __init__(self, inputs=False, color=False, **params):
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=random.randint(201, 230))
         self.nodes, self.got = [], {'depth': 0, 'camera_info': 0, 'mask': 0}
         if inputs:
             sub = Node('inputs', context=self.ctx)
-            for key, kind in (('depth', Image), ('camera_info', CameraInfo), ('mask', Image)):
+            for key, kind in (('depth', Image), ('camera_info', CameraInfo), ('mask', Image)) \
+                    + ((('color', Image),) if color else ()):
+                self.got[key] = 0
                 sub.create_subscription(kind, key, self._count(key), 10)
             self.nodes.append(sub)
         overrides = {'max_frames': 3, 'loop': False, 'exit_when_done': True, 'rate_hz': 20.0,
@@ -140,13 +142,45 @@ def test_first_frame_waits_for_inputs_not_ground_truth(capfd):
         assert run.got == {'depth': 3, 'camera_info': 3, 'mask': 3}
         err = capfd.readouterr().err
         info, warning = run.logged(err, 'INFO'), run.logged(err, 'WARN')
-        assert 'first frame waits for subscribers on depth, camera_info, mask ' \
-            '(wait_timeout 20 s)' in info
+        assert 'first frame waits for subscribers on depth, camera_info, mask (and color, if ' \
+            'subscribed) (wait_timeout 20 s)' in info
         assert 'subscribers matched after' in info and 'depth 1, camera_info 1, mask 1' in info
         assert 'ground_truth' not in info and not warning
         assert took < 15.0  # settled, not timed out (no ground-truth subscriber exists)
     finally:
         run.close()
+
+
+def test_a_colour_subscriber_is_waited_for_too(capfd):
+    run = _Run(inputs=True, color=True, wait_timeout=20.0)
+    try:
+        run.play(30.0)
+        assert run.got == {'depth': 3, 'camera_info': 3, 'mask': 3, 'color': 3}
+        info = run.logged(capfd.readouterr().err, 'INFO')
+        assert 'depth 1, camera_info 1, mask 1, color 1' in info
+    finally:
+        run.close()
+
+
+def test_paced_frames_keep_the_stamps_they_were_due_at():
+    """pace_answers: held frames are stamped 1 / rate_hz apart, not when they went out."""
+    run = _Run(pace_answers=True, pace_timeout=0.1, rate_hz=20.0, wait_for_inputs=False)
+    try:
+        sent = []
+        publish = run.player.pub_depth.publish
+        run.player.pub_depth.publish = lambda msg: (
+            sent.append((_stamp_ns(msg), time.monotonic())), publish(msg))
+        run.play(30.0)
+        assert len(sent) == 3
+        stamps, times = zip(*sent)
+        assert [b - a for a, b in zip(stamps, stamps[1:])] == [50_000_000] * 2
+        assert all(b - a >= 0.09 for a, b in zip(times, times[1:]))  # held for an answer
+    finally:
+        run.close()
+
+
+def _stamp_ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
 def test_nobody_subscribed_plays_after_the_timeout(capfd):

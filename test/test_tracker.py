@@ -132,6 +132,21 @@ def test_a_clearly_better_search_replaces_the_pose_at_once(estimator, real_frame
         assert (taken is found) == (vote == votes_needed)
 
 
+def test_a_failed_track_takes_the_search_even_at_its_own_rotation(estimator, real_frames):
+    """The demo's pitcher: the cheap path failed 5 cm off, at the search's rotation."""
+    tracker = Tracker(estimator)
+    first = _run(tracker, real_frames[:1])[0].estimates[0]
+    track = [tr for tr in tracker.tracks if tr.track_id == first.track_id][0]
+    track.scores = deque([0.86] * 2, maxlen=8)
+    cheap = replace(first, t=first.t + [0.05, 0.0, 0.0], score=0.18)  # fails: below 0.3
+    found = replace(first, score=0.83)
+    assert not tracker._holds(track, cheap) and tracker._decide(track, cheap, found, True) \
+        is found
+    assert track.votes == 0
+    # a failed track's pose still beats a search that verifies worse
+    assert tracker._decide(track, cheap, replace(found, score=0.1), True) is cheap
+
+
 def test_a_lost_object_is_refound_by_the_search(estimator, real_frames):
     tracker = Tracker(estimator)
     first = _run(tracker, real_frames[:2])[-1]

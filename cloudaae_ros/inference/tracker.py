@@ -377,15 +377,18 @@ class Tracker(TrackedUpdates):
             return cheap
         if cheap is None:
             return found
+        if not self._holds(track, cheap):  # the track's pose failed: the search's, if better
+            track.votes = 0
+            return found if found.score >= cheap.score else cheap
         if found.score <= cheap.score + self.config.twin_margin or \
                 geodesic_angle(self._twin(found, cheap.R)[0], cheap.R) < SAME_POSE:
             track.votes = 0
             return cheap  # alike (twins, or the same pose): keep the track's
         track.votes += 1
-        if track.votes >= self.config.switch_votes or not self._holds(track, cheap) or \
+        if track.votes >= self.config.switch_votes or \
                 found.score > cheap.score + self.config.switch_margin:
             track.votes = 0
-            return found  # it won on enough searches, or by far, or the track's failed
+            return found  # it won on enough searches, or by far
         return cheap
 
     def _twin(self, estimate, R_ref):

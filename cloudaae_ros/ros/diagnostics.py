@@ -29,7 +29,7 @@ TRACKING_COUNTERS = (
 #: 'few_points', 'single')
 COLOR_COUNTERS = ('color_frames_used', 'color_frames_without', 'color_images_refused',
                   'color_replaced', 'color_kept', 'color_flat', 'color_few_points',
-                  'color_single')
+                  'color_single', 'color_separable', 'color_waits', 'color_wait_hits')
 #: ``PoseEstimate.colour`` -> its counter of :data:`COLOR_COUNTERS`
 COLOR_DECISIONS = {'colour': 'color_replaced', 'kept': 'color_kept', 'flat': 'color_flat',
                    'few_points': 'color_few_points', 'single': 'color_single',
@@ -139,6 +139,12 @@ class PipelineStats:
                 key = COLOR_DECISIONS.get(getattr(e, 'colour', ''))
                 if key is not None:
                     c[key] += 1
+
+    def add_colour_wait(self, hit):
+        """Count one wait for a frame's colour image; ``hit``: it came in time."""
+        with self.lock:
+            self.colour['color_waits'] += 1
+            self.colour['color_wait_hits'] += int(bool(hit))
 
     def add_latency(self, timings):
         """Record one frame's stage timings (dict stage -> seconds)."""

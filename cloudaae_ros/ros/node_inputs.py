@@ -12,8 +12,9 @@ worker loop, and the counting and throttled logging of bad input. With
 Detection2DArray) takes the mask's place: its messages are matched under the 'mask' key
 and turned into boxes when the frame is decoded (:meth:`FrameInputs.parse`). With
 ``use_color`` the ``color`` subscription keeps each checked colour image in a
-:class:`~cloudaae_ros.ros.sync.StampBuffer` that no frame waits for: the worker looks the
-frame's stamp up when it estimates it (:meth:`FrameInputs.frame_color`). The mixin uses the
+:class:`~cloudaae_ros.ros.sync.StampBuffer` that holds no frame back: the worker looks the
+frame's stamp up when it estimates it, waiting at most ``color_wait`` while the colour
+stream is live (:meth:`FrameInputs.frame_color`). The mixin uses the
 node's attributes (params, stats, sync, colors, _tracking, _inputs, _cv, _mailbox, _late,
 _slots, _busy, _stop, _kind_loggers, _hinted).
 """
@@ -44,7 +45,7 @@ def input_topics(segmentation_input, use_color=False):
 
     The key is the matcher's ('depth', 'camera_info', 'mask'); with 'boxes' the 'mask' key
     is the ``detections_2d`` topic of vision_msgs/Detection2DArray. ``use_color`` adds
-    :data:`COLOR_INPUT` (matched by stamp, never waited for).
+    :data:`COLOR_INPUT` (matched by stamp when the frame is estimated).
     """
     topics = tuple((key, *(BOX_INPUT if key == 'mask' and segmentation_input == 'boxes'
                            else (key, msg_type))) for key, msg_type in INPUTS)
@@ -57,6 +58,7 @@ class FrameInputs:
     def _empty_slots(self):
         """Empty the worker's slots: the mailbox (newest frame) and the late mask."""
         self._mailbox, self._late = None, None
+        self._color_live = None  # the last frame found its colour image (None: no frame yet)
         self._order = getattr(self, '_order', None) or itertools.count()
         self._slots = {'frame': (0, 0.0, False), 'late': 0}  # order, ready at, held
 
@@ -263,7 +265,11 @@ class FrameInputs:
         return input_checks.check_frame(depth_msg, info_msg, None, self._bad)
 
     def frame_color(self, depth_msg, shape):
-        """Return the colour image of a frame if one with its stamp is there (no waiting).
+        """Return the colour image of a frame's stamp, waiting a bounded time for it.
+
+        A colour image not there yet is waited for, at most ``color_wait`` seconds, while
+        the colour stream is live (:meth:`_color_expected`): a camera driver may deliver it
+        just after the depth image and the mask.
 
         Args:
             depth_msg: sensor_msgs/Image, the frame's depth image (its stamp is looked up
@@ -280,11 +286,30 @@ class FrameInputs:
         params = self.params
         if params is None or not params.use_color:
             return None, False
-        msg = self.colors.find(depth_msg.header.stamp)
+        stamp = depth_msg.header.stamp
+        msg = self.colors.find(stamp)
+        if msg is None and params.color_wait > 0 and self._color_expected():
+            msg = self.colors.find(stamp, timeout=params.color_wait)
+            self.stats.add_colour_wait(msg is not None)
+        self._color_live = msg is not None
         if msg is None:
             return None, False
         color = input_checks.parse_color(msg, depth_msg, shape, params, self._bad)
         return color, color is None
+
+    def _color_expected(self):
+        """True while the colour stream is live: a colour image is worth waiting for.
+
+        Live: the last frame estimated found its colour image; before the first frame, the
+        colour subscription has a publisher. So a stream that stops costs one wait.
+        """
+        if self._color_live is not None:
+            return self._color_live
+        sub = self._inputs.get('color')
+        try:
+            return sub is not None and sub[0].get_publisher_count() > 0
+        except Exception:  # noqa: BLE001 - a subscription destroyed meanwhile: do not wait
+            return False
 
     def _bad(self, kind, text):
         """Count a bad input of ``kind`` (one of :data:`BAD_KINDS`) and log it, throttled."""

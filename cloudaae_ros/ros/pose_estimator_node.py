@@ -29,7 +29,8 @@ or fixed ``sensor_data`` / ``reliable``):
 - ``color`` (sensor_msgs/Image, rgb8/bgr8/rgba8/bgra8; optional, ``use_color``): the
   colour image registered to the depth image (same size and intrinsics). Kept a while
   (``sync_max_latency``) and taken by the frame (or late mask) of its stamp, within
-  ``sync_slop``, when the frame is estimated: nothing ever waits for it. Colour then
+  ``sync_slop``, when the frame is estimated (waiting at most ``color_wait`` for one on
+  its way while the colour stream is live). Colour then
   settles the poses depth cannot tell apart (symmetry twins, near ties:
   :mod:`cloudaae_ros.inference.colour_check`), and the overlay is drawn on it. Another
   encoding, size or frame_id is refused (``bad_color_<problem>``, one throttled warning per kind)

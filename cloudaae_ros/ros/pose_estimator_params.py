@@ -118,11 +118,18 @@ class PoseEstimatorParams:
     use_color: bool = param(True, 'Subscribe to color (sensor_msgs/Image rgb8, bgr8, rgba8 '
                             'or bgra8, registered to the depth image: same size and '
                             'intrinsics). A frame takes the colour image of its stamp (within '
-                            'sync_slop) when it is there, never waiting for one, and colour '
-                            'then settles the poses depth cannot tell apart (symmetry twins, '
-                            'near ties); a refused colour image (another encoding, size or '
-                            'frame_id) is counted and the frame is posed on depth alone. '
+                            'sync_slop), waiting at most color_wait for one on its way, and '
+                            'colour then settles the poses depth cannot tell apart (symmetry '
+                            'twins, near ties); a refused colour image (another encoding, size '
+                            'or frame_id) is counted and the frame is posed on depth alone. '
                             'false: no subscription.')
+    color_wait: float = param(0.1, 'Seconds a frame being estimated waits at most for the '
+                              'colour image of its stamp when it has not come yet (a camera '
+                              'driver may deliver it just after the depth image), only while '
+                              'the colour stream is live: the last frame found its colour '
+                              'image (for the first frame: color has a publisher). A colour '
+                              'stream that stops costs one wait, then none; 0 = never wait.',
+                              range=(0.0, 1.0))
     label_map: tuple = param((), "Label image values to class names, entries 'L:class_name'; "
                              'labels not listed are ignored (an objects_dir object still '
                              'answers to its obj_id). Empty: label L is class L - 1 for the '

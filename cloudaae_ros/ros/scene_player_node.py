@@ -3,7 +3,8 @@
 """Scene player node: publishes the frames of a BOP dataset as a depth camera would.
 
 Topics (all messages of one frame share one header: stamp = publish time, frame_id from the
-``frame_id`` parameter):
+``frame_id`` parameter; with ``pace_answers`` the stamp is the time the frame was due, see
+below):
 
 - ``depth`` (sensor_msgs/Image): '16UC1' millimetres or '32FC1' metres (REP 118).
 - ``camera_info`` (sensor_msgs/CameraInfo): the frame's K, no distortion.
@@ -29,13 +30,21 @@ unchanged (original stamps) at the recorded timing (:mod:`cloudaae_ros.ros.bag_p
 ``depth_encoding``, ``frame_id``, ``max_frames``, ``cache_frames``) do not. A frame is then
 one message on ``depth``.
 
+With ``pace_answers`` (lock step with a slow estimator, as ``make demo`` plays) a frame held
+for the answer to the last one keeps the stamp it was due at: the first frame's publish
+time plus one ``1 / rate_hz`` per frame, as a camera at that rate would have stamped it
+(never later than the publish time). So the stamps, and what a tracker makes of them
+(gaps, speeds), follow the dataset's timing, not how long the estimator took.
+
 The first frame waits (``wait_for_inputs``, default on) until the estimator's inputs,
 ``depth``, ``camera_info`` and ``mask``, each have a subscriber matched and settled: every
 subscriber on them reliable (as an ``input_qos auto`` estimator becomes once it follows
 this player's reliable publishers, replacing its best-effort subscription) and unchanged
 for :data:`SETTLED_RELIABLE_S`, or unchanged for :data:`SETTLED_OTHER_S` while one stays
-best effort. So a player started beside a running estimator delivers every frame: no
-frame goes out before discovery, or into a subscription about to be replaced. The ground
+best effort. ``color`` is waited for in the same way when it has a subscriber in the
+graph (an estimator with ``use_color``), and not at all otherwise. So a player started
+beside a running estimator delivers every frame: no frame goes out before discovery, or
+into a subscription about to be replaced. The ground
 truth is not waited for unless ``wait_for_subscribers``; after ``wait_timeout`` seconds
 the player plays anyway, with a warning naming the topics still waiting.
 
@@ -52,6 +61,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import ReliabilityPolicy
 from rclpy.task import Future
+from rclpy.time import Time
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header, String
 
@@ -237,6 +247,7 @@ class ScenePlayerNode(Node):
         self.pub_gt = self.create_publisher(PoseArray, 'ground_truth/poses', 10)
         self.pub_labels = self.create_publisher(String, 'ground_truth/labels', 10)
         self._pending = None  # (stamp ns, monotonic seconds) of the frame not answered yet
+        self._first_stamp = None  # pace_answers: ns the first frame was stamped with
         if self.params.pace_answers:
             self.create_subscription(PoseArray, 'poses', self._on_answer, 10)
         self._cache = {}
@@ -252,9 +263,10 @@ class ScenePlayerNode(Node):
         if not self._waited():
             self._play()
             return
-        names = ', '.join(topic for topic, _ in self._waited())
+        names = ', '.join(topic for topic, _ in self._waited() if topic != 'color')
         limit = f'{self.params.wait_timeout:g} s' if self.params.wait_timeout else 'no limit'
-        self.get_logger().info(f'first frame waits for subscribers on {names} '
+        also = ' (and color, if subscribed)' if 'color' in dict(self._waited()) else ''
+        self.get_logger().info(f'first frame waits for subscribers on {names}{also} '
                                f'(wait_timeout {limit})')
         now = time.monotonic()
         self._wait = [now, None, now]
@@ -267,9 +279,14 @@ class ScenePlayerNode(Node):
             self.timer = self.create_timer(1.0 / self.params.rate_hz, self._tick)
 
     def _waited(self):
-        """Return the (topic, publisher) pairs the first frame waits for."""
+        """Return the (topic, publisher) pairs the first frame waits for.
+
+        ``color`` is among them (with the inputs) but counts only while it has a subscriber
+        in the graph (:meth:`_check_subscribers`).
+        """
         pubs = [('depth', self.pub_depth), ('camera_info', self.pub_info),
-                ('mask', self.pub_mask)] if self.params.wait_for_inputs else []
+                ('mask', self.pub_mask), ('color', self.pub_color)] \
+            if self.params.wait_for_inputs else []
         if self.params.wait_for_subscribers:
             pubs += [('ground_truth/poses', self.pub_gt),
                      ('ground_truth/labels', self.pub_labels)]
@@ -286,6 +303,9 @@ class ScenePlayerNode(Node):
                       for _, pub in waited]
         except RuntimeError:  # rcl error while shutting down: look again next time
             return
+        # colour is optional: waited for only when someone subscribes to it
+        kept = [(w, s) for w, s in zip(waited, states) if w[0] != 'color' or s[1]]
+        waited, states = [w for w, _ in kept], [s for _, s in kept]
         if states != before:
             self._wait[1:] = [states, now]
             since = now
@@ -405,6 +425,20 @@ class ScenePlayerNode(Node):
             return None
         return None if rgb is None else rgb_to_image(rgb, header)
 
+    def _frame_stamp(self):
+        """The next frame's stamp: now, or with ``pace_answers`` the time it was due.
+
+        Paced, frame k (counted over loops) is stamped k / ``rate_hz`` after the first
+        frame's publish time, never later than now.
+        """
+        now = self.get_clock().now()
+        if not self.params.pace_answers:
+            return now.to_msg()
+        if self._first_stamp is None:
+            self._first_stamp = now.nanoseconds - round(self.published * 1e9 / self.params.rate_hz)
+        due = self._first_stamp + round(self.published * 1e9 / self.params.rate_hz)
+        return Time(nanoseconds=min(due, now.nanoseconds), clock_type=now.clock_type).to_msg()
+
     def publish_frame(self, frame):
         """Publish one frame on every topic with one shared header.
 
@@ -419,10 +453,9 @@ class ScenePlayerNode(Node):
             std_msgs/Header used for the frame.
 
         """
-        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.params.frame_id)
+        header = Header(stamp=self._frame_stamp(), frame_id=self.params.frame_id)
         if self.params.pace_answers:
-            self._pending = (header.stamp.sec * 1_000_000_000 + header.stamp.nanosec,
-                             time.monotonic())
+            self._pending = (Time.from_msg(header.stamp).nanoseconds, time.monotonic())
         depth, info, mask = frame_to_messages(frame, header, self.params.depth_encoding)
         color = self._color(frame, header)
         gt = PoseArray(header=header, poses=[pose_to_msg(g.R, g.t) for g in frame.gts])
@@ -433,7 +466,7 @@ class ScenePlayerNode(Node):
             'classes': [self.class_names.get(i, '') for i in obj_ids]}))
         self.pub_gt.publish(gt)
         self.pub_labels.publish(labels)
-        if color is not None:  # first: the largest message, and the frame never waits for it
+        if color is not None:  # first: the largest message
             self.pub_color.publish(color)
         self.pub_info.publish(info)
         self.pub_mask.publish(mask)

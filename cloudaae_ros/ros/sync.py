@@ -19,7 +19,8 @@ key whose stamps jump back by more than ``max_age_sec`` (a bag played again from
 empties every queue (counted as dropped) and matching starts afresh.
 
 :class:`StampBuffer` keeps the recent messages of an optional topic (the colour image)
-that nothing waits for: a frame looks its stamp up there when it is estimated.
+that holds no frame back: a frame looks its stamp up there when it is estimated (waiting a
+bounded time for one on its way, :meth:`StampBuffer.find`).
 
 Pure Python: it only reads ``msg.header.stamp`` (``sec``, ``nanosec``).
 """
@@ -27,6 +28,7 @@ Pure Python: it only reads ``msg.header.stamp`` (``sec``, ``nanosec``).
 from collections import deque
 import math
 import threading
+import time
 
 #: highest message rate (Hz) the default queue size keeps ``max_age_sec`` of
 MAX_RATE_HZ = 60.0
@@ -196,11 +198,12 @@ class StampSynchronizer:
 class StampBuffer:
     """The recent messages of one optional topic (the colour image), looked up by stamp.
 
-    Unlike :class:`StampSynchronizer` nothing waits for these messages: a frame takes the
-    one stamped within ``slop_sec`` of it if it is there when the frame is estimated
-    (:meth:`find`, which leaves it for a late mask of the same frame), else goes on without
-    it. A message is kept ``max_age_sec`` seconds of stamp time behind the newest one and at
-    most ``queue_size`` of them (by default as :func:`default_queue_size`); stamps that
+    Unlike :class:`StampSynchronizer` no frame is held for these messages: a frame takes
+    the one stamped within ``slop_sec`` of it if it is there when the frame is estimated
+    (:meth:`find`, which leaves it for a late mask of the same frame; it may wait a bounded
+    ``timeout`` for one on its way), else goes on without it. A message is kept
+    ``max_age_sec`` seconds of stamp time behind the newest one and at most ``queue_size``
+    of them (by default as :func:`default_queue_size`); stamps that
     jump back by more than ``max_age_sec`` (a bag played again) empty the buffer. Messages
     that leave without being found count as ``dropped``.
 
@@ -218,6 +221,7 @@ class StampBuffer:
         """Create an empty buffer (see the class docstring)."""
         self._limits = StampSynchronizer(slop_sec, ('buffer',), max_age_sec, queue_size)
         self._lock = threading.Lock()
+        self._added = threading.Condition(self._lock)  # notified by add
         self._items = deque()  # [stamp ns, msg, found], oldest first
         self.dropped = 0
 
@@ -257,22 +261,37 @@ class StampBuffer:
             newest = self._items[-1][0]
             old = sum(1 for item in self._items if item[0] < newest - max_age)
             self._leave(max(old, len(self._items) - self._limits.queue_size))
+            self._added.notify_all()
 
     def _leave(self, count):
         """Drop the ``count`` oldest messages (locked), counting those never found."""
         for _ in range(count):
             self.dropped += not self._items.popleft()[2]
 
-    def find(self, stamp):
+    def find(self, stamp, timeout=0.0):
         """Return the message stamped nearest ``stamp`` within the slop, or None.
 
         Args:
             stamp: builtin_interfaces/Time (or anything with sec, nanosec) of the frame.
+            timeout: float >= 0, seconds to wait for such a message to be added when none
+                is there yet (0: look once).
+
+        Raises:
+            ValueError: a negative or non-finite ``timeout``.
 
         """
+        timeout = float(timeout)
+        if not (math.isfinite(timeout) and timeout >= 0):
+            raise ValueError(f'timeout must be finite and >= 0, got {timeout}')
         stamp, slop = stamp_to_ns(stamp), int(round(self.slop_sec * 1e9))
+        deadline = time.monotonic() + timeout
         with self._lock:
-            near = [item for item in self._items if abs(item[0] - stamp) <= slop]
+            while True:
+                near = [item for item in self._items if abs(item[0] - stamp) <= slop]
+                left = deadline - time.monotonic()
+                if near or left <= 0:
+                    break
+                self._added.wait(left)
             if not near:
                 return None
             best = min(near, key=lambda item: abs(item[0] - stamp))
