@@ -18,5 +18,6 @@
     wait_for_subscribers: false  # also wait for ground_truth/* subscribers; read-only
     wait_timeout: 30.0        # seconds the first frame waits at most (0 = no limit); read-only
     cache_frames: 32          # frames kept in memory after their first read (0 = none); read-only
-    pace_answers: false       # hold each next frame for the answer (poses) to the last; read-only
+    pace_answers: false       # hold each next frame for the answer (poses) to the last, stamped
+                              # when it was due (1 / rate_hz apart); read-only
     pace_timeout: 30.0        # seconds a frame waits for that answer at most; read-only

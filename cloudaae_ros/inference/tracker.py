@@ -21,8 +21,9 @@ Each frame (:meth:`Tracker.update`):
    taken. A different pose replaces the track's only when it beats the track's own
    pose by more than ``twin_margin`` on ``switch_votes`` consecutive searches (searched
    again on every frame until decided), at once when it beats it by more than
-   ``switch_margin``, or when the track's pose fails: the track keeps the hypothesis that
-   verifies best over time, not on one frame.
+   ``switch_margin``, or when the track's pose fails and the search's beats it by more
+   than ``twin_margin`` (even at the track's own rotation: a pose off by its translation
+   alone): the track keeps the hypothesis that verifies best over time, not on one frame.
 5. **Depth only** (``depth_only``) for a live track without a segment (a frame without
    masks, ``segments=None``, or a mask frame that misses it): its segment is cut from the
    depth image around its predicted pose (``inference.predicted_segments``: the posed
@@ -377,9 +378,9 @@ class Tracker(TrackedUpdates):
             return cheap
         if cheap is None:
             return found
-        if not self._holds(track, cheap):  # the track's pose failed: the search's, if better
+        if not self._holds(track, cheap):  # failed: the search's, if clearly better
             track.votes = 0
-            return found if found.score >= cheap.score else cheap
+            return found if found.score > cheap.score + self.config.twin_margin else cheap
         if found.score <= cheap.score + self.config.twin_margin or \
                 geodesic_angle(self._twin(found, cheap.R)[0], cheap.R) < SAME_POSE:
             track.votes = 0

@@ -173,7 +173,9 @@ class ScenePlayerParams:
     pace_answers: bool = param(False, "Hold each next frame until the estimator's poses topic "
                                'has answered the last one (its stamp) or pace_timeout has '
                                'passed: lock step with a slow estimator, as make demo plays, '
-                               'instead of frames it drops as stale (datasets only).',
+                               'instead of frames it drops as stale (datasets only). A held '
+                               'frame keeps the stamp it was due at (1 / rate_hz after the '
+                               'last one).',
                                read_only=True)
     pace_timeout: float = param(30.0, 'Seconds a frame waits for the answer to the last one at '
                                 'most (pace_answers), s.', range=(0.1, 3600.0), read_only=True)
