@@ -314,7 +314,12 @@ def dds_node(tmp_path_factory):
         driver = run['driver']
         run['color'] = driver.node.create_publisher(Image, 'color', 10)
         assert driver.wait_for_estimator(), run['log'].read_text()
-        assert driver.wait(lambda: run['color'].get_subscription_count() > 0, 30.0)
+        # input_qos auto replaces its best-effort subscriptions once it sees these reliable
+        # publishers: an image sent before that can fall into the one about to go
+        assert driver.wait(lambda: run['color'].get_subscription_count() > 0 and all(
+            driver.diagnostics[-1][1].get(f'input_qos_{key}') == 'reliable'
+            for key in ('depth', 'camera_info', 'mask', 'color')), 30.0), \
+            run['log'].read_text()
         yield run
 
 
@@ -338,7 +343,7 @@ def test_colour_over_dds_is_used_refused_or_missed(dds_node):
     color = conv.rgb_to_image(frames[0].color(), Header(frame_id='cam'))
     color.header.stamp.sec, color.header.stamp.nanosec = divmod(stamps[0], 10**9)
     pub.publish(color)
-    assert _received(driver, 'messages_color', 1)
+    assert int(_received(driver, 'messages_color', 1).get('messages_color', 0)) == 1
     assert driver.send_until(msgs[0], stamp_ns=stamps[0], tries=1, timeout=60.0)
     values = _received(driver, 'frames_processed', 1)  # counted after the answer
     assert values['color_frames_used'] == '1', values
@@ -349,7 +354,7 @@ def test_colour_over_dds_is_used_refused_or_missed(dds_node):
     mono = conv.labels_to_image(np.zeros((480, 640), np.uint8), Header(frame_id='cam'), 'mono8')
     mono.header.stamp.sec, mono.header.stamp.nanosec = divmod(stamps[1], 10**9)
     pub.publish(mono)
-    assert _received(driver, 'bad_color_encoding', 1)['bad_color_encoding'] == '1'
+    assert _received(driver, 'bad_color_encoding', 1).get('bad_color_encoding') == '1'
     assert driver.send_until(msgs[1], stamp_ns=stamps[1], tries=1, timeout=60.0)
     # frame 3 without any colour image: answered at once from depth and its mask
     assert driver.send_until(msgs[2], stamp_ns=stamps[2], tries=1, timeout=60.0)
