@@ -244,3 +244,28 @@ def test_deferred_searches_leave_the_frame(real_frames, estimator):
             assert tracker.apply_deferred(job, found) == 0  # the tracks were right
         assert tracker.take_deferred() is None
     assert searched >= 4
+
+
+@pytest.mark.parametrize('masked', [False, True])
+@pytest.mark.parametrize('before, after', [((1, 0), (0, 0)), ((1, 2), (0, 2))])
+def test_objects_gone_behind_others_are_not_published(estimator, before, after, masked):
+    """A track whose object is gone does not verify on the table behind another object.
+
+    The demo's scenes played in a loop: scene 1's objects are tracked, then scene 0's view
+    comes. Where scene 1's soup can and marker stood, scene 0 has other objects in front
+    and the table behind them; the ring around each ghost's silhouette is those objects
+    and the table. Only the table is support (an object nearer than the ghost is not, nor
+    are pixels a mask claims), so the table at the ghost's foot is not its segment, with
+    scene 0's masks (``masked``) or without (a depth-only frame).
+    """
+    scenes = BopDataset(data_path('demo_scenes'), 'test')
+    first, second = (scenes.load_frame(*key) for key in (before, after))
+    tracker = Tracker(estimator, TrackerConfig())
+    res = tracker.update(first.depth_raw, first.K, frame_segments(first), 0.0,
+                         depth_scale=first.depth_scale)
+    assert len(res.estimates) == len(first.gts)
+    res = tracker.update(second.depth_raw, second.K,
+                         frame_segments(second) if masked else None, 1 / 3,
+                         depth_scale=second.depth_scale)
+    there = {g.obj_id - 1 for g in second.gts}
+    assert {e.class_id for e in res.estimates} <= there, [(e.name, e.t) for e in res.estimates]

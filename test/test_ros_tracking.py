@@ -143,6 +143,18 @@ def test_node_tracks_a_sequence_in_process(make_node, capfd):
     assert node.tracker.config.research_period == 0
     assert values['tracker_resets'] == '0'
     assert {kv.key: kv.value for kv in node.diagnostics().values}['tracker_resets'] == '1'
+    # another camera's frame_id, 0.1 s later: its tracks are not the old camera's
+    capfd.readouterr()
+    other = _stamped(frames[6], 25.2)
+    for msg in other:
+        msg.header.frame_id = 'another_camera'
+    result = node.process(*other)
+    switched = _labels(arrays[-1])
+    assert len(result.estimates) == 5 and min(switched.values()) > max(rebuilt.values())
+    err = capfd.readouterr().err
+    assert err.count('tracks reset') == 1 and "frame_id changed from 'sequence_cam' to " \
+        "'another_camera'" in err, err
+    assert {kv.key: kv.value for kv in node.diagnostics().values}['tracker_resets'] == '2'
 
 
 class _UntrackableEstimator:

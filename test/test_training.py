@@ -331,6 +331,28 @@ def test_cli_train_and_resume(tiny, tmp_path):
     assert len(again.stderr.strip().splitlines()) == 1, again.stderr
 
 
+def test_cli_campaign_state_exported_in_half_and_continued(tiny, tmp_path):
+    """The campaign's resumable state: weights in float16, counters in config.json."""
+    run = tmp_path / 'run'
+    assert _cli('train', '--config', tiny, '--output', run, '--max-steps', 2,
+                '--no-progress').returncode == 0
+    state = tmp_path / 'campaign'
+    done = _cli('export', '--checkpoint', run, '--output', state, '--half')
+    assert done.returncode == 0, done.stderr
+    full = ckpt.load_weights(ckpt.resolve_checkpoint(run))
+    half = ckpt.load_weights(state)
+    assert json.loads((state / ckpt.CONFIG).read_text())['weights_dtype'] == 'float16'
+    assert {k: v.dtype for k, v in half.items()} == {
+        k: torch.float16 if v.is_floating_point() else v.dtype for k, v in full.items()}
+    for name, value in full.items():
+        torch.testing.assert_close(half[name].to(value.dtype), value, rtol=1e-3, atol=1e-6)
+    more = _cli('train', '--config', tiny, '--output', tmp_path / 'next', '--init-from',
+                state, '--max-steps', 3, '--no-progress')
+    assert more.returncode == 0, more.stderr
+    assert f'warm start from {state}' in more.stdout and 'step 2, samples 8' in more.stdout
+    assert json.loads(more.stdout.strip().splitlines()[-1])['steps'] == 3
+
+
 @pytest.mark.slow
 def test_sigkill_then_resume_loses_at_most_one_interval(tiny, tmp_path):
     out = tmp_path / 'run'

@@ -4,6 +4,7 @@
 
 import argparse
 import json
+from pathlib import Path
 import signal
 
 from cloudaae_ros.resources import config_path
@@ -35,6 +36,10 @@ def build_parser():
     p.add_argument('--seed', type=int, default=None)
     p.add_argument('--early-stopping', action=argparse.BooleanOptionalAction, default=None,
                    help="the paper's early-stopping rule (default from the YAML: on)")
+    p.add_argument('--init-from', default=None, metavar='CHECKPOINT',
+                   help='warm start from this checkpoint or run directory instead of the '
+                        "YAML's init_from (the step and sample counters continue when the "
+                        'network matches), e.g. models/ycbv_campaign')
     p.add_argument('--resume', action='store_true', help='continue from the latest checkpoint')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return p
@@ -48,7 +53,9 @@ def main(argv=None):
     overrides = {'device': args.device, 'max_steps': args.max_steps,
                  'batch_size': args.batch_size, 'checkpoint_every': args.checkpoint_every,
                  'workers': args.workers, 'seed': args.seed,
-                 'early_stopping': args.early_stopping}
+                 'early_stopping': args.early_stopping,
+                 'init_from': None if args.init_from is None else str(
+                     Path(args.init_from).resolve())}
     spec = load_train_spec(args.config, overrides)
     trainer = Trainer(spec, args.output, resume=args.resume)
 

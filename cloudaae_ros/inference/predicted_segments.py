@@ -176,7 +176,7 @@ def predicted_segments(depth, K, predictions, claimed=None, config=PredictedSegm
         take = (pred > 0) & free[y0:y1, x0:x1] & (gap <= config.depth_band) & \
             (gap < best[y0:y1, x0:x1])
         if config.support_distance > 0:
-            take &= ~_on_support(depth, K, (x0, y0, x1, y1), pred > 0, config)
+            take &= ~_on_support(depth, K, (x0, y0, x1, y1), pred, config, free)
         best[y0:y1, x0:x1][take] = gap[take]
         owner[y0:y1, x0:x1][take] = k
     out = []
@@ -194,7 +194,7 @@ def _backproject(depth, K, x0, y0, rows, cols):
     return np.stack([x, y, z], axis=1)
 
 
-def _on_support(depth, K, box, silhouette, config):
+def _on_support(depth, K, box, pred, config, free=None):
     """(h, w) bool: the crop's pixels on the plane most of the ring around it lies on.
 
     Args:
@@ -207,14 +207,17 @@ def _on_support(depth, K, box, silhouette, config):
 
     """
     K = np.asarray(K, np.float64)
+    silhouette = pred > 0
     x0, y0, x1, y1 = box
     pad = config.support_ring_px
     X0, Y0 = max(x0 - pad, 0), max(y0 - pad, 0)
     X1, Y1 = min(x1 + pad, depth.shape[1]), min(y1 + pad, depth.shape[0])
     grown = np.zeros((Y1 - Y0, X1 - X0), bool)
     grown[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0] = silhouette
-    ring = cv2.dilate(grown.astype(np.uint8), _disk(pad)).astype(bool) & ~grown & \
-        (depth[Y0:Y1, X0:X1] > 0)
+    crop = depth[Y0:Y1, X0:X1]
+    usable = (crop > 0 if free is None else free[Y0:Y1, X0:X1]) & \
+        (crop >= pred[silhouette].min() - config.depth_band)
+    ring = cv2.dilate(grown.astype(np.uint8), _disk(pad)).astype(bool) & ~grown & usable
     rows, cols = np.nonzero(ring)
     none = np.zeros(silhouette.shape, bool)
     if len(rows) < 30:

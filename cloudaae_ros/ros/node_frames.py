@@ -115,7 +115,8 @@ class FrameProcessing:
         params, depth, scale, K, segments, skipped, color = frame
         t1 = time.perf_counter()
         result = self._tracking.estimate(self.estimator, depth, scale, K, segments,
-                                         depth_msg.header.stamp, color)
+                                         depth_msg.header.stamp, color,
+                                         depth_msg.header.frame_id)
         if result is None:
             return None  # a depth-only frame, and tracking went off meanwhile
         return self._publish_result(depth_msg.header, result, params,
@@ -143,7 +144,7 @@ class FrameProcessing:
         params, depth, scale, K, segments, skipped, color = frame
         t1 = time.perf_counter()
         result = self._tracking.correct(depth, scale, K, segments, depth_msg.header.stamp,
-                                        color)
+                                        color, depth_msg.header.frame_id)
         if result is None or not result.late:
             return result if result is None else self._publish_result(
                 depth_msg.header, result, params, (depth, scale, K, color), segments,

@@ -36,6 +36,7 @@ class FrameTracking:
         self.why_off = None
         self.lock = threading.Lock()
         self._stamp = None  # seconds, stamp of the tracker's last frame
+        self._frame_id = None  # header.frame_id of the tracker's last frame
         self._next_id = 1  # first id of the next tracker (ids continue across rebuilds)
         self.deferred = DeferredSearches(
             self.lock, lambda: self.tracker, stats.add_tracking,
@@ -71,7 +72,7 @@ class FrameTracking:
         """
         self.deferred.idle()
         with self.lock:
-            old, self.tracker, self._stamp = self.tracker, None, None
+            old, self.tracker, self._stamp, self._frame_id = self.tracker, None, None, None
         if old is not None:
             self._next_id = old.next_id
         refinement = getattr(getattr(estimator, 'config', None), 'refinement', None)
@@ -96,10 +97,14 @@ class FrameTracking:
         self.deferred.stop()
         if self.tracker is not None:
             self._next_id = self.tracker.next_id
-        self.tracker, self._stamp = None, None
+        self.tracker, self._stamp, self._frame_id = None, None, None
 
-    def estimate(self, estimator, depth, scale, K, segments, stamp, color=None):
+    def estimate(self, estimator, depth, scale, K, segments, stamp, color=None,
+                 frame_id=''):
         """Estimate one frame: through the tracker when tracking, else frame by frame.
+
+        Tracks are poses in one camera's frame: a frame of another ``frame_id`` than the
+        last one resets them (logged, and counted as a reset).
 
         Args:
             estimator: the node's estimator.
@@ -111,6 +116,7 @@ class FrameTracking:
             stamp: builtin_interfaces/Time of the depth image.
             color: (H, W, 3) uint8 RGB image registered to ``depth``, or None (depth only;
                 not passed to the estimator then).
+            frame_id: str, the depth image's ``header.frame_id``.
 
         Returns:
             TrackingResult (estimates with track ids) or the estimator's FrameResult, or
@@ -128,27 +134,33 @@ class FrameTracking:
                 'total', 0.0) - t.get('backprojection', 0.0))
             return result
         seconds = stamp.sec + 1e-9 * stamp.nanosec
+        switched = self._frame_id is not None and frame_id != self._frame_id
         with self.lock:
+            if switched:
+                tracker.reset()
             known = {tr.track_id for tr in tracker.tracks}
             result = tracker.update(depth, K, segments, seconds, depth_scale=scale, **colour)
             job = tracker.take_deferred() if tracker.config.defer_research else None
             tracks = len(tracker.tracks)
         if job is not None:
             self.deferred.offer(tracker, job)
-        if result.reset:
+        if switched:
+            self._logger.info(f'tracks reset: frame_id changed from {self._frame_id!r} to '
+                              f'{frame_id!r}')
+        elif result.reset:
             self._log_reset(seconds)
-        self._stamp = seconds
+        self._stamp, self._frame_id = seconds, frame_id
         cheap = sum(e.track_id in known for e in result.estimates
                     if e.segment_index >= 0)  # matched old tracks (not the depth-only ones)
         masked = segments is not None
         self._stats.add_estimation(
             result.searched, result.tracked, cheap,
             result.timings['search'] if masked else 0.0,
-            result.timings['tracked'] if masked else 0.0, tracks, result.reset)
+            result.timings['tracked'] if masked else 0.0, tracks, result.reset or switched)
         self._stats.add_tracking(_counts(result, masked), coasting=result.coasting)
         return result
 
-    def correct(self, depth, scale, K, segments, stamp, color=None):
+    def correct(self, depth, scale, K, segments, stamp, color=None, frame_id=''):
         """Use a late mask (its depth frame was answered without it), as of its stamp.
 
         While its depth frame is still the newest the tracker has seen (the newest answer
@@ -159,6 +171,8 @@ class FrameTracking:
         Args:
             depth, scale, K, segments, color: as :meth:`estimate` (``segments`` a list).
             stamp: builtin_interfaces/Time of the mask's depth image.
+            frame_id: str, its ``header.frame_id``; a late mask of another camera frame
+                than the tracks' (they were reset since) is ignored.
 
         Returns:
             TrackingResult: ``late`` True (not to be published), or False when no newer
@@ -173,7 +187,11 @@ class FrameTracking:
         seconds = stamp.sec + 1e-9 * stamp.nanosec
         last = self._stamp
         if last is None or seconds >= last:
-            return self.estimate(tracker.estimator, depth, scale, K, segments, stamp, color)
+            return self.estimate(tracker.estimator, depth, scale, K, segments, stamp, color,
+                                 frame_id)
+        if frame_id != self._frame_id:  # a mask of the camera before the tracks' own
+            self._stats.add_tracking({'late_masks_ignored': 1})
+            return None
         with self.lock:
             result = tracker.correct(depth, K, segments, seconds, depth_scale=scale,
                                      **({} if color is None else {'color': color}))
