@@ -10,10 +10,11 @@ from setuptools import find_packages, setup
 PACKAGE = 'cloudaae_ros'
 
 
-def _tree(src, dst):
-    """List (install dir, files) pairs for every folder under ``src``."""
+def _tree(src, dst, skip=()):
+    """List (install dir, files) pairs for every folder under ``src`` but ``skip``."""
     pairs = []
-    for root, _dirs, files in os.walk(src):
+    for root, dirs, files in os.walk(src):
+        dirs[:] = [d for d in dirs if d not in skip]
         if files:
             rel = os.path.relpath(root, src)
             target = os.path.normpath(os.path.join(dst, rel))
@@ -33,7 +34,8 @@ setup(
          glob('config/*.yaml') + glob('config/*.xml')),
         (os.path.join(share, 'launch'), glob('launch/*.launch.py')),
     ] + _tree('data', os.path.join(share, 'data'))
-    + _tree('models', os.path.join(share, 'models')),
+    # the training campaign's resumable state is the source tree's, not an installed model
+    + _tree('models', os.path.join(share, 'models'), skip=('ycbv_campaign',)),
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='cloudaae_ros maintainers',
