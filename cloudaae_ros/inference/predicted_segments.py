@@ -197,10 +197,17 @@ def _backproject(depth, K, x0, y0, rows, cols):
 def _on_support(depth, K, box, pred, config, free=None):
     """(h, w) bool: the crop's pixels on the plane most of the ring around it lies on.
 
+    The ring leaves out the pixels that are not free (this frame's masks claim them) and
+    those nearer than the nearest predicted depth within the ring's width by more than
+    ``depth_band``: an object in front of this one is no support (with it the ring was
+    rarely one plane, and a ghost kept the table at its foot), while the table in front
+    of an object lies at about the depth of the object's foot.
+
     Args:
         depth: (H, W) float32 metres; K: (3, 3); box: (x0, y0, x1, y1) of the crop.
-        silhouette: (h, w) bool, the predicted silhouette in the crop.
-        config: PredictedSegmentConfig (support_distance, support_ring_px).
+        pred: (h, w) float32 metres, the predicted depth in the crop, 0 off the silhouette.
+        config: PredictedSegmentConfig (depth_band, support_distance, support_ring_px).
+        free: (H, W) bool, valid pixels no mask claims, or None (every valid pixel).
 
     Returns:
         (h, w) bool, all False when the ring is not mostly one plane.
@@ -216,7 +223,8 @@ def _on_support(depth, K, box, pred, config, free=None):
     grown[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0] = silhouette
     near = np.full(grown.shape, np.inf, np.float32)  # predicted depth, +inf off the object
     near[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0][silhouette] = pred[silhouette]
-    near = cv2.erode(near, _disk(pad))  # the nearest predicted depth within the ring's width
+    # the nearest predicted depth within the ring's width (the ring's own disk)
+    near = cv2.erode(near, _disk(pad), borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
     crop = depth[Y0:Y1, X0:X1]
     usable = (crop > 0 if free is None else free[Y0:Y1, X0:X1]) & \
         (crop >= near - config.depth_band)  # not an object in front of this one
