@@ -15,11 +15,13 @@ import sys
 
 try:
     from cloudaae_ros.data.bop_rendering import render_bop_dataset
-    from cloudaae_ros.data.scene_rendering import RenderConfig, TrajectoryConfig
+    from cloudaae_ros.data.camera_trajectories import TrajectoryConfig
+    from cloudaae_ros.data.scene_rendering import RenderConfig
 except ImportError:  # run from the source tree without installing
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from cloudaae_ros.data.bop_rendering import render_bop_dataset
-    from cloudaae_ros.data.scene_rendering import RenderConfig, TrajectoryConfig
+    from cloudaae_ros.data.camera_trajectories import TrajectoryConfig
+    from cloudaae_ros.data.scene_rendering import RenderConfig
 
 
 def parse_args(argv=None):

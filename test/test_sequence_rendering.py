@@ -12,8 +12,8 @@ import pytest
 
 from cloudaae_ros.data.bop_dataset import BopDataset
 from cloudaae_ros.data.bop_rendering import render_bop_dataset
-from cloudaae_ros.data.scene_rendering import (load_meshes, RenderConfig, sample_table_layout,
-                                               sample_trajectory, TrajectoryConfig)
+from cloudaae_ros.data.camera_trajectories import sample_trajectory, TrajectoryConfig
+from cloudaae_ros.data.scene_rendering import load_meshes, RenderConfig, sample_table_layout
 from cloudaae_ros.evaluation.temporal import rotation_angle_deg
 from cloudaae_ros.geometry.rotations import geodesic_angle
 from cloudaae_ros.resources import data_path

@@ -31,6 +31,9 @@ from cloudaae_ros.data.scene_rendering import (RenderConfig, load_meshes,  # noq
                                                render_frame, sample_table_layout, sample_camera,
                                                YCBV_K)
 
+from cloudaae_ros.data.camera_trajectories import (TrajectoryConfig,  # noqa: F401
+                                                   sample_trajectory)
+
 from cloudaae_ros.data.bop_rendering import (write_models, render_bop_dataset)  # noqa: F401
 
 from cloudaae_ros.data.mesh_objects import (MeshObject, load_mesh_object,  # noqa: F401

@@ -16,9 +16,9 @@ import cv2
 import numpy as np
 
 from cloudaae_ros.data.bop_dataset import obj_id_to_class_id
+from cloudaae_ros.data.camera_trajectories import sample_trajectory, TrajectoryConfig
 from cloudaae_ros.data.scene_rendering import (load_meshes, RenderConfig, render_frame,
-                                               sample_camera, sample_table_layout,
-                                               sample_trajectory, TrajectoryConfig)
+                                               sample_camera, sample_table_layout)
 
 
 def _table_mesh(config, world_to_cam):
