@@ -1,8 +1,9 @@
 # Copyright 2026 cloudaae_ros contributors
 # Licensed under the Apache License, Version 2.0
-"""Tests for cloudaae_ros.ros.conversions and cloudaae_ros.ros.parameters (no DDS)."""
+"""Tests for cloudaae_ros.ros.conversions, parameters and runtime (no DDS traffic)."""
 
 from dataclasses import dataclass
+import os
 
 import numpy as np
 import pytest
@@ -468,3 +469,37 @@ def test_parameters_apply_read_only_and_unknown():
         parameters.apply(p, [Parameter('zz', Parameter.Type.INTEGER, 2)])
     with pytest.raises(TypeError, match='tuple'):
         param([], 'list default')
+
+
+_SPIN_SCRIPT = '''
+import sys
+import rclpy
+from rclpy.node import Node
+from cloudaae_ros.ros.runtime import run_node
+
+
+def spin(node):
+    if sys.argv[1] == 'shutdown':
+        rclpy.shutdown()  # as rclpy's SIGINT handler does, while the executor waits
+    raise RuntimeError('failed to initialize wait set: the given context is not valid')
+
+
+print('exit', run_node('spin_test', lambda: Node('spin_test'), spin=spin, args=[]))
+'''
+
+
+@pytest.mark.parametrize('how', ['shutdown', 'error'])
+def test_a_shutdown_during_the_wait_ends_the_node_quietly(how):
+    """rclpy's RCLError after a shutdown is the shutdown; before one it is an error."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, '-c', _SPIN_SCRIPT, how], capture_output=True,
+                          text=True, timeout=60, cwd=root,
+                          env={**os.environ, 'PYTHONPATH': str(root)})
+    if how == 'shutdown':
+        assert done.returncode == 0 and 'exit 0' in done.stdout, done.stderr
+        assert 'Traceback' not in done.stderr
+    else:
+        assert done.returncode == 1 and 'context is not valid' in done.stderr

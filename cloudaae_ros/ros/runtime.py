@@ -72,6 +72,10 @@ def run_node(name, make_node, spin=rclpy.spin, startup_errors=(), args=None, fin
         usage: str printed instead of running when the arguments ask for ``--help`` (see
             :func:`cloudaae_ros.ros.node_help.usage`), or None.
 
+    A shutdown (Ctrl-C, SIGTERM, ``rclpy.shutdown``) ends the spin quietly, also when it
+    lands while the executor builds its wait set (rclpy then raises an ``RCLError``, "the
+    given context is not valid", instead of ``ExternalShutdownException``).
+
     Returns:
         int exit status: 0 (also after the usage), 1 when it could not start, or what
         ``finish`` returned.
@@ -92,6 +96,9 @@ def run_node(name, make_node, spin=rclpy.spin, startup_errors=(), args=None, fin
     except startup_errors as exc:
         rclpy.logging.get_logger(name).error(f'cannot start: {exc}')
         code = 1
+    except RuntimeError:  # rclpy's RCLError when Ctrl-C shut the context down mid-wait
+        if node is None or rclpy.ok():
+            raise
     finally:
         if node is not None:
             if finish is not None:
