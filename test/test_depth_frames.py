@@ -13,11 +13,11 @@ import pytest
 from cloudaae_ros.ros.depth_frames import DELAY_HISTORY, FrameMatcher
 
 
-def _msg(t_sec, tag=''):
-    """A stand-in message with ``header.stamp`` at ``t_sec`` seconds."""
+def _msg(t_sec, tag='', frame_id='cam'):
+    """A stand-in message with ``header.stamp`` at ``t_sec`` seconds and ``frame_id``."""
     sec = int(t_sec)
     stamp = SimpleNamespace(sec=sec, nanosec=int(round((t_sec - sec) * 1e9)))
-    return SimpleNamespace(header=SimpleNamespace(stamp=stamp), tag=tag)
+    return SimpleNamespace(header=SimpleNamespace(stamp=stamp, frame_id=frame_id), tag=tag)
 
 
 class _Clock:
@@ -81,12 +81,31 @@ def test_take_waiting_answers_the_newest_waiting_pair_once():
     m = FrameMatcher(0.0)
     _pair(m, 1.0)
     _pair(m, 1.1)
-    assert m.take_waiting(lambda stamp: stamp < 1.1e9) is None  # the tracks cannot answer it
+    assert m.take_waiting(lambda stamp, frame_id: stamp < 1.1e9) is None  # tracks cannot
     handout = m.take_waiting(True)
     assert _tags(handout) == ['d1.1', 'c1.1', None] and handout.kind == 'frame'
     assert m.take_waiting(True) is None  # 1.0 is older than the frame just handed out
     assert [h.kind for h in m.add('mask', _msg(1.1, 'm'))] == ['mask']
     assert m.dropped['depth'] == 1  # 1.0 never answered, older than the mask's pair
+
+
+def test_the_tracks_are_asked_about_the_stamp_and_frame_id_of_each_pair():
+    m = FrameMatcher(0.0)
+    asked = []
+
+    def tracks(stamp, frame_id):  # tracks of camera 'cam' only
+        asked.append((stamp, frame_id))
+        return frame_id == 'cam'
+
+    assert m.add('depth', _msg(1.0, 'd1'), tracks) == []
+    out = m.add('camera_info', _msg(1.0, 'c1'), tracks)
+    assert [_tags(h) for h in out] == [['d1', 'c1', None]]  # answered from the tracks
+    assert m.add('depth', _msg(1.1, 'd2', 'other'), tracks) == []
+    assert m.add('camera_info', _msg(1.1, 'c2', 'other'), tracks) == []  # held for its mask
+    assert asked == [(1_000_000_000, 'cam'), (1_100_000_000, 'other')]
+    assert m.take_waiting(tracks) is None
+    out = m.add('mask', _msg(1.1, 'm2', 'other'))
+    assert [(h.kind, _tags(h)) for h in out] == [('frame', ['d2', 'c2', 'm2'])]
 
 
 def test_the_mask_wait_follows_the_recent_mask_delays():

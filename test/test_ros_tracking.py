@@ -155,6 +155,10 @@ def test_node_tracks_a_sequence_in_process(make_node, capfd):
     assert err.count('tracks reset') == 1 and "frame_id changed from 'sequence_cam' to " \
         "'another_camera'" in err, err
     assert {kv.key: kv.value for kv in node.diagnostics().values}['tracker_resets'] == '2'
+    # a depth frame without its mask is answered from the tracks of its own camera only
+    answers = node._tracking.answers_without_mask
+    next_ns = 25_233_000_000
+    assert answers(next_ns, 'another_camera') and not answers(next_ns, 'sequence_cam')
 
 
 class _UntrackableEstimator:

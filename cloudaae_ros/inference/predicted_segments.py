@@ -221,16 +221,18 @@ def _on_support(depth, K, box, pred, config, free=None):
     X1, Y1 = min(x1 + pad, depth.shape[1]), min(y1 + pad, depth.shape[0])
     grown = np.zeros((Y1 - Y0, X1 - X0), bool)
     grown[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0] = silhouette
+    crop = depth[Y0:Y1, X0:X1]
+    ring = cv2.dilate(grown.astype(np.uint8), _disk(pad)).astype(bool) & ~grown & (
+        crop > 0 if free is None else free[Y0:Y1, X0:X1])
+    none = np.zeros(silhouette.shape, bool)
+    if np.count_nonzero(ring) < 30:
+        return none  # too few before the depth test below: no need to erode
     near = np.full(grown.shape, np.inf, np.float32)  # predicted depth, +inf off the object
     near[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0][silhouette] = pred[silhouette]
     # the nearest predicted depth within the ring's width (the ring's own disk)
     near = cv2.erode(near, _disk(pad), borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
-    crop = depth[Y0:Y1, X0:X1]
-    usable = (crop > 0 if free is None else free[Y0:Y1, X0:X1]) & \
-        (crop >= near - config.depth_band)  # not an object in front of this one
-    ring = cv2.dilate(grown.astype(np.uint8), _disk(pad)).astype(bool) & ~grown & usable
+    ring &= crop >= near - config.depth_band  # not an object in front of this one
     rows, cols = np.nonzero(ring)
-    none = np.zeros(silhouette.shape, bool)
     if len(rows) < 30:
         return none
     points = _backproject(depth, K, X0, Y0, rows, cols)  # (N, 3)

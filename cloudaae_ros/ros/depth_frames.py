@@ -153,9 +153,9 @@ class FrameMatcher:
         Args:
             key: 'depth', 'camera_info' or 'mask'.
             msg: the message (with ``header.stamp``).
-            answer_without_mask: bool, or callable (stamp ns) -> bool: the tracks can answer
-                a pair of that stamp: without its mask it is handed out as a depth-only
-                frame instead of waiting.
+            answer_without_mask: bool, or callable (stamp ns, frame_id str) -> bool: the
+                tracks can answer a pair of that stamp and depth ``header.frame_id``:
+                without its mask it is handed out as a depth-only frame instead of waiting.
             mask_wait: seconds a depth-only frame may be held for its mask (when one is
                 expected, :meth:`mask_expected`); 0 = never.
             check: callable (depth, camera_info, mask or None) -> bool that cross-checks a
@@ -192,7 +192,7 @@ class FrameMatcher:
         with self._lock:
             waiting = [p for p in self._pairs if not p.offered]
             if not waiting or (self._handed is not None and waiting[-1].stamp < self._handed) \
-                    or not _answers(answer_without_mask, waiting[-1].stamp):
+                    or not _answers(answer_without_mask, waiting[-1]):
                 return None
             pair = waiting[-1]
             self._hand(pair.stamp)
@@ -212,7 +212,7 @@ class FrameMatcher:
             entry = _Pair(stamp, depth, info, now)
             self._pairs.append(entry)
             self._prune()
-            if not _answers(answer_without_mask, stamp) or (
+            if not _answers(answer_without_mask, entry) or (
                     self._handed is not None and stamp < self._handed):
                 return []
             entry.offered = True
@@ -314,7 +314,8 @@ class FrameMatcher:
         self._newest[kind] = stamp if last is None else max(last, stamp)
 
 
-def _answers(answer_without_mask, stamp):
-    """Whether the tracks can answer a pair stamped ``stamp`` ns (see FrameMatcher.add)."""
-    return bool(answer_without_mask(stamp) if callable(answer_without_mask)
-                else answer_without_mask)
+def _answers(answer_without_mask, pair):
+    """Whether the tracks can answer the _Pair ``pair`` (see FrameMatcher.add)."""
+    if not callable(answer_without_mask):
+        return bool(answer_without_mask)
+    return bool(answer_without_mask(pair.stamp, pair.depth.header.frame_id))

@@ -42,19 +42,23 @@ class FrameTracking:
             self.lock, lambda: self.tracker, stats.add_tracking,
             lambda text: logger.warning(text, throttle_duration_sec=5.0))
 
-    def answers_without_mask(self, stamp_ns):
+    def answers_without_mask(self, stamp_ns, frame_id):
         """Whether a depth frame stamped ``stamp_ns`` (int ns) can be answered without mask.
 
         True with depth-only tracking when a live track would still be updated at it: its
         last verified pose at most ``max_age`` before it, and no reset (the stamp neither
-        goes back nor leaves a gap of more than ``reset_gap``). A frame the tracks cannot
-        answer (none yet, or a gap that expires or resets them all) waits for its mask.
+        goes back nor leaves a gap of more than ``reset_gap``, and ``frame_id``, the depth
+        image's ``header.frame_id``, is the tracks' own). A frame the tracks cannot answer
+        (none yet, or a gap or another camera frame that expires or resets them all) waits
+        for its mask.
         """
         tracker = self.tracker
         if tracker is None or not tracker.config.depth_only:
             return False
         config, stamp, last = tracker.config, stamp_ns * 1e-9, self._stamp
         if last is not None and not 0 <= stamp - last <= config.reset_gap:
+            return False
+        if self._frame_id is not None and frame_id != self._frame_id:
             return False
         return any(0 <= stamp - tr.stamp <= config.max_age for tr in list(tracker.tracks))
 
