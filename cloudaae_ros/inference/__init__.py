@@ -14,8 +14,10 @@ from cloudaae_ros.inference.segmentation import (  # noqa: F401
 from cloudaae_ros.inference.verification import (  # noqa: F401
     FrameTensors, visible_surface, consistency, verify)
 
-from cloudaae_ros.inference.hypotheses import (  # noqa: F401
-    HypothesisConfig, HypothesisSearch, surface_translations, centre_estimate)
+from cloudaae_ros.inference.starting_poses import (  # noqa: F401
+    centre_estimate, segment_start, surface_translations)
+
+from cloudaae_ros.inference.hypotheses import HypothesisConfig, HypothesisSearch  # noqa: F401
 
 from cloudaae_ros.inference.estimator import (  # noqa: F401
     EstimatorConfig, PoseEstimate, FrameResult, Estimator, REFINEMENTS)

@@ -37,10 +37,10 @@ from cloudaae_ros.inference.class_colours import keep_depth_choice, rerank_by_co
 from cloudaae_ros.inference.covariance import pose_covariance
 from cloudaae_ros.inference.frame_estimation import FrameEstimation
 from cloudaae_ros.inference.symmetry import SymmetryTwins
-from cloudaae_ros.inference.hypotheses import (
-    HypothesisConfig, HypothesisSearch, segment_start)
+from cloudaae_ros.inference.hypotheses import HypothesisConfig, HypothesisSearch
 from cloudaae_ros.inference.segment_search import alternative_poses, attempt as _attempt, \
     ErrorLog, raise_if_all_failed, search_isolated
+from cloudaae_ros.inference.starting_poses import segment_start
 from cloudaae_ros.inference.results import FrameResult, PoseEstimate, PreparedFrame  # noqa: F401
 from cloudaae_ros.model.kernels import warm_up as warm_up_kernels
 from cloudaae_ros.model.network import CloudAAE, NetworkConfig

@@ -42,6 +42,7 @@ from cloudaae_ros.geometry.batched_icp import (
     coarse_icp, GridStack, NearestPointGrid, point_normals)
 from cloudaae_ros.geometry.rotation_sets import (
     align_principal_axes, half_turns, principal_axes, super_fibonacci_rotations)
+from cloudaae_ros.inference.starting_poses import centre_estimate, surface_translations
 from cloudaae_ros.inference.verification import explained_fractions, verify
 
 EXACT_POINTS = 1024  # segment points the last stage's exact explained fraction counts
@@ -186,75 +187,6 @@ class _ClassModel:
             _c, voxel, margin = self._key
             grid = self._grids[self._key] = NearestPointGrid(self.points, voxel, margin)
         return grid
-
-
-def surface_translations(R, model_points, segment, front=0.3):
-    """Translations that put the model's near side onto the segment's centroid.
-
-    For each rotation the model points nearest to the camera (the ``front`` fraction
-    along the viewing ray through the segment's centroid) stand for the surface the
-    camera sees; the translation moves their centroid onto the segment's centroid, so
-    the model lies behind the observed surface, not in front of it.
-
-    Args:
-        R: (H, 3, 3) rotations, object to camera.
-        model_points: (V, 3) float, metres, object frame.
-        segment: (P, 3) float, metres, camera frame.
-        front: fraction of the model points taken as its near side.
-
-    Returns:
-        (H, 3) float64 translations, metres.
-
-    """
-    seg_c = np.asarray(segment, np.float64).mean(0)  # (3,)
-    ray = seg_c / np.linalg.norm(seg_c)
-    posed = np.einsum('hij,vj->hvi', R, np.asarray(model_points, np.float64))  # (H, V, 3)
-    depth = posed @ ray  # (H, V)
-    near = depth <= np.quantile(depth, front, axis=1, keepdims=True)
-    surface = (posed * near[..., None]).sum(1) / near.sum(1, keepdims=True)  # (H, 3)
-    return seg_c - surface
-
-
-def centre_estimate(R_net, t_net, centroid, segment, diameter):
-    """Where the model's centroid goes, metres, camera frame.
-
-    Args:
-        R_net: (3, 3) network rotation.
-        t_net: (3,) network translation, metres.
-        centroid: (3,) model centroid, metres, object frame.
-        segment: (P, 3) observed points, metres, camera frame.
-        diameter: model diameter, metres.
-
-    Returns:
-        (3,) float64: the network's centroid position, or, when that is more than a
-        diameter from the segment's centroid, that centroid pushed back along the viewing
-        ray by a quarter of the diameter.
-
-    """
-    centre = np.asarray(t_net, np.float64) + np.asarray(R_net, np.float64) @ centroid
-    seg_c = np.asarray(segment, np.float64).mean(0)  # (3,)
-    if np.linalg.norm(centre - seg_c) <= diameter:
-        return centre
-    return seg_c + 0.25 * diameter * seg_c / np.linalg.norm(seg_c)
-
-
-def segment_start(cm, segment):
-    """A starting pose from the segment alone (an object the network does not pose).
-
-    Args:
-        cm: the class's constants (``HypothesisSearch.class_model``).
-        segment: (P, 3) float, metres, camera frame, P >= 3.
-
-    Returns:
-        (R (3, 3) float64: the model's principal axes on the segment's, t (3,) float64
-        metres: the model's centroid a quarter diameter behind the segment's centroid
-        along the viewing ray).
-
-    """
-    seg_c, seg_axes = principal_axes(segment)
-    R = align_principal_axes(cm.axes, seg_axes)[0]
-    centre = seg_c + 0.25 * cm.diameter * seg_c / np.linalg.norm(seg_c)
-    return R, centre - R @ cm.centroid
 
 
 class HypothesisSearch:
