@@ -366,15 +366,24 @@ def spawn_estimator(env, params):
     return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL)
 
 
-def stop_process(proc, timeout=10.0):
-    """Stop a node process as Ctrl-C does (SIGINT), killing it after ``timeout`` seconds."""
+def stop_process(proc, timeout=20.0):
+    """Stop a node process as Ctrl-C does (SIGINT), killing it after ``timeout`` seconds.
+
+    Before the kill it gets a SIGABRT: a process started with ``PYTHONFAULTHANDLER=1`` (the
+    pose_estimator of :func:`pose_estimator_process`) writes every thread's stack to its
+    log, so a test that finds it hanging shows where.
+    """
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
             proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            proc.send_signal(signal.SIGABRT)
+            try:
+                proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
 
 
 REPO = Path(__file__).resolve().parents[1]
@@ -400,7 +409,7 @@ def pose_estimator_process(log_dir, make_driver, args=NODE_ARGS):
     """
     log_path = Path(log_dir) / 'pose_estimator.log'
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)), PYTHONUNBUFFERED='1',
-               OMP_NUM_THREADS='1', RCUTILS_COLORIZED_OUTPUT='0')
+               OMP_NUM_THREADS='1', RCUTILS_COLORIZED_OUTPUT='0', PYTHONFAULTHANDLER='1')
     env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE',
                    str(REPO / 'config' / 'fastdds_large_images.xml'))
     with open(log_path, 'w') as log:
