@@ -15,6 +15,9 @@ YCBV = REPO / 'data' / 'ycbv'
 # answers) another machine's test that happens to pick the same ROS_DOMAIN_ID. Every node
 # process a test starts inherits it. An explicit setting overrides.
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+# Every process a test starts writes its threads' stacks on a fatal signal, also on the
+# SIGABRT that node_driver.stop_process sends a node that does not end after SIGINT.
+os.environ.setdefault('PYTHONFAULTHANDLER', '1')
 
 
 def pytest_configure(config):

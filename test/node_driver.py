@@ -367,23 +367,31 @@ def spawn_estimator(env, params):
 
 
 def stop_process(proc, timeout=20.0):
-    """Stop a node process as Ctrl-C does (SIGINT), killing it after ``timeout`` seconds.
+    """Stop a node process as Ctrl-C does (SIGINT); fail if it is still there ``timeout`` s on.
 
-    Before the kill it gets a SIGABRT: a process started with ``PYTHONFAULTHANDLER=1`` (the
-    pose_estimator of :func:`pose_estimator_process`) writes every thread's stack to its
-    log, so a test that finds it hanging shows where.
+    A process that does not end gets a SIGABRT, then a kill: with ``PYTHONFAULTHANDLER=1``
+    (set for every process of the suite, conftest) it writes every thread's stack to its
+    log first, so the failing test shows where it hung.
+
+    Raises:
+        AssertionError: the process did not end within ``timeout`` seconds of SIGINT.
+
     """
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.send_signal(signal.SIGABRT)
-            try:
-                proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+    if proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=timeout)
+        return
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+    try:
+        proc.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    raise AssertionError(f'{proc.args[:3]} did not end within {timeout:g} s of SIGINT '
+                         '(its log has its threads\' stacks)')
 
 
 REPO = Path(__file__).resolve().parents[1]
@@ -409,7 +417,7 @@ def pose_estimator_process(log_dir, make_driver, args=NODE_ARGS):
     """
     log_path = Path(log_dir) / 'pose_estimator.log'
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)), PYTHONUNBUFFERED='1',
-               OMP_NUM_THREADS='1', RCUTILS_COLORIZED_OUTPUT='0', PYTHONFAULTHANDLER='1')
+               OMP_NUM_THREADS='1', RCUTILS_COLORIZED_OUTPUT='0')
     env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE',
                    str(REPO / 'config' / 'fastdds_large_images.xml'))
     with open(log_path, 'w') as log:

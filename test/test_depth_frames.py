@@ -101,7 +101,8 @@ def test_the_tracks_are_asked_about_the_stamp_and_frame_id_of_each_pair():
     out = m.add('camera_info', _msg(1.0, 'c1'), tracks)
     assert [_tags(h) for h in out] == [['d1', 'c1', None]]  # answered from the tracks
     assert m.add('depth', _msg(1.1, 'd2', 'other'), tracks) == []
-    assert m.add('camera_info', _msg(1.1, 'c2', 'other'), tracks) == []  # held for its mask
+    # the depth image's frame_id is the one asked about (not its camera_info's)
+    assert m.add('camera_info', _msg(1.1, 'c2', 'cam'), tracks) == []  # held for its mask
     assert asked == [(1_000_000_000, 'cam'), (1_100_000_000, 'other')]
     assert m.take_waiting(tracks) is None
     out = m.add('mask', _msg(1.1, 'm2', 'other'))

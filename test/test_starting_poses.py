@@ -4,7 +4,8 @@
 
 A cube seen face-on from the camera: its near side lands on the segment, the network's
 centre is kept when it is near the segment and pushed back when it is not, a box posed from
-its segment alone gets the box's axes; float32 and float64 inputs agree; bad shapes raise.
+its segment alone gets the box's axes; float32 and float64 inputs give the same result;
+bad shapes and a segment centred on the camera raise.
 """
 
 from types import SimpleNamespace
@@ -39,6 +40,8 @@ def test_the_model_near_side_lands_on_the_segment(dtype):
         posed = cube @ R[k].T + t[k]
         assert posed[:, 2].min() > 0.90 and posed[:, 2].max() < 1.1  # behind the surface
         assert posed.mean(0)[2] > segment[:, 2].mean()  # not in front of what is seen
+    t64 = surface_translations(R, cube, segment)
+    np.testing.assert_allclose(t, t64, atol=1e-6)  # float32 input: the same translations
     identity = surface_translations(np.eye(3)[None], cube, segment, front=0.2)[0]
     np.testing.assert_allclose(identity, [0.0, 0.0, 1.0], atol=0.01)  # the cube's centre
 
@@ -87,5 +90,11 @@ def test_bad_shapes_and_values_raise():
     with pytest.raises(ValueError, match='diameter must be > 0'):
         centre_estimate(np.eye(3), np.zeros(3), np.zeros(3), seg, 0.0)
     cm = SimpleNamespace(axes=np.eye(3), diameter=0.1, centroid=np.zeros(3))
-    with pytest.raises(ValueError, match=r'points must have shape \(N, 3\) with N >= 3'):
+    with pytest.raises(ValueError, match='segment must have at least 3 points, got 2'):
         segment_start(cm, seg[:2])
+    at_origin = np.array([[0.01, 0, 0], [-0.01, 0, 0], [0, 0.01, 0], [0, -0.01, 0]])
+    for call in (lambda: surface_translations(np.eye(3)[None], seg, at_origin),
+                 lambda: centre_estimate(np.eye(3), np.zeros(3), np.zeros(3), at_origin, 0.1),
+                 lambda: segment_start(cm, at_origin)):
+        with pytest.raises(ValueError, match='centroid is at the camera origin'):
+            call()

@@ -14,13 +14,14 @@ For every segment of a frame the search poses the model at
 each rotation starting twice (``translation_start`` 'both'): with the model's centroid
 where the network puts it (or, when that is more than a diameter from the segment, behind
 the segment's centroid along the viewing ray), and with the model's near side on the
-segment (:func:`surface_translations`). All hypotheses of all segments then go through
-observed-to-model ICP from a wide radius at once (``geometry.batched_icp``; point-to-plane
-steps, ``icp_metric``) in three stages: half the coarse iterations on all of them, ranked by
-the explained fraction; the other half on the ``survivors``, scored against the depth frame
-(``inference.verification``); a fine stage on the ``top_k``, scored again, its explained
-fraction over up to ``EXACT_POINTS`` segment points with exact distances, as the final score.
-The best of each segment is returned for the paper's ICP.
+segment (:func:`~cloudaae_ros.inference.starting_poses.surface_translations`). All
+hypotheses of all segments then go through observed-to-model ICP from a wide radius at
+once (``geometry.batched_icp``; point-to-plane steps, ``icp_metric``) in three stages: half
+the coarse iterations on all of them, ranked by the explained fraction; the other half on
+the ``survivors``, scored against the depth frame (``inference.verification``); a fine
+stage on the ``top_k``, scored again, its explained fraction over up to ``EXACT_POINTS``
+segment points with exact distances, as the final score. The best of each segment is
+returned for the paper's ICP.
 
 Measured on the demo's pitcher (issue 28 item 5: lying on its side, the handle toward the
 camera; its body fits any spin about its axis): with point-to-point steps no start within
@@ -78,7 +79,9 @@ class HypothesisConfig:
         fine_points: segment points used by the fine stage.
         translation_start: 'network' (every hypothesis puts the model's centroid where
             the network puts it) or 'surface' (each puts the model's near side on the
-            segment, see :func:`surface_translations`) or 'both' (every rotation twice).
+            segment, see
+            :func:`~cloudaae_ros.inference.starting_poses.surface_translations`) or 'both'
+            (every rotation twice).
         icp_metric: 'plane' (point-to-plane steps with a point-to-point term,
             ``batched_icp.plane_step``) or 'point' (point-to-point, Kabsch): a turn
             about a near-symmetry axis, which only a small part (a handle) reveals,

@@ -36,7 +36,7 @@ def surface_translations(R, model_points, segment, front=0.3):
         raise ValueError(f'R must have shape (H, 3, 3), got {R.shape}')
     if not 0.0 < front <= 1.0:
         raise ValueError(f'front must be in (0, 1], got {front}')
-    seg_c = _points('segment', segment).mean(0)  # (3,)
+    seg_c = _check_centroid(_points('segment', segment).mean(0))  # (3,)
     ray = seg_c / np.linalg.norm(seg_c)
     posed = np.einsum('hij,vj->hvi', R, _points('model_points', model_points))  # (H, V, 3)
     depth = posed @ ray  # (H, V)
@@ -68,7 +68,7 @@ def centre_estimate(R_net, t_net, centroid, segment, diameter):
     if not diameter > 0:
         raise ValueError(f'diameter must be > 0 metres, got {diameter}')
     centre = t_net + R_net @ centroid
-    seg_c = _points('segment', segment).mean(0)  # (3,)
+    seg_c = _check_centroid(_points('segment', segment).mean(0))  # (3,)
     if np.linalg.norm(centre - seg_c) <= diameter:
         return centre
     return seg_c + 0.25 * diameter * seg_c / np.linalg.norm(seg_c)
@@ -88,7 +88,11 @@ def segment_start(cm, segment):
         along the viewing ray).
 
     """
-    seg_c, seg_axes = principal_axes(segment)
+    pts = _points('segment', segment)
+    if len(pts) < 3:
+        raise ValueError(f'segment must have at least 3 points, got {len(pts)}')
+    seg_c, seg_axes = principal_axes(pts)
+    _check_centroid(seg_c)
     R = align_principal_axes(cm.axes, seg_axes)[0]
     centre = seg_c + 0.25 * cm.diameter * seg_c / np.linalg.norm(seg_c)
     return R, centre - R @ cm.centroid
@@ -100,3 +104,10 @@ def _points(name, points):
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
         raise ValueError(f'{name} must have shape (N, 3) with N >= 1, got {pts.shape}')
     return pts
+
+
+def _check_centroid(centroid):
+    """Return the segment's centroid (3,) metres, or ValueError at the camera's origin."""
+    if not np.linalg.norm(centroid) > 1e-9:
+        raise ValueError('the segment\'s centroid is at the camera origin: no viewing ray')
+    return centroid
