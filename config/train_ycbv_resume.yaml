@@ -1,8 +1,10 @@
 # Resume recipe of the bundled model: config/train_ycbv.yaml continued from the weights
 # in models/ycbv_default (model.safetensors + config.json carry the step and sample counters).
 # python -m cloudaae_ros train --config config/train_ycbv_resume.yaml --output runs/ycbv
-# then python -m cloudaae_ros export --checkpoint runs/ycbv --output models/ycbv_default
-# (only when it beats the bundled weights on the rendered test set, network only).
+# The campaign (issue 30) goes on from its own state instead: --init-from models/ycbv_campaign
+# (see docs/training.md). A checkpoint replaces the bundled weights (python -m cloudaae_ros
+# export --checkpoint runs/ycbv --output models/ycbv_default) only when it beats them on the
+# real frames and the rendered test set (python -m benchmarks.campaign).
 # Paths are relative to the package share directory (or the source tree root).
 classes: config/ycbv_classes.yaml
 pose_source:
@@ -11,7 +13,7 @@ pose_source:
 training:
   batch_size: 32
   learning_rate: 0.0004   # half the recipe's peak: a gentler restart from the bundled weights
-  max_steps: 88000       # cosine horizon of this stretch; the counters continue from the bundled step
+  max_steps: 120000      # cosine horizon of stage 7 (stage 6: 88,000); the counters continue
   checkpoint_every: 100
   keep_last: 3
   seed: 0
