@@ -9,6 +9,9 @@ scored, on the CPU:
   10 bundled ones in ``data/real_video``; ground-truth masks), network only and with the
   paper's ICP (``--refine none`` and ``icp`` of ``evaluate``): AUC ADD-S and ADD(-S) < 10 %;
 - on a rendered BOP test set (``--rendered``, e.g. the model card's seed-2026 set), the same;
+- with the estimator's segments (``--erode-px``: each mask's outer ring of that many pixels
+  left out, default ``SegmentConfig.erode_px``; rows of the model card before step 86,002
+  were scored with 0);
 - on the fixed validation segments of ``benchmarks/convergence.py`` (``--per-class`` per
   class, seed 12345): the median symmetry-aware rotation error over the classes without a
   symmetry, network only.
@@ -24,6 +27,7 @@ import time
 from benchmarks.common import machine, parser, result_line
 from benchmarks.convergence import score_segments, validation_set
 from cloudaae_ros.data.object_models import load_object_models, stack_model_points
+from cloudaae_ros.geometry.backprojection import SegmentConfig
 from cloudaae_ros.model import checkpoint as ckpt
 from cloudaae_ros.resources import config_path, share_directory
 from cloudaae_ros.training.config import load_train_spec
@@ -61,11 +65,12 @@ def dataset_scores(estimator, dataset):
     return pooled['auc_adds'], pooled['accuracy'], result.seconds / max(result.frames, 1)
 
 
-def score(path, sets, val, table, points):
+def score(path, sets, val, table, points, erode_px=SegmentConfig.erode_px):
     """Every number of one checkpoint's row, from one estimator (weights loaded once)."""
     from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
     directory = ckpt.resolve_checkpoint(path)
-    config = EstimatorConfig(checkpoint=str(directory), device='cpu', refinement='none')
+    config = EstimatorConfig(checkpoint=str(directory), device='cpu', refinement='none',
+                             segment=SegmentConfig(erode_px=erode_px))
     with Estimator(config) as estimator:
         row = {'checkpoint': str(path), 'samples': int(estimator.meta['samples'])}
         for refine in ('none', 'icp'):
@@ -86,6 +91,8 @@ def main(argv=None):
                    default=[str(share_directory() / 'models' / 'ycbv_default')])
     add_set_arguments(p)
     p.add_argument('--per-class', type=int, default=8)
+    p.add_argument('--erode-px', type=int, default=SegmentConfig.erode_px,
+                   help="each mask's outer ring of this many pixels is left out of its segment")
     args = p.parse_args(argv)
     sets = scored_sets(args)
     spec = load_train_spec(str(config_path('train_ycbv.yaml')))
@@ -98,14 +105,14 @@ def main(argv=None):
     rows = []
     for path in args.checkpoints:
         t0 = time.perf_counter()
-        row = score(path, sets, val, spec.classes, points)
+        row = score(path, sets, val, spec.classes, points, args.erode_px)
         rows.append(row)
         cells = [f"{row[f'{n}_{r}_auc']:.1f} / {row[f'{n}_{r}_acc']:.1f} %"
                  for n in sets for r in ('none', 'icp')]
         print(f"| {path} | {row['samples']:,} | " + ' | '.join(cells)
               + f" | {row['val_rot_nosym_deg']:.1f} |  ({time.perf_counter() - t0:.0f} s)",
               flush=True)
-    print(f'machine: {machine()}; real frames: {sets["real"]}')
+    print(f'machine: {machine()}; real frames: {sets["real"]}; erode_px {args.erode_px}')
     for row in rows:
         print(result_line(**{k: v for k, v in row.items()}))
     return 0

@@ -2,6 +2,7 @@
 # Licensed under the Apache License, Version 2.0
 """Tests for cloudaae_ros.geometry.backprojection: depth decoding, back-projection, segments."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -221,8 +222,72 @@ def test_prepare_segment_subsamples_large_segments():
     seg = bp.prepare_segment(depth, K, mask, bp.SegmentConfig(max_points=1000), rng)
     assert 900 <= len(seg.cleaned) <= 1000
     assert seg.points.shape == (256, 3)
-    full = bp.prepare_segment(depth, K, mask, bp.SegmentConfig(max_points=0, outlier_k=0),
-                              rng)
+    full = bp.prepare_segment(depth, K, mask, bp.SegmentConfig(max_points=0, outlier_k=0,
+                                                               erode_px=0), rng)
     assert len(full.cleaned) == 40000
+    inner = bp.prepare_segment(depth, K, mask, bp.SegmentConfig(max_points=0, outlier_k=0),
+                               rng)
+    assert len(inner.cleaned) == 198 * 198  # the default erode_px 1: the outer ring left out
+    assert inner.counts['mask'] == 40000 and inner.counts['eroded'] == 198 * 198
     with pytest.raises(ValueError, match='max_points >= 0'):
         bp.SegmentConfig(max_points=-1)
+
+
+def _naive_erosion(mask, radius):
+    """Slow reference of erode_mask: a pixel stays when the disc about it is inside."""
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    h, w = mask.shape
+    out = np.zeros_like(mask)
+    for v in range(h):
+        for u in range(w):
+            ok = mask[v, u]
+            for dv, du in zip(*np.nonzero(disc)):
+                y = min(max(v + dv - radius, 0), h - 1)  # the image border replicates
+                x = min(max(u + du - radius, 0), w - 1)
+                ok = ok and mask[y, x]
+            out[v, u] = ok
+    return out
+
+
+@pytest.mark.parametrize('radius', [0, 1, 2, 3])
+def test_erode_mask_matches_naive_reference(radius):
+    rng = np.random.default_rng(radius)
+    mask = cv2.dilate((rng.random((24, 30)) < 0.08).astype(np.uint8), np.ones((5, 5))) > 0
+    mask[:, :6] = True  # a segment cut by the image's left edge keeps its pixels there
+    out = bp.erode_mask(mask.astype(np.uint8), radius)
+    assert out.dtype == np.bool_
+    np.testing.assert_array_equal(out, _naive_erosion(mask, radius))
+    assert not (out & ~mask).any()
+    if radius:
+        assert out[:, 0].all() and out.sum() < mask.sum()
+
+
+def test_erode_mask_rejects_bad_input():
+    with pytest.raises(ValueError, match='radius must be an int >= 0'):
+        bp.erode_mask(np.ones((4, 4), bool), -1)
+    with pytest.raises(ValueError, match='radius must be an int >= 0'):
+        bp.erode_mask(np.ones((4, 4), bool), 1.5)
+    with pytest.raises(ValueError, match=r'mask must have shape \(H, W\)'):
+        bp.erode_mask(np.ones((4, 4, 1), bool), 1)
+    with pytest.raises(TypeError, match='mask must be bool or integer'):
+        bp.erode_mask(np.ones((4, 4), np.float32), 1)
+    with pytest.raises(ValueError, match='erode_px >= 0'):
+        bp.SegmentConfig(erode_px=-1)
+    with pytest.raises(TypeError, match='SegmentConfig.erode_px must be an int'):
+        bp.SegmentConfig(erode_px=1.0)
+
+
+def test_prepare_segment_keeps_a_thin_mask_whole():
+    """A segment the erosion would leave with too few points keeps its border."""
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    depth = np.full((480, 640), 0.8, dtype=np.float32)
+    mask = np.zeros((480, 640), dtype=bool)
+    mask[200:203, 100:160] = True  # 3 px wide: a 1 px erosion leaves 58 points, too few
+    cfg = bp.SegmentConfig(outlier_k=0, min_points=100)
+    seg = bp.prepare_segment(depth, K, mask, cfg, np.random.default_rng(0))
+    assert seg.counts['eroded'] == seg.counts['mask'] == 180
+    assert len(seg.cleaned) == 180
+    wide = mask.copy()
+    wide[196:206, 100:160] = True  # 10 px wide: eroded to 8 x 58 px
+    seg = bp.prepare_segment(depth, K, wide, cfg, np.random.default_rng(0))
+    assert seg.counts['mask'] == 600 and seg.counts['eroded'] == len(seg.cleaned) == 8 * 58

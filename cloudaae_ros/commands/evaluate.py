@@ -14,6 +14,7 @@ import argparse
 from pathlib import Path
 import sys
 
+from cloudaae_ros.geometry.backprojection import SegmentConfig
 from cloudaae_ros.inference.estimator import EstimatorConfig, REFINEMENTS
 from cloudaae_ros.inference.tracker import TrackerConfig
 
@@ -52,6 +53,9 @@ def build_parser():
                    'which keep the network unless --no-network')
     p.add_argument('--no-network', action='store_true', help='pose every object from its '
                    'mesh, the network classes too (to compare with the network)')
+    p.add_argument('--erode-px', type=int, default=SegmentConfig.erode_px, metavar='N',
+                   help="leave each mask's outer ring of N px out of its segment (default: "
+                   f'{SegmentConfig.erode_px}; 0 = none)')
     p.add_argument('--mask-every', type=int, default=1, metavar='N', help='masks on every '
                    "N-th image of a scene only (the first included); the others are depth-only "
                    'frames, answered by the tracks (default: 1, every image)')
@@ -157,7 +161,8 @@ def main(argv=None):
     dataset = BopDataset(args.dataset, args.split)
     tracking = TrackerConfig() if args.sequence else None
     with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
-                                   refinement=args.refine)) as estimator:
+                                   refinement=args.refine,
+                                   segment=SegmentConfig(erode_px=args.erode_px))) as estimator:
         classes = _objects(estimator, args)
         result = ev.evaluate_dataset(dataset, estimator, args.max_frames,
                                      _progress(args.quiet), tracking, args.frame_rate, classes,

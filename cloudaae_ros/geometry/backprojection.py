@@ -10,14 +10,16 @@ Depth encodings: integer images (uint16, e.g. millimetres) need ``depth_scale`` 
 per unit (0.001 for millimetres); floating images are metres already. Invalid depth (0,
 NaN, +-inf, negative) becomes 0 after :func:`depth_to_metres`, as in BOP's depth PNGs.
 
-Pipeline: :func:`prepare_segment` = :func:`backproject` -> :func:`clean_segment` (radius
-filter around the segment median, then statistical outlier removal) -> minimum point count
--> :func:`resample` to ``n`` points. Rejections raise :class:`SegmentRejected`.
+Pipeline: :func:`prepare_segment` = :func:`erode_mask` (the mask's border, where the depth
+often shows the background) -> :func:`backproject` -> :func:`clean_segment` (radius filter
+around the segment median, then statistical outlier removal) -> minimum point count ->
+:func:`resample` to ``n`` points. Rejections raise :class:`SegmentRejected`.
 """
 
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -79,6 +81,11 @@ class SegmentConfig:
         n: number of points after resampling (256 in the paper).
         max_points: segments with more valid points are subsampled uniformly to this many
             before cleaning (bounds the cost of cleaning, ICP and scoring; 0 = never).
+        erode_px: the mask's outer ring of this many pixels is left out (0 = none), unless
+            fewer than ``min_points`` valid pixels would remain. On the real YCB-V frames 3.4
+            % of the ground-truth mask pixels lie more than 1 cm behind the object's surface
+            at its true pose (depth misregistered against the labels), most of them on the
+            mask's border (``benchmarks/domain_gap.py``); a segmenter's masks err there too.
 
     """
 
@@ -90,18 +97,20 @@ class SegmentConfig:
     outlier_std_ratio: float = 2.0
     n: int = 256
     max_points: int = 2048
+    erode_px: int = 1
 
     def __post_init__(self):
         """Validate the fields."""
-        for name in ('min_points', 'outlier_k', 'n', 'max_points'):
+        for name in ('min_points', 'outlier_k', 'n', 'max_points', 'erode_px'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise TypeError(f'SegmentConfig.{name} must be an int, got {value!r}')
         if self.min_points < MIN_POINTS_FLOOR:
             raise ValueError(f'SegmentConfig.min_points must be >= {MIN_POINTS_FLOOR}, got '
                              f'{self.min_points}')
-        if self.n < 1 or self.outlier_k < 0 or self.max_points < 0:
-            raise ValueError('SegmentConfig needs n >= 1, outlier_k >= 0, max_points >= 0')
+        if self.n < 1 or self.outlier_k < 0 or self.max_points < 0 or self.erode_px < 0:
+            raise ValueError('SegmentConfig needs n >= 1, outlier_k >= 0, max_points >= 0, '
+                             'erode_px >= 0')
         _check_range(self.depth_range)
         if not (np.isfinite(self.max_radius) and self.max_radius > 0):
             raise ValueError(f'SegmentConfig.max_radius must be > 0, got {self.max_radius}')
@@ -119,7 +128,9 @@ class PreparedSegment(NamedTuple):
     Attributes:
         points: (n, 3) float32, metres, camera frame, resampled network input.
         cleaned: (M, 3) float32, metres, all points that survived cleaning.
-        counts: dict of point counts per stage ('mask', 'valid', 'radius', 'outlier').
+        counts: dict of point counts per stage ('mask', 'eroded', 'valid', 'radius',
+            'outlier'); 'eroded' is the mask's pixel count after :func:`erode_mask` (the
+            mask's own when the erosion would leave too few points).
 
     """
 
@@ -189,6 +200,34 @@ def _check_mask(mask, shape):
     if mask.shape != tuple(shape):
         raise ValueError(f'mask shape {mask.shape} does not match depth shape {tuple(shape)}')
     return mask.astype(bool)
+
+
+def erode_mask(mask, radius):
+    """Leave out a mask's outer ring of ``radius`` pixels (a disc erosion).
+
+    Pixels on the image border count as inside when the mask reaches the border (a segment
+    cut by the image edge keeps its pixels there).
+
+    Args:
+        mask: (H, W) bool or integer (non-zero = inside).
+        radius: int >= 0, pixels (0 returns the mask as bool).
+
+    Returns:
+        (H, W) bool, the eroded mask.
+
+    """
+    if isinstance(radius, bool) or not isinstance(radius, (int, np.integer)) or radius < 0:
+        raise ValueError(f'radius must be an int >= 0, got {radius!r}')
+    mask = np.asarray(mask)
+    if mask.ndim != 2:
+        raise ValueError(f'mask must have shape (H, W), got {mask.shape}')
+    if mask.dtype != np.bool_ and not np.issubdtype(mask.dtype, np.integer):
+        raise TypeError(f'mask must be bool or integer (non-zero = inside), got {mask.dtype}')
+    inside = mask.astype(bool)
+    if radius == 0 or not inside.any():
+        return inside
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    return cv2.erode(inside.astype(np.uint8), disc, borderType=cv2.BORDER_REPLICATE) > 0
 
 
 def backproject(depth, K, mask, depth_scale=None, depth_range=DEPTH_RANGE):
@@ -352,6 +391,17 @@ def check_spread(points, min_spread=MIN_SPREAD):
                               f'the second axis, need {min_spread * 1000:.1f} mm)')
 
 
+def _eroded_points(depth, K, mask, depth_scale, config):
+    """(points (M, 3) float32 metres, mask pixels used) of the eroded mask, else the mask's."""
+    if config.erode_px > 0:
+        inner = erode_mask(mask, config.erode_px)
+        pts = backproject(depth, K, inner, depth_scale, config.depth_range)
+        if len(pts) >= config.min_points:
+            return pts, int(np.count_nonzero(inner))
+    pts = backproject(depth, K, mask, depth_scale, config.depth_range)
+    return pts, int(np.count_nonzero(mask))
+
+
 def prepare_segment(depth, K, mask, config, rng, depth_scale=None):
     """Turn one instance mask into a network input (back-project, clean, resample).
 
@@ -382,8 +432,8 @@ def prepare_segment(depth, K, mask, config, rng, depth_scale=None):
     n_mask = int(np.count_nonzero(mask))
     if n_mask == 0:
         raise SegmentRejected('empty_mask', 0, 'the mask selects no pixel')
-    pts = backproject(depth, K, mask, depth_scale, config.depth_range)
-    counts = {'mask': n_mask, 'valid': len(pts)}
+    pts, n_eroded = _eroded_points(depth, K, mask, depth_scale, config)
+    counts = {'mask': n_mask, 'eroded': n_eroded, 'valid': len(pts)}
     if len(pts) == 0:
         raise SegmentRejected('no_valid_depth', 0, f'none of the {n_mask} mask pixels has '
                               f'valid depth in {tuple(config.depth_range)} m')

@@ -58,11 +58,14 @@ class FrameEstimation:
                    'total': prepared.seconds + time.perf_counter() - t1}
         return FrameResult(estimates, sorted(rejected, key=lambda r: r[0]), timings)
 
-    def prepare_frame(self, depth, K, segments, depth_scale=None, rng=None):
+    def prepare_frame(self, depth, K, segments, depth_scale=None, rng=None, erode=True):
         """Back-project and clean every segment of a frame (the first step of estimation).
 
         Args:
             depth, K, segments, depth_scale, rng: as :meth:`estimate_frame`.
+            erode: leave out each mask's border (``SegmentConfig.erode_px``); False for
+                masks cut from the depth frame itself (a track's predicted segment), whose
+                border pixels already agree with the depth.
 
         Returns:
             PreparedFrame of the usable segments (in input order) and the rejected ones.
@@ -71,6 +74,8 @@ class FrameEstimation:
         rng = np.random.default_rng(0) if rng is None else rng
         t0 = time.perf_counter()
         cfg = replace(self.config.segment, n=self.num_points)
+        if not erode:
+            cfg = replace(cfg, erode_px=0)
         for class_id, _mask in segments:
             self._check_class(class_id)
         rngs = rng.spawn(len(segments))  # one stream per segment: order-independent

@@ -85,7 +85,7 @@ class TrackedUpdates:
             return None, {}
         if not quick:
             prepared = est.prepare_frame(metres, K, [(tracks[k].class_id, masks[k])
-                                                     for k in rows], None, rng)
+                                                     for k in rows], None, rng, erode=False)
             return prepared, {j: tracks[rows[i]] for j, i in enumerate(prepared.index)}
         rng = np.random.default_rng(0) if rng is None else rng
         segments, kept = [], []

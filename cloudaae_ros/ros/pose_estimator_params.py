@@ -92,6 +92,10 @@ class PoseEstimatorParams:
                                     'cleaned points are rejected (too_few_points); at least '
                                     f'{MIN_SEGMENT_POINTS}: fewer give no usable principal '
                                     'axes or fit.', range=(MIN_SEGMENT_POINTS, 1000000))
+    segment_erode_px: int = param(SegmentConfig.erode_px, "A mask's outer ring of this many "
+                                  'pixels is left out of its segment (there the depth often '
+                                  'shows the background), unless too few points would '
+                                  'remain; 0 = none.', range=(0, 20))
     depth_min: float = param(DEPTH_RANGE[0], 'Nearest valid depth, m.', range=(0.0, 100.0))
     depth_max: float = param(DEPTH_RANGE[1], 'Farthest valid depth, m.', range=(0.001, 100.0))
     sync_slop: float = param(0.01, 'Largest stamp spread of a matched depth / camera_info / '
@@ -337,7 +341,8 @@ class PoseEstimatorParams:
                                         inlier_distance=self.inlier_distance,
                                         depth_tolerance=self.depth_tolerance),
             segment=SegmentConfig(min_points=self.min_segment_points,
-                                  depth_range=(self.depth_min, self.depth_max)),
+                                  depth_range=(self.depth_min, self.depth_max),
+                                  erode_px=self.segment_erode_px),
             network_off=parse_network_off(self.network_off))
 
 
