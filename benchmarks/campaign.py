@@ -43,9 +43,12 @@ def real_frames(path=None):
 
 
 def add_set_arguments(p):
-    """Add ``--real`` and ``--rendered``, the BOP test sets a benchmark scores."""
+    """Add ``--real``, ``--rendered`` (the sets scored) and ``--erode-px`` (the segments')."""
     p.add_argument('--real', default=None, help='real BOP frames (default: see above)')
     p.add_argument('--rendered', default=None, help='rendered BOP test set (optional)')
+    p.add_argument('--erode-px', type=int, default=SegmentConfig.erode_px,
+                   help="each mask's outer ring of this many pixels is left out of its "
+                   'segment (0: whole masks, as before 2026-12-22)')
 
 
 def scored_sets(args):
@@ -91,8 +94,6 @@ def main(argv=None):
                    default=[str(share_directory() / 'models' / 'ycbv_default')])
     add_set_arguments(p)
     p.add_argument('--per-class', type=int, default=8)
-    p.add_argument('--erode-px', type=int, default=SegmentConfig.erode_px,
-                   help="each mask's outer ring of this many pixels is left out of its segment")
     args = p.parse_args(argv)
     sets = scored_sets(args)
     spec = load_train_spec(str(config_path('train_ycbv.yaml')))

@@ -12,19 +12,23 @@ network only and with the paper's ICP:
 
 - ``real``: the real depth and ground-truth label masks (the campaign's real set);
 - ``twin``: rendered object depth and the renderer's imperfect masks (as the rendered set);
-- ``twin, real masks``: rendered object depth, the real label masks.
+- ``twin, real masks``: rendered object depth, the real label masks;
+- ``real, oracle masks``: the real depth, each label mask cut to the pixels within 2 cm of
+  the true surface (a diagnostic that uses the truth: the bound of a perfect cleaning).
 
 Per object it also prints how the real depth sits on the ground-truth pose, over the pixels
 of the real mask where both the real depth and the rendered surface exist: the median of
 real minus rendered depth (a systematic offset of pose or sensor, mm), the median absolute
 deviation around it (noise, mm) and the fraction of pixels more than 1 cm off (mask bleed
-onto the background, misregistration), with the same numbers for the twin.
+onto the background, misregistration), with the same numbers for the twin, and how the off
+pixels lie by pixel ring from the mask's border.
 """
 
 from collections import defaultdict
 import dataclasses
 import sys
 
+import cv2
 import numpy as np
 
 from benchmarks.campaign import real_frames
@@ -102,8 +106,9 @@ def surface_residuals(frame, meshes, config, rng):
 
     Returns:
         list, one per ground-truth instance, of (obj_id, real (P,) float64 metres,
-        twin (P',) float64 metres): the depth differences over the mask pixels where the
-        depth and the clean rendered surface of that instance are both valid.
+        twin (P',) float64 metres, rings (P,) int): the depth differences over the mask
+        pixels where the depth and the clean rendered surface of that instance are both
+        valid, and each real one's pixel ring counted from the mask's border (0 = outermost).
 
     """
     twin, rendered = render_twin(frame, meshes, config, rng)
@@ -111,9 +116,11 @@ def surface_residuals(frame, meshes, config, rng):
     out = []
     for g, exact in zip(frame.gts, rendered['masks_exact']):
         pixels = g.mask_visib & exact
+        rings = cv2.distanceTransform(g.mask_visib.astype(np.uint8), cv2.DIST_L2, 3)
         diffs = [depth[pixels & (depth > 0)] - clean[pixels & (depth > 0)]
                  for depth in (frame.depth, twin)]
-        out.append((g.obj_id, *[d.astype(np.float64) for d in diffs]))
+        ring = np.floor(rings[pixels & (frame.depth > 0)] - 0.5).astype(np.int64)  # (P,)
+        out.append((g.obj_id, *[d.astype(np.float64) for d in diffs], np.maximum(ring, 0)))
     return out
 
 
@@ -127,15 +134,19 @@ def residual_stats(diffs):
     return med * 1e3, mad * 1e3, off * 100.0
 
 
-def print_residuals(root, meshes, config, seed):
+def print_residuals(root, meshes, config, seed, rings=6):
     """Print the per-object residual table; return the pooled (real, twin) stats."""
     data = BopDataset(root, 'test')
     per_obj = defaultdict(lambda: ([], []))
+    ring_all, ring_off = np.zeros(rings), np.zeros(rings)
     for frame in data.frames():
         rng = np.random.default_rng([seed, frame.scene_id, frame.im_id])
-        for obj_id, real, twin in surface_residuals(frame, meshes, config, rng):
+        for obj_id, real, twin, ring in surface_residuals(frame, meshes, config, rng):
             per_obj[obj_id][0].append(real)
             per_obj[obj_id][1].append(twin)
+            ring = np.minimum(ring, rings - 1)
+            ring_all += np.bincount(ring, minlength=rings)
+            ring_off += np.bincount(ring[np.abs(real) > OFF_SURFACE_M], minlength=rings)
     print('| obj | pixels | real: median / MAD mm, off % | twin: median / MAD mm, off % |')
     print('|---|---|---|---|')
     pooled = ([], [])
@@ -147,7 +158,36 @@ def print_residuals(root, meshes, config, seed):
             cells.append('%.1f / %.1f, %.1f %%' % residual_stats(d))
         print(f'| {obj_id} | {len(np.concatenate(per_obj[obj_id][0])):,} | '
               + ' | '.join(cells) + ' |')
+    print('real pixels off the surface, by pixel ring from the mask border (0 = outermost; '
+          f'the last ring {rings - 1} and inwards): % of the ring '
+          + ' '.join('%.1f' % v for v in 100 * ring_off / np.maximum(ring_all, 1))
+          + '; cumulative share of the off pixels '
+          + ' '.join('%.2f' % v for v in np.cumsum(ring_off) / max(ring_off.sum(), 1)))
     return [residual_stats(np.concatenate(p)) for p in pooled]
+
+
+class OracleDataset(BopDataset):
+    """The real frames with each mask cut to the pixels on the true surface (a diagnostic).
+
+    A mask keeps the pixels whose depth is within ``tolerance`` of the instance's clean
+    render at its ground-truth pose: what a perfect cleaning could do. It uses the truth,
+    so it bounds a cleaning step; it is not one.
+    """
+
+    def __init__(self, root, meshes, config, tolerance=0.02):
+        """Open ``root`` like BopDataset; masks are cut on :meth:`load_frame`."""
+        super().__init__(root, 'test')
+        self._meshes, self._config, self._tolerance = meshes, config, float(tolerance)
+
+    def load_frame(self, scene_id, im_id):
+        """The real frame with each mask cut to the true surface."""
+        frame = super().load_frame(scene_id, im_id)
+        _depth, rendered = render_twin(frame, self._meshes, self._config,
+                                       np.random.default_rng(0))
+        clean = rendered['depth_clean_m']
+        on = (clean > 0) & (np.abs(frame.depth - clean) <= self._tolerance)
+        gts = tuple(dataclasses.replace(g, mask_visib=g.mask_visib & on) for g in frame.gts)
+        return dataclasses.replace(frame, gts=gts)
 
 
 def set_scores(estimator, dataset):
@@ -177,7 +217,8 @@ def main(argv=None):
           % (*real_res, *twin_res))
     sets = {'real': BopDataset(root, 'test'),
             'twin': TwinDataset(root, meshes, config, args.seed, real_masks=False),
-            'twin, real masks': TwinDataset(root, meshes, config, args.seed, real_masks=True)}
+            'twin, real masks': TwinDataset(root, meshes, config, args.seed, real_masks=True),
+            'real, oracle masks': OracleDataset(root, meshes, config)}
     econf = EstimatorConfig(checkpoint=str(ckpt.resolve_checkpoint(args.checkpoint)),
                             device='cpu', refinement='none',
                             segment=SegmentConfig(erode_px=args.erode_px))

@@ -20,6 +20,7 @@ import sys
 
 from benchmarks.campaign import add_set_arguments, dataset_scores, scored_sets
 from benchmarks.common import machine, parser, result_line
+from cloudaae_ros.geometry.backprojection import SegmentConfig
 
 
 def score_curve(estimator, sets, values):
@@ -49,7 +50,8 @@ def main(argv=None):
     if any(v < 0 for v in args.values):
         raise ValueError(f'--values must be >= 0, got {args.values}')
     sets = scored_sets(args)
-    with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device)) as est:
+    with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
+                                   segment=SegmentConfig(erode_px=args.erode_px))) as est:
         if args.no_network:
             est = est.reconfigure(dataclasses.replace(est.config, network_off=tuple(
                 est.class_table.names[:est.network_classes])))
