@@ -10,8 +10,8 @@ scored, on the CPU:
   paper's ICP (``--refine none`` and ``icp`` of ``evaluate``): AUC ADD-S and ADD(-S) < 10 %;
 - on a rendered BOP test set (``--rendered``, e.g. the model card's seed-2026 set), the same;
 - with the estimator's segments (``--erode-px``: each mask's outer ring of that many pixels
-  left out, default ``SegmentConfig.erode_px``; rows of the model card before step 86,002
-  were scored with 0);
+  left out; by default as the estimator does for ``none`` and ``icp``, 1 px; the model
+  card's rows up to and including step 86,002 were scored with whole masks, 0);
 - on the fixed validation segments of ``benchmarks/convergence.py`` (``--per-class`` per
   class, seed 12345): the median symmetry-aware rotation error over the classes without a
   symmetry, network only.
@@ -27,7 +27,7 @@ import time
 from benchmarks.common import machine, parser, result_line
 from benchmarks.convergence import score_segments, validation_set
 from cloudaae_ros.data.object_models import load_object_models, stack_model_points
-from cloudaae_ros.geometry.backprojection import SegmentConfig
+from cloudaae_ros.geometry.backprojection import ERODE_AUTO, SegmentConfig
 from cloudaae_ros.model import checkpoint as ckpt
 from cloudaae_ros.resources import config_path, share_directory
 from cloudaae_ros.training.config import load_train_spec
@@ -48,7 +48,8 @@ def add_set_arguments(p):
     p.add_argument('--rendered', default=None, help='rendered BOP test set (optional)')
     p.add_argument('--erode-px', type=int, default=SegmentConfig.erode_px,
                    help="each mask's outer ring of this many pixels is left out of its "
-                   'segment (0: whole masks, as before 2026-12-22)')
+                   'segment (0: whole masks, as before 2026-12-22; default -1: by '
+                   'refinement, 1 with none and icp, 0 with hypotheses)')
 
 
 def scored_sets(args):
@@ -68,7 +69,7 @@ def dataset_scores(estimator, dataset):
     return pooled['auc_adds'], pooled['accuracy'], result.seconds / max(result.frames, 1)
 
 
-def score(path, sets, val, table, points, erode_px=SegmentConfig.erode_px):
+def score(path, sets, val, table, points, erode_px=ERODE_AUTO):
     """Every number of one checkpoint's row, from one estimator (weights loaded once)."""
     from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
     directory = ckpt.resolve_checkpoint(path)

@@ -28,18 +28,19 @@ from collections import defaultdict
 import dataclasses
 import sys
 
-import cv2
 import numpy as np
 
 from benchmarks.campaign import real_frames
 from benchmarks.common import machine, parser, result_line
 from cloudaae_ros.data.bop_dataset import BopDataset, obj_id_to_class_id
 from cloudaae_ros.data.scene_rendering import load_meshes, render_frame, RenderConfig
-from cloudaae_ros.geometry.backprojection import SegmentConfig
+from cloudaae_ros.geometry.backprojection import erode_mask, SegmentConfig
 from cloudaae_ros.resources import default_checkpoint
 
 #: real minus rendered depth beyond this is a pixel off the object's surface, metres
 OFF_SURFACE_M = 0.01
+#: pixel rings from a mask's border the off-surface pixels are counted in
+RINGS = 6
 
 
 def frame_poses(frame):
@@ -116,11 +117,22 @@ def surface_residuals(frame, meshes, config, rng):
     out = []
     for g, exact in zip(frame.gts, rendered['masks_exact']):
         pixels = g.mask_visib & exact
-        rings = cv2.distanceTransform(g.mask_visib.astype(np.uint8), cv2.DIST_L2, 3)
         diffs = [depth[pixels & (depth > 0)] - clean[pixels & (depth > 0)]
                  for depth in (frame.depth, twin)]
-        ring = np.floor(rings[pixels & (frame.depth > 0)] - 0.5).astype(np.int64)  # (P,)
-        out.append((g.obj_id, *[d.astype(np.float64) for d in diffs], np.maximum(ring, 0)))
+        ring = mask_rings(g.mask_visib, RINGS)[pixels & (frame.depth > 0)]  # (P,)
+        out.append((g.obj_id, *[d.astype(np.float64) for d in diffs], ring))
+    return out
+
+
+def mask_rings(mask, rings):
+    """(H, W) int: the pixel ring r that ``erode_mask(mask, r + 1)`` leaves out first.
+
+    Ring 0 is what a 1 px erosion removes, ring r what ``erode_px`` r + 1 adds to it;
+    pixels ``rings - 1`` deep and more are ring ``rings - 1``; -1 outside the mask.
+    """
+    out = np.where(mask, rings - 1, -1)
+    for r in range(rings - 1):
+        out[mask & ~erode_mask(mask, r + 1) & (out == rings - 1)] = r
     return out
 
 
@@ -134,8 +146,9 @@ def residual_stats(diffs):
     return med * 1e3, mad * 1e3, off * 100.0
 
 
-def print_residuals(root, meshes, config, seed, rings=6):
+def print_residuals(root, meshes, config, seed, rings=None):
     """Print the per-object residual table; return the pooled (real, twin) stats."""
+    rings = RINGS if rings is None else rings
     data = BopDataset(root, 'test')
     per_obj = defaultdict(lambda: ([], []))
     ring_all, ring_off = np.zeros(rings), np.zeros(rings)
@@ -158,8 +171,8 @@ def print_residuals(root, meshes, config, seed, rings=6):
             cells.append('%.1f / %.1f, %.1f %%' % residual_stats(d))
         print(f'| {obj_id} | {len(np.concatenate(per_obj[obj_id][0])):,} | '
               + ' | '.join(cells) + ' |')
-    print('real pixels off the surface, by pixel ring from the mask border (0 = outermost; '
-          f'the last ring {rings - 1} and inwards): % of the ring '
+    print('real pixels off the surface, by pixel ring from the mask border (ring r: what '
+          f'erode_px r + 1 leaves out first; ring {rings - 1} and inwards last): % of the ring '
           + ' '.join('%.1f' % v for v in 100 * ring_off / np.maximum(ring_all, 1))
           + '; cumulative share of the off pixels '
           + ' '.join('%.2f' % v for v in np.cumsum(ring_off) / max(ring_off.sum(), 1)))
@@ -169,8 +182,9 @@ def print_residuals(root, meshes, config, seed, rings=6):
 class OracleDataset(BopDataset):
     """The real frames with each mask cut to the pixels on the true surface (a diagnostic).
 
-    A mask keeps the pixels whose depth is within ``tolerance`` of the instance's clean
-    render at its ground-truth pose: what a perfect cleaning could do. It uses the truth,
+    A mask keeps the pixels whose depth is within ``tolerance`` of the instance's own clean
+    render at its ground-truth pose, and those without depth: what a perfect cleaning could
+    do. It uses the truth,
     so it bounds a cleaning step; it is not one.
     """
 
@@ -184,10 +198,13 @@ class OracleDataset(BopDataset):
         frame = super().load_frame(scene_id, im_id)
         _depth, rendered = render_twin(frame, self._meshes, self._config,
                                        np.random.default_rng(0))
-        clean = rendered['depth_clean_m']
-        on = (clean > 0) & (np.abs(frame.depth - clean) <= self._tolerance)
-        gts = tuple(dataclasses.replace(g, mask_visib=g.mask_visib & on) for g in frame.gts)
-        return dataclasses.replace(frame, gts=gts)
+        clean, valid = rendered['depth_clean_m'], frame.depth > 0
+        gts = []
+        for g, own in zip(frame.gts, rendered['masks_exact']):
+            on = own & (np.abs(frame.depth - clean) <= self._tolerance)
+            # pixels without depth stay, as in the label masks (an erosion sees no new holes)
+            gts.append(dataclasses.replace(g, mask_visib=g.mask_visib & (on | ~valid)))
+        return dataclasses.replace(frame, gts=tuple(gts))
 
 
 def set_scores(estimator, dataset):
@@ -208,7 +225,8 @@ def main(argv=None):
     p.add_argument('--checkpoint', default=str(default_checkpoint()))
     p.add_argument('--seed', type=int, default=2026, help='seed of the twins\' noise')
     p.add_argument('--erode-px', type=int, default=SegmentConfig.erode_px,
-                   help="each mask's outer ring of this many pixels is left out of its segment")
+                   help="each mask's outer ring of this many pixels is left out of its "
+                   'segment (default -1: as the estimator does for none and icp, 1 px)')
     args = p.parse_args(argv)
     root = real_frames(args.real)
     meshes, config = load_meshes(), RenderConfig(table=False)

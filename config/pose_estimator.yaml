@@ -15,7 +15,8 @@
     inlier_distance: 0.005    # metres, verification: segment point explained; 0.0005 .. 0.1
     depth_tolerance: 0.01     # metres, verification: visible model point agrees; 0.001 .. 0.2
     min_segment_points: 50    # 10 .. 1000000 (fewer give no usable principal axes or fit)
-    segment_erode_px: 1       # mask border left out of each segment, px; 0 .. 20 (0 = none)
+    segment_erode_px: -1      # mask border left out of each segment, px; -1 .. 20 (0 = none,
+                              # -1 = by refinement: 1 with none / icp, 0 with hypotheses / boxes)
     depth_min: 0.1            # metres
     depth_max: 5.0            # metres, > depth_min
     sync_slop: 0.01           # seconds, 0 .. 1

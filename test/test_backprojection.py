@@ -271,8 +271,9 @@ def test_erode_mask_rejects_bad_input():
         bp.erode_mask(np.ones((4, 4, 1), bool), 1)
     with pytest.raises(TypeError, match='mask must be bool or integer'):
         bp.erode_mask(np.ones((4, 4), np.float32), 1)
-    with pytest.raises(ValueError, match='erode_px >= 0'):
-        bp.SegmentConfig(erode_px=-1)
+    with pytest.raises(ValueError, match=r'erode_px must be >= 0, or -1 \(auto\), got -2'):
+        bp.SegmentConfig(erode_px=-2)
+    assert bp.SegmentConfig().erode_px == bp.ERODE_AUTO == -1
     with pytest.raises(TypeError, match='SegmentConfig.erode_px must be an int'):
         bp.SegmentConfig(erode_px=1.0)
 
@@ -291,3 +292,24 @@ def test_prepare_segment_keeps_a_thin_mask_whole():
     wide[196:206, 100:160] = True  # 10 px wide: eroded to 8 x 58 px
     seg = bp.prepare_segment(depth, K, wide, cfg, np.random.default_rng(0))
     assert seg.counts['mask'] == 600 and seg.counts['eroded'] == len(seg.cleaned) == 8 * 58
+
+
+def test_prepare_segment_uses_the_whole_mask_when_the_eroded_one_is_a_line():
+    """An eroded mask rejected after cleaning (here: a line) is tried again whole."""
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    depth = np.full((480, 640), 0.8, dtype=np.float32)
+    mask = np.zeros((480, 640), dtype=bool)
+    mask[200:203, 100:300] = True  # 3 px wide: eroded, a 1 px line of 198 points
+    cfg = bp.SegmentConfig(outlier_k=0, min_points=50)
+    with pytest.raises(bp.SegmentRejected, match='degenerate'):
+        bp.prepare_segment(depth, K, bp.erode_mask(mask, 1), cfg, np.random.default_rng(0))
+    seg = bp.prepare_segment(depth, K, mask, cfg, np.random.default_rng(0))
+    assert seg.counts['mask'] == seg.counts['eroded'] == len(seg.cleaned) == 600
+    # ERODE_AUTO alone is DEFAULT_ERODE_PX; 0 keeps the whole mask
+    square = np.zeros((480, 640), dtype=bool)
+    square[100:120, 100:120] = True
+    for px in (bp.ERODE_AUTO, 0, 2):
+        seg = bp.prepare_segment(depth, K, square, bp.SegmentConfig(outlier_k=0, erode_px=px),
+                                 np.random.default_rng(0))
+        assert seg.counts['eroded'] == int(bp.erode_mask(square, 1 if px < 0 else px).sum())
+    assert bp.DEFAULT_ERODE_PX == 1

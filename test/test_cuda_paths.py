@@ -165,11 +165,22 @@ def test_an_estimated_frame_matches_the_cpu(estimator, gpu_estimator, frame, cud
         # half turn) than the CPU's grid: the same surface, not the same rotation.
         assert adds(e.R, e.t, ref.R, ref.t, pts) < 0.05 * model_diameter(pts), e.segment_index
         assert np.linalg.norm(e.t - ref.t) < 0.01, e.segment_index
-        R_net, t_net = estimator.predict(*_network_input(gpu, segments, frame, e))
+        points, classes = _network_input(gpu, segments, frame, e)
+        R_net, t_net = estimator.predict(points, classes)
         # The same network pass, fused on the CPU, gather-based on the device (float32 sums
-        # in another order: rotations agree to 1e-3, 0.06 degrees).
-        np.testing.assert_allclose(e.R_network, R_net[0], atol=1e-3)
-        np.testing.assert_allclose(e.t_network, t_net[0], atol=1e-4)
+        # in another order: rotations agree to 1e-3, 0.06 degrees). Where two neighbours
+        # of a point are equally far at the k-th place (depth is quantised), either
+        # search may keep either one: the pass differs a little more.
+        tie = _knn_tie(points[0], gpu.net.config.k)
+        np.testing.assert_allclose(e.R_network, R_net[0], atol=1e-2 if tie else 1e-3)
+        np.testing.assert_allclose(e.t_network, t_net[0], atol=1e-3 if tie else 1e-4)
+
+
+def _knn_tie(points, k):
+    """Whether a point of (n, 3) ``points`` has a tie at its k-th nearest neighbour."""
+    d = np.sort(np.linalg.norm(points[:, None] - points[None], axis=2), axis=1)  # (n, n)
+    return bool(np.any(np.isclose(d[:, k - 1], d[:, k], rtol=0, atol=1e-7)
+                       | np.isclose(d[:, k], d[:, k + 1], rtol=0, atol=1e-7)))
 
 
 def _network_input(est, segments, frame, estimate):

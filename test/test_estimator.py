@@ -203,3 +203,30 @@ def test_estimates_carry_a_pose_covariance(estimator, frame):
         seg = frame_segments(frame)[:1]
         assert off.estimate_frame(frame.depth_raw, frame.K, seg,
                                   depth_scale=frame.depth_scale).estimates[0].covariance is None
+
+
+def test_the_mask_erosion_follows_the_refinement(frame):
+    """ERODE_AUTO: 1 px for the network's pose and ICP, none for the search; tracks' cuts never."""
+    from cloudaae_ros.geometry.backprojection import erode_mask, SegmentConfig
+    from cloudaae_ros.inference.frame_estimation import erode_px
+    assert [erode_px(SegmentConfig(), r) for r in ('none', 'icp', 'hypotheses')] == [1, 1, 0]
+    assert erode_px(SegmentConfig(erode_px=3), 'hypotheses') == 3
+    with pytest.raises(ValueError, match="unknown refinement 'fast'"):
+        erode_px(SegmentConfig(), 'fast')
+    segments = frame_segments(frame)[:2]
+    valid = frame.depth > 0
+
+    def cleaned_of(estimator, **kwargs):
+        prepared = estimator.prepare_frame(frame.depth_raw, frame.K, segments,
+                                           frame.depth_scale, **kwargs)
+        return [len(cleaned) for _c, _p, cleaned in prepared.segments]
+
+    config = EstimatorConfig(device='cpu', refinement='none',
+                             segment=SegmentConfig(outlier_k=0, max_points=0))
+    with Estimator(config) as est:
+        eroded, whole = cleaned_of(est), cleaned_of(est, erode=False)
+        assert eroded == [int((erode_mask(m, 1) & valid).sum()) for _c, m in segments]
+        assert whole == [int((m & valid).sum()) for _c, m in segments]
+        assert all(e < w for e, w in zip(eroded, whole))
+        est.reconfigure(replace(config, refinement='hypotheses'))
+        assert cleaned_of(est) == whole

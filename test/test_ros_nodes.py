@@ -123,6 +123,15 @@ def test_params_validation():
         PoseEstimatorParams(min_segment_points=9)
     assert PoseEstimatorParams(min_segment_points=10).estimator_config().segment.min_points \
         == 10
+    # the mask erosion: by refinement (-1) unless set; boxes, cut from the depth, not eroded
+    assert PoseEstimatorParams().estimator_config().segment.erode_px == -1
+    assert PoseEstimatorParams(segment_erode_px=2).estimator_config().segment.erode_px == 2
+    assert PoseEstimatorParams(segmentation_input='boxes').estimator_config() \
+        .segment.erode_px == 0
+    assert PoseEstimatorParams(segmentation_input='boxes', segment_erode_px=1) \
+        .estimator_config().segment.erode_px == 1
+    with pytest.raises(ParameterError, match="'segment_erode_px' = 21 is out of range"):
+        PoseEstimatorParams(segment_erode_px=21)
     with pytest.raises(ParameterError, match="'sync_max_latency' = 0.0 is out of range"):
         PoseEstimatorParams(sync_max_latency=0.0)
     cfg = PoseEstimatorParams(refinement='icp', icp_iterations=5, num_hypotheses=32,

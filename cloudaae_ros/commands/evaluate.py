@@ -14,7 +14,7 @@ import argparse
 from pathlib import Path
 import sys
 
-from cloudaae_ros.geometry.backprojection import SegmentConfig
+from cloudaae_ros.geometry.backprojection import ERODE_AUTO, SegmentConfig
 from cloudaae_ros.inference.estimator import EstimatorConfig, REFINEMENTS
 from cloudaae_ros.inference.tracker import TrackerConfig
 
@@ -53,9 +53,10 @@ def build_parser():
                    'which keep the network unless --no-network')
     p.add_argument('--no-network', action='store_true', help='pose every object from its '
                    'mesh, the network classes too (to compare with the network)')
-    p.add_argument('--erode-px', type=int, default=SegmentConfig.erode_px, metavar='N',
-                   help="leave each mask's outer ring of N px out of its segment (default: "
-                   f'{SegmentConfig.erode_px}; 0 = none)')
+    p.add_argument('--erode-px', type=int, default=ERODE_AUTO, metavar='N',
+                   help="leave each mask's outer ring of N px out of its segment (0 = none; "
+                   'default -1: by refinement, 1 with none and icp, 0 with hypotheses and '
+                   'with --boxes)')
     p.add_argument('--mask-every', type=int, default=1, metavar='N', help='masks on every '
                    "N-th image of a scene only (the first included); the others are depth-only "
                    'frames, answered by the tracks (default: 1, every image)')
@@ -99,6 +100,16 @@ def _boxes(args):
     if args.box_jitter and not args.boxes:
         raise ValueError('--box-jitter needs --boxes')
     return BoxSchedule(args.box_jitter) if args.boxes else None
+
+
+def _segment_config(args):
+    """Return the SegmentConfig of --erode-px (boxes, cut from the depth, are not eroded)."""
+    if args.erode_px < ERODE_AUTO:
+        raise ValueError(f'--erode-px must be >= 0, or {ERODE_AUTO} (by refinement), got '
+                         f'{args.erode_px}')
+    if args.boxes and args.erode_px == ERODE_AUTO:
+        return SegmentConfig(erode_px=0)
+    return SegmentConfig(erode_px=args.erode_px)
 
 
 def _outputs(args):
@@ -157,12 +168,12 @@ def main(argv=None):
         raise ValueError(f'--refine must be one of {", ".join(REFINEMENTS)}, got '
                          f'{args.refine!r}')
     out, plot, summary = _outputs(args)
-    masks = _mask_schedule(args)
+    masks, segment = _mask_schedule(args), _segment_config(args)
     dataset = BopDataset(args.dataset, args.split)
     tracking = TrackerConfig() if args.sequence else None
     with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
                                    refinement=args.refine,
-                                   segment=SegmentConfig(erode_px=args.erode_px))) as estimator:
+                                   segment=segment)) as estimator:
         classes = _objects(estimator, args)
         result = ev.evaluate_dataset(dataset, estimator, args.max_frames,
                                      _progress(args.quiet), tracking, args.frame_rate, classes,

@@ -28,6 +28,8 @@ REASONS = frozenset({'size_mismatch', 'empty_mask', 'no_valid_depth', 'too_few_p
                      'non_finite', 'degenerate', 'estimation_failed', 'search_error'})
 MIN_POINTS_FLOOR = 10  # points: principal axes, Kabsch and the search need a spread cloud
 MIN_SPREAD = 0.001  # metres: a segment thinner than this about its second axis is a line
+ERODE_AUTO = -1  # SegmentConfig.erode_px: chosen by the estimator's refinement
+DEFAULT_ERODE_PX = 1  # pixels: what prepare_segment alone makes of ERODE_AUTO
 
 
 class SegmentRejected(ValueError):
@@ -81,11 +83,15 @@ class SegmentConfig:
         n: number of points after resampling (256 in the paper).
         max_points: segments with more valid points are subsampled uniformly to this many
             before cleaning (bounds the cost of cleaning, ICP and scoring; 0 = never).
-        erode_px: the mask's outer ring of this many pixels is left out (0 = none), unless
-            fewer than ``min_points`` valid pixels would remain. On the real YCB-V frames 3.4
-            % of the ground-truth mask pixels lie more than 1 cm behind the object's surface
-            at its true pose (depth misregistered against the labels), most of them on the
-            mask's border (``benchmarks/domain_gap.py``); a segmenter's masks err there too.
+        erode_px: the mask's outer ring of this many pixels is left out (0 = none); when
+            the eroded mask leaves too few points, or only a line, the whole mask is used.
+            :data:`ERODE_AUTO` (-1, the default) lets the estimator choose by its refinement
+            (``inference.frame_estimation.ERODE_BY_REFINEMENT``: 1 px for the network's pose
+            and the paper's ICP, 0 for the hypotheses search); :func:`prepare_segment` alone
+            reads it as :data:`DEFAULT_ERODE_PX`. On the real YCB-V frames 3.4 % of the
+            label pixels where the object's surface is rendered at its true pose have depth
+            more than 1 cm off it, a third of the outermost pixel ring
+            (``benchmarks/domain_gap.py``); a segmenter's masks err at the border too.
 
     """
 
@@ -97,7 +103,7 @@ class SegmentConfig:
     outlier_std_ratio: float = 2.0
     n: int = 256
     max_points: int = 2048
-    erode_px: int = 1
+    erode_px: int = -1  # ERODE_AUTO
 
     def __post_init__(self):
         """Validate the fields."""
@@ -108,9 +114,11 @@ class SegmentConfig:
         if self.min_points < MIN_POINTS_FLOOR:
             raise ValueError(f'SegmentConfig.min_points must be >= {MIN_POINTS_FLOOR}, got '
                              f'{self.min_points}')
-        if self.n < 1 or self.outlier_k < 0 or self.max_points < 0 or self.erode_px < 0:
-            raise ValueError('SegmentConfig needs n >= 1, outlier_k >= 0, max_points >= 0, '
-                             'erode_px >= 0')
+        if self.n < 1 or self.outlier_k < 0 or self.max_points < 0:
+            raise ValueError('SegmentConfig needs n >= 1, outlier_k >= 0, max_points >= 0')
+        if self.erode_px < ERODE_AUTO:
+            raise ValueError(f'SegmentConfig.erode_px must be >= 0, or {ERODE_AUTO} (auto), '
+                             f'got {self.erode_px}')
         _check_range(self.depth_range)
         if not (np.isfinite(self.max_radius) and self.max_radius > 0):
             raise ValueError(f'SegmentConfig.max_radius must be > 0, got {self.max_radius}')
@@ -203,10 +211,11 @@ def _check_mask(mask, shape):
 
 
 def erode_mask(mask, radius):
-    """Leave out a mask's outer ring of ``radius`` pixels (a disc erosion).
+    """Leave out a mask's outer ring of ``radius`` pixels.
 
-    Pixels on the image border count as inside when the mask reaches the border (a segment
-    cut by the image edge keeps its pixels there).
+    The structuring element is OpenCV's ``MORPH_ELLIPSE`` of size 2 radius + 1 (for radius
+    1 the 4-neighbour cross). Beyond the image border the mask continues as at the border,
+    so a segment cut by the image edge keeps its pixels there.
 
     Args:
         mask: (H, W) bool or integer (non-zero = inside).
@@ -391,17 +400,6 @@ def check_spread(points, min_spread=MIN_SPREAD):
                               f'the second axis, need {min_spread * 1000:.1f} mm)')
 
 
-def _eroded_points(depth, K, mask, depth_scale, config):
-    """(points (M, 3) float32 metres, mask pixels used) of the eroded mask, else the mask's."""
-    if config.erode_px > 0:
-        inner = erode_mask(mask, config.erode_px)
-        pts = backproject(depth, K, inner, depth_scale, config.depth_range)
-        if len(pts) >= config.min_points:
-            return pts, int(np.count_nonzero(inner))
-    pts = backproject(depth, K, mask, depth_scale, config.depth_range)
-    return pts, int(np.count_nonzero(mask))
-
-
 def prepare_segment(depth, K, mask, config, rng, depth_scale=None):
     """Turn one instance mask into a network input (back-project, clean, resample).
 
@@ -432,11 +430,28 @@ def prepare_segment(depth, K, mask, config, rng, depth_scale=None):
     n_mask = int(np.count_nonzero(mask))
     if n_mask == 0:
         raise SegmentRejected('empty_mask', 0, 'the mask selects no pixel')
-    pts, n_eroded = _eroded_points(depth, K, mask, depth_scale, config)
-    counts = {'mask': n_mask, 'eroded': n_eroded, 'valid': len(pts)}
+    radius = DEFAULT_ERODE_PX if config.erode_px == ERODE_AUTO else config.erode_px
+    if radius > 0:
+        try:
+            return _prepared(depth, K, erode_mask(mask, radius), n_mask, config, rng,
+                             depth_scale)
+        except SegmentRejected as exc:
+            if exc.reason not in _WHOLE_MASK_REASONS:
+                raise
+    return _prepared(depth, K, mask, n_mask, config, rng, depth_scale)
+
+
+#: an eroded mask rejected for these reasons is tried again whole
+_WHOLE_MASK_REASONS = ('no_valid_depth', 'too_few_points', 'degenerate')
+
+
+def _prepared(depth, K, mask, n_mask, config, rng, depth_scale):
+    """Prepare the (H, W) ``mask`` used (eroded or not) of a mask of ``n_mask`` pixels."""
+    pts = backproject(depth, K, mask, depth_scale, config.depth_range)
+    counts = {'mask': n_mask, 'eroded': int(np.count_nonzero(mask)), 'valid': len(pts)}
     if len(pts) == 0:
-        raise SegmentRejected('no_valid_depth', 0, f'none of the {n_mask} mask pixels has '
-                              f'valid depth in {tuple(config.depth_range)} m')
+        raise SegmentRejected('no_valid_depth', 0, f'none of the {counts["eroded"]} mask '
+                              f'pixels has valid depth in {tuple(config.depth_range)} m')
     if 0 < config.max_points < len(pts):
         pts = pts[np.sort(rng.choice(len(pts), config.max_points, replace=False))]
     cleaned, steps = clean_segment(pts, config)

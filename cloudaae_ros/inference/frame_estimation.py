@@ -17,7 +17,7 @@ import time
 import numpy as np
 import torch
 
-from cloudaae_ros.geometry.backprojection import depth_to_metres, prepare_segment, \
+from cloudaae_ros.geometry.backprojection import depth_to_metres, ERODE_AUTO, prepare_segment, \
     SegmentRejected
 from cloudaae_ros.inference.class_colours import colour_image
 from cloudaae_ros.inference.results import FrameResult, PreparedFrame
@@ -63,9 +63,9 @@ class FrameEstimation:
 
         Args:
             depth, K, segments, depth_scale, rng: as :meth:`estimate_frame`.
-            erode: leave out each mask's border (``SegmentConfig.erode_px``); False for
-                masks cut from the depth frame itself (a track's predicted segment), whose
-                border pixels already agree with the depth.
+            erode: leave out each mask's border (:func:`erode_px`); False for masks cut
+                from the depth frame itself (a track's predicted segment), whose border
+                pixels already agree with the depth.
 
         Returns:
             PreparedFrame of the usable segments (in input order) and the rejected ones.
@@ -73,9 +73,9 @@ class FrameEstimation:
         """
         rng = np.random.default_rng(0) if rng is None else rng
         t0 = time.perf_counter()
-        cfg = replace(self.config.segment, n=self.num_points)
-        if not erode:
-            cfg = replace(cfg, erode_px=0)
+        cfg = replace(self.config.segment, n=self.num_points,
+                      erode_px=erode_px(self.config.segment, self.config.refinement)
+                      if erode else 0)
         for class_id, _mask in segments:
             self._check_class(class_id)
         rngs = rng.spawn(len(segments))  # one stream per segment: order-independent
@@ -106,6 +106,24 @@ class FrameEstimation:
         return FrameTensors(torch.from_numpy(metres).to(self.device),
                             torch.from_numpy(np.stack(masks)).to(self.device),
                             torch.as_tensor(np.asarray(K, np.float32), device=self.device))
+
+
+#: ``SegmentConfig.erode_px`` ERODE_AUTO by refinement, pixels. Measured on 2026-12-22
+#: (model card, "The real frames against their rendered twins"): 1 px raised the network's
+#: pose and the paper's ICP on the real frames (89.3 -> 90.8, 91.9 -> 93.0 AUC ADD-S) and the
+#: rendered test set (88.4 -> 88.9, 90.4 -> 91.0); with the hypotheses search it moved the
+#: real frames' tracking 97.9 -> 97.5 (box twins) and the demo's ADD(-S) 24/24 -> 22/24.
+ERODE_BY_REFINEMENT = {'none': 1, 'icp': 1, 'hypotheses': 0}
+
+
+def erode_px(segment, refinement):
+    """The mask erosion of a SegmentConfig for a refinement (ERODE_AUTO resolved), pixels."""
+    if segment.erode_px != ERODE_AUTO:
+        return segment.erode_px
+    if refinement not in ERODE_BY_REFINEMENT:
+        raise ValueError(f'unknown refinement {refinement!r}: one of '
+                         f'{sorted(ERODE_BY_REFINEMENT)}')
+    return ERODE_BY_REFINEMENT[refinement]
 
 
 def _with_index(estimate, index):

@@ -4,7 +4,7 @@
 
 from dataclasses import dataclass, fields
 
-from cloudaae_ros.geometry.backprojection import DEPTH_RANGE, SegmentConfig
+from cloudaae_ros.geometry.backprojection import DEPTH_RANGE, ERODE_AUTO, SegmentConfig
 from cloudaae_ros.geometry.icp import IcpConfig
 from cloudaae_ros.inference.estimator import EstimatorConfig, REFINEMENTS
 from cloudaae_ros.inference.hypotheses import HypothesisConfig
@@ -95,7 +95,9 @@ class PoseEstimatorParams:
     segment_erode_px: int = param(SegmentConfig.erode_px, "A mask's outer ring of this many "
                                   'pixels is left out of its segment (there the depth often '
                                   'shows the background), unless too few points would '
-                                  'remain; 0 = none.', range=(0, 20))
+                                  'remain; 0 = none, -1 = by refinement: 1 with none and '
+                                  'icp, 0 with hypotheses and for boxes (cut from the depth '
+                                  'already).', range=(-1, 20))
     depth_min: float = param(DEPTH_RANGE[0], 'Nearest valid depth, m.', range=(0.0, 100.0))
     depth_max: float = param(DEPTH_RANGE[1], 'Farthest valid depth, m.', range=(0.001, 100.0))
     sync_slop: float = param(0.01, 'Largest stamp spread of a matched depth / camera_info / '
@@ -342,7 +344,9 @@ class PoseEstimatorParams:
                                         depth_tolerance=self.depth_tolerance),
             segment=SegmentConfig(min_points=self.min_segment_points,
                                   depth_range=(self.depth_min, self.depth_max),
-                                  erode_px=self.segment_erode_px),
+                                  erode_px=0 if self.segmentation_input == 'boxes'
+                                  and self.segment_erode_px == ERODE_AUTO
+                                  else self.segment_erode_px),
             network_off=parse_network_off(self.network_off))
 
 
