@@ -19,8 +19,9 @@ network only and with the paper's ICP:
 Per object it also prints how the real depth sits on the ground-truth pose, over the pixels
 of the real mask where both the real depth and the rendered surface exist: the median of
 real minus rendered depth (a systematic offset of pose or sensor, mm), the median absolute
-deviation around it (noise, mm) and the fraction of pixels more than 1 cm off (mask bleed
-onto the background, misregistration), with the same numbers for the twin, and how the off
+deviation around it (noise, mm) and the fraction of pixels more than 1 cm off (depth that
+does not line up with the labels, e.g. the background seen at their border; pixels outside
+the rendered silhouette are not counted), with the same numbers for the twin, and how the off
 pixels lie by pixel ring from the mask's border.
 """
 
