@@ -74,36 +74,52 @@ def render_twin(frame, meshes, config, rng):
                                  K=tuple(float(v) for v in frame.K.reshape(-1)))
     objects = [meshes[obj_id_to_class_id(g.obj_id)] for g in frame.gts]
     rendered = render_frame(objects, frame_poses(frame), frame.K, config, rng)
-    on_object = rendered['depth_clean_m'] > 0  # (H, W): an annotated object is in front
-    hit = np.zeros_like(on_object)
-    for m in rendered['masks_exact']:
-        hit |= m
-    depth = np.where(hit, rendered['depth_m'], frame.depth).astype(np.float32)
-    assert np.array_equal(hit, on_object)  # no background was rendered
+    on_object = rendered['depth_clean_m'] > 0  # (H, W): only the annotated objects render
+    depth = np.where(on_object, rendered['depth_m'], frame.depth).astype(np.float32)
     return depth, rendered
+
+
+class Twins:
+    """The rendered twins of one split's frames, each rendered once (seeded per frame)."""
+
+    def __init__(self, meshes, config, seed):
+        """Keep the meshes, the RenderConfig and the seed; nothing is rendered yet."""
+        self._meshes, self._config, self._seed = meshes, config, int(seed)
+        self._cache = {}
+
+    def of(self, frame):
+        """(depth (H, W) float32 metres, render dict) of :func:`render_twin` for ``frame``.
+
+        The dict keeps ``depth_clean_m``, ``masks_exact`` and ``masks`` only.
+        """
+        key = (int(frame.scene_id), int(frame.im_id))
+        if key not in self._cache:
+            rng = np.random.default_rng([self._seed, *key])
+            depth, rendered = render_twin(frame, self._meshes, self._config, rng)
+            self._cache[key] = depth, {k: rendered[k] for k in
+                                       ('depth_clean_m', 'masks_exact', 'masks')}
+        return self._cache[key]
 
 
 class TwinDataset(BopDataset):
     """A BOP split whose frames are replaced by their rendered twins (see the module)."""
 
-    def __init__(self, root, meshes, config, seed, real_masks):
-        """Open ``root`` like BopDataset; twins are rendered on :meth:`load_frame`."""
+    def __init__(self, root, twins, real_masks):
+        """Open ``root`` like BopDataset; ``twins`` (:class:`Twins`) renders the frames."""
         super().__init__(root, 'test')
-        self._meshes, self._config = meshes, config
-        self._seed, self._real_masks = int(seed), bool(real_masks)
+        self._twins, self._real_masks = twins, bool(real_masks)
 
     def load_frame(self, scene_id, im_id):
-        """The twin of one real frame (same seed per frame: the same twin every time)."""
+        """The twin of one real frame."""
         frame = super().load_frame(scene_id, im_id)
-        rng = np.random.default_rng([self._seed, int(scene_id), int(im_id)])
-        depth, rendered = render_twin(frame, self._meshes, self._config, rng)
+        depth, rendered = self._twins.of(frame)
         gts = frame.gts if self._real_masks else tuple(
             dataclasses.replace(g, mask_visib=m) for g, m in zip(frame.gts, rendered['masks']))
         raw = np.rint(depth / frame.depth_scale).astype(np.uint16)
         return dataclasses.replace(frame, depth=depth, depth_raw=raw, gts=gts)
 
 
-def surface_residuals(frame, meshes, config, rng):
+def surface_residuals(frame, twins):
     """Real minus rendered depth on each instance's real mask, for the real frame and twin.
 
     Returns:
@@ -113,7 +129,7 @@ def surface_residuals(frame, meshes, config, rng):
         valid, and each real one's pixel ring counted from the mask's border (0 = outermost).
 
     """
-    twin, rendered = render_twin(frame, meshes, config, rng)
+    twin, rendered = twins.of(frame)
     clean = rendered['depth_clean_m']
     out = []
     for g, exact in zip(frame.gts, rendered['masks_exact']):
@@ -147,15 +163,14 @@ def residual_stats(diffs):
     return med * 1e3, mad * 1e3, off * 100.0
 
 
-def print_residuals(root, meshes, config, seed, rings=None):
+def print_residuals(root, twins, rings=None):
     """Print the per-object residual table; return the pooled (real, twin) stats."""
     rings = RINGS if rings is None else rings
     data = BopDataset(root, 'test')
     per_obj = defaultdict(lambda: ([], []))
     ring_all, ring_off = np.zeros(rings), np.zeros(rings)
     for frame in data.frames():
-        rng = np.random.default_rng([seed, frame.scene_id, frame.im_id])
-        for obj_id, real, twin, ring in surface_residuals(frame, meshes, config, rng):
+        for obj_id, real, twin, ring in surface_residuals(frame, twins):
             per_obj[obj_id][0].append(real)
             per_obj[obj_id][1].append(twin)
             ring = np.minimum(ring, rings - 1)
@@ -185,20 +200,18 @@ class OracleDataset(BopDataset):
 
     A mask keeps the pixels whose depth is within ``tolerance`` of the instance's own clean
     render at its ground-truth pose, and those without depth: what a perfect cleaning could
-    do. It uses the truth,
-    so it bounds a cleaning step; it is not one.
+    do. It uses the truth, so it bounds a cleaning step; it is not one.
     """
 
-    def __init__(self, root, meshes, config, tolerance=0.02):
-        """Open ``root`` like BopDataset; masks are cut on :meth:`load_frame`."""
+    def __init__(self, root, twins, tolerance=0.02):
+        """Open ``root`` like BopDataset; ``twins`` (:class:`Twins`) gives the renders."""
         super().__init__(root, 'test')
-        self._meshes, self._config, self._tolerance = meshes, config, float(tolerance)
+        self._twins, self._tolerance = twins, float(tolerance)
 
     def load_frame(self, scene_id, im_id):
         """The real frame with each mask cut to the true surface."""
         frame = super().load_frame(scene_id, im_id)
-        _depth, rendered = render_twin(frame, self._meshes, self._config,
-                                       np.random.default_rng(0))
+        _depth, rendered = self._twins.of(frame)  # the clean surface: noise plays no part
         clean, valid = rendered['depth_clean_m'], frame.depth > 0
         gts = []
         for g, own in zip(frame.gts, rendered['masks_exact']):
@@ -230,14 +243,14 @@ def main(argv=None):
                    'segment (default -1: as the estimator does for none and icp, 1 px)')
     args = p.parse_args(argv)
     root = real_frames(args.real)
-    meshes, config = load_meshes(), RenderConfig(table=False)
-    (real_res, twin_res) = print_residuals(root, meshes, config, args.seed)
+    twins = Twins(load_meshes(), RenderConfig(table=False), args.seed)
+    (real_res, twin_res) = print_residuals(root, twins)
     print('pooled residuals: real %.1f / %.1f mm, %.1f %%; twin %.1f / %.1f mm, %.1f %%'
           % (*real_res, *twin_res))
     sets = {'real': BopDataset(root, 'test'),
-            'twin': TwinDataset(root, meshes, config, args.seed, real_masks=False),
-            'twin, real masks': TwinDataset(root, meshes, config, args.seed, real_masks=True),
-            'real, oracle masks': OracleDataset(root, meshes, config)}
+            'twin': TwinDataset(root, twins, real_masks=False),
+            'twin, real masks': TwinDataset(root, twins, real_masks=True),
+            'real, oracle masks': OracleDataset(root, twins)}
     econf = EstimatorConfig(checkpoint=str(ckpt.resolve_checkpoint(args.checkpoint)),
                             device='cpu', refinement='none',
                             segment=SegmentConfig(erode_px=args.erode_px))

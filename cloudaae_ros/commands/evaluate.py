@@ -15,6 +15,7 @@ from pathlib import Path
 import sys
 
 from cloudaae_ros.geometry.backprojection import ERODE_AUTO, SegmentConfig
+from cloudaae_ros.inference.box_segments import box_segment_config
 from cloudaae_ros.inference.estimator import EstimatorConfig, REFINEMENTS
 from cloudaae_ros.inference.tracker import TrackerConfig
 
@@ -107,9 +108,8 @@ def _segment_config(args):
     if args.erode_px < ERODE_AUTO:
         raise ValueError(f'--erode-px must be >= 0, or {ERODE_AUTO} (by refinement), got '
                          f'{args.erode_px}')
-    if args.boxes and args.erode_px == ERODE_AUTO:
-        return SegmentConfig(erode_px=0)
-    return SegmentConfig(erode_px=args.erode_px)
+    segment = SegmentConfig(erode_px=args.erode_px)
+    return box_segment_config(segment) if args.boxes else segment
 
 
 def _outputs(args):

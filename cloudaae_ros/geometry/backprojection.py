@@ -230,9 +230,7 @@ def erode_mask(mask, radius):
     mask = np.asarray(mask)
     if mask.ndim != 2:
         raise ValueError(f'mask must have shape (H, W), got {mask.shape}')
-    if mask.dtype != np.bool_ and not np.issubdtype(mask.dtype, np.integer):
-        raise TypeError(f'mask must be bool or integer (non-zero = inside), got {mask.dtype}')
-    inside = mask.astype(bool)
+    inside = _check_mask(mask, mask.shape)
     if radius == 0 or not inside.any():
         return inside
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))

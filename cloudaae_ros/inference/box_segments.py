@@ -35,13 +35,13 @@ pixel ``(u, v)`` with centre ``(u + 0.5, v + 0.5)`` in these coordinates is insi
 """
 
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
 
 from cloudaae_ros.geometry.backprojection import (_check_range, check_intrinsics, DEPTH_RANGE,
-                                                  depth_to_metres)
+                                                  depth_to_metres, ERODE_AUTO)
 from cloudaae_ros.geometry.depth_regions import (concave_pixels, depth_regions, grow_region,
                                                  pixel_points, support_plane)
 
@@ -107,6 +107,15 @@ class BoxSegmentConfig:
             raise ValueError('BoxSegmentConfig.centre_sigma and diameter_margin must be > 0')
         if self.crease_smooth_px < 1 or self.crease_span_px < 1:
             raise ValueError('BoxSegmentConfig.crease_smooth_px and crease_span_px must be >= 1')
+
+
+def box_segment_config(segment):
+    """The SegmentConfig for segments cut from boxes: ERODE_AUTO is no erosion.
+
+    A box's cut is the depth image's own region, so its border needs no erosion; an
+    explicit ``erode_px`` is kept.
+    """
+    return replace(segment, erode_px=0) if segment.erode_px == ERODE_AUTO else segment
 
 
 def centre_size_to_box(cx, cy, width, height):

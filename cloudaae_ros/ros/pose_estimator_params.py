@@ -4,8 +4,9 @@
 
 from dataclasses import dataclass, fields
 
-from cloudaae_ros.geometry.backprojection import DEPTH_RANGE, ERODE_AUTO, SegmentConfig
+from cloudaae_ros.geometry.backprojection import DEPTH_RANGE, SegmentConfig
 from cloudaae_ros.geometry.icp import IcpConfig
+from cloudaae_ros.inference.box_segments import box_segment_config
 from cloudaae_ros.inference.estimator import EstimatorConfig, REFINEMENTS
 from cloudaae_ros.inference.hypotheses import HypothesisConfig
 from cloudaae_ros.inference.tracker import TrackerConfig
@@ -336,17 +337,18 @@ class PoseEstimatorParams:
 
     def estimator_config(self):
         """Return the EstimatorConfig of these parameters."""
+        segment = SegmentConfig(min_points=self.min_segment_points,
+                                depth_range=(self.depth_min, self.depth_max),
+                                erode_px=self.segment_erode_px)
+        if self.segmentation_input == 'boxes':
+            segment = box_segment_config(segment)
         return EstimatorConfig(
             checkpoint=self.checkpoint, device=self.device, refinement=self.refinement,
             icp=IcpConfig(self.icp_iterations, self.icp_max_distance),
             hypotheses=HypothesisConfig(num_hypotheses=self.num_hypotheses,
                                         inlier_distance=self.inlier_distance,
                                         depth_tolerance=self.depth_tolerance),
-            segment=SegmentConfig(min_points=self.min_segment_points,
-                                  depth_range=(self.depth_min, self.depth_max),
-                                  erode_px=0 if self.segmentation_input == 'boxes'
-                                  and self.segment_erode_px == ERODE_AUTO
-                                  else self.segment_erode_px),
+            segment=segment,
             network_off=parse_network_off(self.network_off))
 
 
