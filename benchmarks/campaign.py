@@ -27,7 +27,7 @@ import time
 from benchmarks.common import machine, parser, result_line
 from benchmarks.convergence import score_segments, validation_set
 from cloudaae_ros.data.object_models import load_object_models, stack_model_points
-from cloudaae_ros.geometry.backprojection import ERODE_AUTO, SegmentConfig
+from cloudaae_ros.geometry.backprojection import SegmentConfig
 from cloudaae_ros.model import checkpoint as ckpt
 from cloudaae_ros.resources import config_path, share_directory
 from cloudaae_ros.training.config import load_train_spec
@@ -50,6 +50,10 @@ def add_set_arguments(p):
                    help="each mask's outer ring of this many pixels is left out of its "
                    'segment (0: whole masks, as before 2026-12-22; default -1: by '
                    'refinement, 1 with none and icp, 0 with hypotheses)')
+    p.add_argument('--min-component', type=float, default=SegmentConfig.min_component,
+                   help="a cleaned segment's connected components smaller than this fraction "
+                   'of its largest are dropped (0: none, as before 2026-12-22; default -1: by '
+                   'refinement, 0.25 with none and icp, 0 with hypotheses)')
 
 
 def scored_sets(args):
@@ -69,12 +73,17 @@ def dataset_scores(estimator, dataset):
     return pooled['auc_adds'], pooled['accuracy'], result.seconds / max(result.frames, 1)
 
 
-def score(path, sets, val, table, points, erode_px=ERODE_AUTO):
+def segment_config(args):
+    """The SegmentConfig of ``--erode-px`` and ``--min-component``."""
+    return SegmentConfig(erode_px=args.erode_px, min_component=args.min_component)
+
+
+def score(path, sets, val, table, points, segment=SegmentConfig()):
     """Every number of one checkpoint's row, from one estimator (weights loaded once)."""
     from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
     directory = ckpt.resolve_checkpoint(path)
     config = EstimatorConfig(checkpoint=str(directory), device='cpu', refinement='none',
-                             segment=SegmentConfig(erode_px=erode_px))
+                             segment=segment)
     with Estimator(config) as estimator:
         row = {'checkpoint': str(path), 'samples': int(estimator.meta['samples'])}
         for refine in ('none', 'icp'):
@@ -107,14 +116,15 @@ def main(argv=None):
     rows = []
     for path in args.checkpoints:
         t0 = time.perf_counter()
-        row = score(path, sets, val, spec.classes, points, args.erode_px)
+        row = score(path, sets, val, spec.classes, points, segment_config(args))
         rows.append(row)
         cells = [f"{row[f'{n}_{r}_auc']:.1f} / {row[f'{n}_{r}_acc']:.1f} %"
                  for n in sets for r in ('none', 'icp')]
         print(f"| {path} | {row['samples']:,} | " + ' | '.join(cells)
               + f" | {row['val_rot_nosym_deg']:.1f} |  ({time.perf_counter() - t0:.0f} s)",
               flush=True)
-    print(f'machine: {machine()}; real frames: {sets["real"]}; erode_px {args.erode_px}')
+    print(f'machine: {machine()}; real frames: {sets["real"]}; erode_px {args.erode_px}, '
+          f'min_component {args.min_component:g}')
     for row in rows:
         print(result_line(**{k: v for k, v in row.items()}))
     return 0

@@ -25,10 +25,9 @@ import sys
 
 import numpy as np
 
-from benchmarks.campaign import add_set_arguments, scored_sets
+from benchmarks.campaign import add_set_arguments, scored_sets, segment_config
 from benchmarks.common import machine, parser, result_line
 from cloudaae_ros.evaluation.metrics import auc_losses
-from cloudaae_ros.geometry.backprojection import SegmentConfig
 from cloudaae_ros.geometry.rotations import geodesic_angle
 
 #: rotation error (degrees, to the nearest twin) above which a miss counts as turned over
@@ -118,7 +117,7 @@ def main(argv=None):
     sets = scored_sets(args)
     config = EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
                              refinement=args.refine[0],
-                             segment=SegmentConfig(erode_px=args.erode_px))
+                             segment=segment_config(args))
     with Estimator(config) as estimator:
         print(f'samples {estimator.meta.get("samples")}; machine: {machine(args.device)}')
         for refine in args.refine:

@@ -18,9 +18,9 @@ this process, so only their ratios to the default row's mean anything.
 import dataclasses
 import sys
 
-from benchmarks.campaign import add_set_arguments, dataset_scores, scored_sets
+from benchmarks.campaign import add_set_arguments, dataset_scores, scored_sets, \
+    segment_config
 from benchmarks.common import machine, parser, result_line
-from cloudaae_ros.geometry.backprojection import SegmentConfig
 
 
 def score_curve(estimator, sets, values):
@@ -51,7 +51,7 @@ def main(argv=None):
         raise ValueError(f'--values must be >= 0, got {args.values}')
     sets = scored_sets(args)
     with Estimator(EstimatorConfig(checkpoint=args.checkpoint, device=args.device,
-                                   segment=SegmentConfig(erode_px=args.erode_px))) as est:
+                                   segment=segment_config(args))) as est:
         if args.no_network:
             est = est.reconfigure(dataclasses.replace(est.config, network_off=tuple(
                 est.class_table.names[:est.network_classes])))

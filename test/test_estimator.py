@@ -205,6 +205,32 @@ def test_estimates_carry_a_pose_covariance(estimator, frame):
                                   depth_scale=frame.depth_scale).estimates[0].covariance is None
 
 
+def test_the_small_components_follow_the_refinement(frame):
+    """COMPONENT_AUTO: 0.25 for the network's pose and ICP, none for the search."""
+    from cloudaae_ros.geometry.backprojection import SegmentConfig
+    from cloudaae_ros.inference.frame_estimation import min_component
+    assert [min_component(SegmentConfig(), r) for r in ('none', 'icp', 'hypotheses')] == \
+        [0.25, 0.25, 0.0]
+    assert min_component(SegmentConfig(min_component=0.5), 'hypotheses') == 0.5
+    with pytest.raises(ValueError, match="unknown refinement 'fast'"):
+        min_component(SegmentConfig(), 'fast')
+    depth = frame.depth.copy()
+    mask = np.zeros(depth.shape, bool)
+    mask[100:160, 100:160] = True
+    depth[100:160, 100:160] = 0.8
+    depth[150:160, 100:160] = 1.0  # the mask's last 10 rows show the wall 20 cm behind
+    config = EstimatorConfig(device='cpu', refinement='none',
+                             segment=SegmentConfig(outlier_k=0, max_points=0, erode_px=0))
+
+    def cleaned_z(estimator):
+        prepared = estimator.prepare_frame(depth, frame.K, [(0, mask)])
+        return prepared.segments[0][2][:, 2]
+    with Estimator(config) as est:
+        assert np.allclose(cleaned_z(est), 0.8) and len(cleaned_z(est)) == 50 * 60
+        est.reconfigure(replace(config, refinement='hypotheses'))
+        assert len(cleaned_z(est)) == 60 * 60
+
+
 def test_the_mask_erosion_follows_the_refinement(frame):
     """ERODE_AUTO: 1 px for the network's pose and ICP, none for the search; tracks' cuts never."""
     from cloudaae_ros.geometry.backprojection import erode_mask, SegmentConfig
@@ -222,7 +248,8 @@ def test_the_mask_erosion_follows_the_refinement(frame):
         return [len(cleaned) for _c, _p, cleaned in prepared.segments]
 
     config = EstimatorConfig(device='cpu', refinement='none',
-                             segment=SegmentConfig(outlier_k=0, max_points=0))
+                             segment=SegmentConfig(outlier_k=0, max_points=0,
+                                                   min_component=0.0))
     with Estimator(config) as est:
         eroded, whole = cleaned_of(est), cleaned_of(est, erode=False)
         assert eroded == [int((erode_mask(m, 1) & valid).sum()) for _c, m in segments]

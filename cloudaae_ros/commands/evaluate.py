@@ -14,7 +14,7 @@ import argparse
 from pathlib import Path
 import sys
 
-from cloudaae_ros.geometry.backprojection import ERODE_AUTO, SegmentConfig
+from cloudaae_ros.geometry.backprojection import COMPONENT_AUTO, ERODE_AUTO, SegmentConfig
 from cloudaae_ros.inference.box_segments import box_segment_config
 from cloudaae_ros.inference.estimator import EstimatorConfig, REFINEMENTS
 from cloudaae_ros.inference.tracker import TrackerConfig
@@ -58,6 +58,10 @@ def build_parser():
                    help="leave each mask's outer ring of N px out of its segment (0 = none; "
                    'default -1: by refinement, 1 with none and icp, 0 with hypotheses and '
                    'with --boxes)')
+    p.add_argument('--min-component', type=float, default=COMPONENT_AUTO, metavar='F',
+                   help='drop the connected components (3 cm links) of a cleaned segment '
+                   "smaller than F times its largest (0 = none; default -1: by refinement, "
+                   '0.25 with none and icp, 0 with hypotheses)')
     p.add_argument('--mask-every', type=int, default=1, metavar='N', help='masks on every '
                    "N-th image of a scene only (the first included); the others are depth-only "
                    'frames, answered by the tracks (default: 1, every image)')
@@ -104,11 +108,14 @@ def _boxes(args):
 
 
 def _segment_config(args):
-    """Return the SegmentConfig of --erode-px (boxes, cut from the depth, are not eroded)."""
+    """The SegmentConfig of --erode-px / --min-component (boxes are not eroded)."""
     if args.erode_px < ERODE_AUTO:
         raise ValueError(f'--erode-px must be >= 0, or {ERODE_AUTO} (by refinement), got '
                          f'{args.erode_px}')
-    segment = SegmentConfig(erode_px=args.erode_px)
+    if not (args.min_component == COMPONENT_AUTO or 0 <= args.min_component <= 1):
+        raise ValueError(f'--min-component must be in [0, 1], or {COMPONENT_AUTO:g} (by '
+                         f'refinement), got {args.min_component}')
+    segment = SegmentConfig(erode_px=args.erode_px, min_component=args.min_component)
     return box_segment_config(segment) if args.boxes else segment
 
 

@@ -12,7 +12,8 @@ NaN, +-inf, negative) becomes 0 after :func:`depth_to_metres`, as in BOP's depth
 
 Pipeline: :func:`prepare_segment` = :func:`erode_mask` (the mask's border, where the depth
 often shows the background) -> :func:`backproject` -> :func:`clean_segment` (radius filter
-around the segment median, then statistical outlier removal) -> minimum point count ->
+around the segment median, statistical outlier removal, then the small connected
+components: :mod:`cloudaae_ros.geometry.point_components`) -> minimum point count ->
 :func:`resample` to ``n`` points. Rejections raise :class:`SegmentRejected`.
 """
 
@@ -23,6 +24,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from cloudaae_ros.geometry.point_components import large_components_mask
+
 DEPTH_RANGE = (0.1, 5.0)  # metres: the default valid depth (near, far)
 REASONS = frozenset({'size_mismatch', 'empty_mask', 'no_valid_depth', 'too_few_points',
                      'non_finite', 'degenerate', 'estimation_failed', 'search_error'})
@@ -30,6 +33,8 @@ MIN_POINTS_FLOOR = 10  # points: principal axes, Kabsch and the search need a sp
 MIN_SPREAD = 0.001  # metres: a segment thinner than this about its second axis is a line
 ERODE_AUTO = -1  # SegmentConfig.erode_px: chosen by the estimator's refinement
 DEFAULT_ERODE_PX = 1  # pixels: what prepare_segment alone makes of ERODE_AUTO
+COMPONENT_AUTO = -1.0  # SegmentConfig.min_component: chosen by the estimator's refinement
+DEFAULT_MIN_COMPONENT = 0.25  # what clean_segment alone makes of COMPONENT_AUTO
 
 
 class SegmentRejected(ValueError):
@@ -92,6 +97,15 @@ class SegmentConfig:
             label pixels where the object's surface is rendered at its true pose have depth
             more than 1 cm off it, a third of the outermost pixel ring
             (``benchmarks/domain_gap.py``); a segmenter's masks err at the border too.
+        component_radius: metres; after outlier removal, points this close are linked into
+            connected components (:mod:`cloudaae_ros.geometry.point_components`).
+        min_component: components with fewer points than this fraction of the largest
+            one's are dropped (0 = none: a background patch the mask bleeds onto, 1 to
+            20 cm behind the object, is such a component; an object cut in two by an
+            occluder keeps both halves). :data:`COMPONENT_AUTO` (-1, the default) lets the
+            estimator choose by its refinement
+            (``inference.frame_estimation.COMPONENT_BY_REFINEMENT``); :func:`clean_segment`
+            alone reads it as :data:`DEFAULT_MIN_COMPONENT`.
 
     """
 
@@ -104,6 +118,8 @@ class SegmentConfig:
     n: int = 256
     max_points: int = 2048
     erode_px: int = -1  # ERODE_AUTO
+    component_radius: float = 0.03
+    min_component: float = -1.0  # COMPONENT_AUTO
 
     def __post_init__(self):
         """Validate the fields."""
@@ -120,6 +136,12 @@ class SegmentConfig:
             raise ValueError(f'SegmentConfig.erode_px must be >= 0, or {ERODE_AUTO} (auto), '
                              f'got {self.erode_px}')
         _check_range(self.depth_range)
+        if not (np.isfinite(self.component_radius) and self.component_radius > 0):
+            raise ValueError('SegmentConfig.component_radius must be > 0, got '
+                             f'{self.component_radius}')
+        if not (self.min_component == COMPONENT_AUTO or 0 <= self.min_component <= 1):
+            raise ValueError(f'SegmentConfig.min_component must be in [0, 1], or '
+                             f'{COMPONENT_AUTO} (auto), got {self.min_component}')
         if not (np.isfinite(self.max_radius) and self.max_radius > 0):
             raise ValueError(f'SegmentConfig.max_radius must be > 0, got {self.max_radius}')
         if not (np.isfinite(self.outlier_std_ratio) and self.outlier_std_ratio > 0):
@@ -137,8 +159,8 @@ class PreparedSegment(NamedTuple):
         points: (n, 3) float32, metres, camera frame, resampled network input.
         cleaned: (M, 3) float32, metres, all points that survived cleaning.
         counts: dict of point counts per stage ('mask', 'eroded', 'valid', 'radius',
-            'outlier'); 'eroded' is the mask's pixel count after :func:`erode_mask` (the
-            mask's own when the erosion would leave too few points).
+            'outlier', 'component'); 'eroded' is the mask's pixel count after
+            :func:`erode_mask` (the mask's own when the erosion would leave too few points).
 
     """
 
@@ -318,16 +340,16 @@ def statistical_outlier_mask(points, k, std_ratio):
 
 
 def clean_segment(points, config):
-    """Drop far points and statistical outliers from a back-projected segment.
+    """Drop far points, statistical outliers and small components from a segment.
 
     Args:
         points: (M, 3) float, metres, camera frame.
         config: :class:`SegmentConfig` (uses max_radius, centre, outlier_k,
-            outlier_std_ratio).
+            outlier_std_ratio, component_radius, min_component).
 
     Returns:
         (cleaned, counts): (M', 3) array of the input dtype, metres, and a dict with
-        'input', 'radius' and 'outlier' point counts after each step.
+        'input', 'radius', 'outlier' and 'component' point counts after each step.
 
     """
     if not isinstance(config, SegmentConfig):
@@ -341,6 +363,11 @@ def clean_segment(points, config):
     if config.outlier_k > 0 and len(pts):
         pts = pts[statistical_outlier_mask(pts, config.outlier_k, config.outlier_std_ratio)]
     counts['outlier'] = len(pts)
+    fraction = (DEFAULT_MIN_COMPONENT if config.min_component == COMPONENT_AUTO
+                else config.min_component)
+    if fraction > 0 and len(pts) > 1:
+        pts = pts[large_components_mask(pts, config.component_radius, fraction)]
+    counts['component'] = len(pts)
     return pts, counts
 
 
@@ -453,7 +480,8 @@ def _prepared(depth, K, mask, n_mask, config, rng, depth_scale):
     if 0 < config.max_points < len(pts):
         pts = pts[np.sort(rng.choice(len(pts), config.max_points, replace=False))]
     cleaned, steps = clean_segment(pts, config)
-    counts.update(radius=steps['radius'], outlier=steps['outlier'])
+    counts.update(radius=steps['radius'], outlier=steps['outlier'],
+                  component=steps['component'])
     if len(cleaned) < config.min_points:
         raise SegmentRejected('too_few_points', len(cleaned),
                               f'{len(cleaned)} points after cleaning (counts {counts}), '

@@ -17,8 +17,8 @@ import time
 import numpy as np
 import torch
 
-from cloudaae_ros.geometry.backprojection import depth_to_metres, ERODE_AUTO, prepare_segment, \
-    SegmentRejected
+from cloudaae_ros.geometry.backprojection import COMPONENT_AUTO, depth_to_metres, ERODE_AUTO, \
+    prepare_segment, SegmentRejected
 from cloudaae_ros.inference.class_colours import colour_image
 from cloudaae_ros.inference.results import FrameResult, PreparedFrame
 from cloudaae_ros.inference.verification import FrameTensors
@@ -75,7 +75,9 @@ class FrameEstimation:
         t0 = time.perf_counter()
         cfg = replace(self.config.segment, n=self.num_points,
                       erode_px=erode_px(self.config.segment, self.config.refinement)
-                      if erode else 0)
+                      if erode else 0,
+                      min_component=min_component(self.config.segment,
+                                                  self.config.refinement))
         for class_id, _mask in segments:
             self._check_class(class_id)
         rngs = rng.spawn(len(segments))  # one stream per segment: order-independent
@@ -124,6 +126,23 @@ def erode_px(segment, refinement):
         raise ValueError(f'unknown refinement {refinement!r}: one of '
                          f'{sorted(ERODE_BY_REFINEMENT)}')
     return ERODE_BY_REFINEMENT[refinement]
+
+
+#: ``SegmentConfig.min_component`` COMPONENT_AUTO by refinement. Chosen on 2026-12-22 on
+#: the rendered test set, whole and with masks spoilt as a segmentation network's (model
+#: card, "The segments' small components"); the hypotheses search, which scores every
+#: segment point, keeps them all (its tables were measured without the filter).
+COMPONENT_BY_REFINEMENT = {'none': 0.25, 'icp': 0.25, 'hypotheses': 0.0}
+
+
+def min_component(segment, refinement):
+    """The small-component fraction of a SegmentConfig for a refinement (auto resolved)."""
+    if segment.min_component != COMPONENT_AUTO:
+        return segment.min_component
+    if refinement not in COMPONENT_BY_REFINEMENT:
+        raise ValueError(f'unknown refinement {refinement!r}: one of '
+                         f'{sorted(COMPONENT_BY_REFINEMENT)}')
+    return COMPONENT_BY_REFINEMENT[refinement]
 
 
 def _with_index(estimate, index):

@@ -99,6 +99,12 @@ class PoseEstimatorParams:
                                   'remain; 0 = none, -1 = by refinement: 1 with none and '
                                   'icp, 0 with hypotheses and for boxes (cut from the depth '
                                   'already).', range=(-1, 20))
+    segment_min_component: float = param(SegmentConfig.min_component, 'A cleaned segment\'s '
+                                         'connected components (points 3 cm apart linked) '
+                                         'smaller than this fraction of its largest are '
+                                         'dropped (a background patch the mask bleeds onto); '
+                                         '0 = none, -1 = by refinement: 0.25 with none and '
+                                         'icp, 0 with hypotheses.', range=(-1.0, 1.0))
     depth_min: float = param(DEPTH_RANGE[0], 'Nearest valid depth, m.', range=(0.0, 100.0))
     depth_max: float = param(DEPTH_RANGE[1], 'Farthest valid depth, m.', range=(0.001, 100.0))
     sync_slop: float = param(0.01, 'Largest stamp spread of a matched depth / camera_info / '
@@ -339,7 +345,8 @@ class PoseEstimatorParams:
         """Return the EstimatorConfig of these parameters."""
         segment = SegmentConfig(min_points=self.min_segment_points,
                                 depth_range=(self.depth_min, self.depth_max),
-                                erode_px=self.segment_erode_px)
+                                erode_px=self.segment_erode_px,
+                                min_component=self.segment_min_component)
         if self.segmentation_input == 'boxes':
             segment = box_segment_config(segment)
         return EstimatorConfig(
