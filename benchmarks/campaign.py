@@ -53,7 +53,7 @@ def add_set_arguments(p):
     p.add_argument('--min-component', type=float, default=SegmentConfig.min_component,
                    help="a cleaned segment's connected components smaller than this fraction "
                    'of its largest are dropped (0: none, as before 2026-12-22; default -1: by '
-                   'refinement, 0.25 with none and icp, 0 with hypotheses)')
+                   'refinement, 0.1 with none and icp, 0 with hypotheses)')
 
 
 def scored_sets(args):

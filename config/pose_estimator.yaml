@@ -18,7 +18,7 @@
     segment_erode_px: -1      # mask border left out of each segment, px; -1 .. 20 (0 = none,
                               # -1 = by refinement: 1 with none / icp, 0 with hypotheses / boxes)
     segment_min_component: -1.0  # drop a segment's components below this share of its largest;
-                              # -1 .. 1 (0 = none, -1 = by refinement: 0.25 none / icp, 0 hypotheses)
+                              # -1 .. 1 (0 = none, -1 = by refinement: 0.1 none / icp, 0 hypotheses)
     depth_min: 0.1            # metres
     depth_max: 5.0            # metres, > depth_min
     sync_slop: 0.01           # seconds, 0 .. 1

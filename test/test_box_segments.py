@@ -250,10 +250,13 @@ def test_cli_boxes(tmp_path, capsys):
     assert cli.main(argv) == 0
     summary = json.loads(out.with_suffix('.json').read_text())
     assert (summary['boxes'], summary['box_jitter'], summary['seed']) == (True, 0.1, 3)
+    assert (summary['erode_px'], summary['min_component']) == (-1, -1.0)
     assert summary['all']['instances'] == 4
     for extra, message in ((['--box-jitter', '1.5'], r'--box-jitter must be in \[0, 1\)'),
                            (['--box-jitter', '0.1'], '--box-jitter needs --boxes'),
-                           (['--erode-px', '-2'], r'--erode-px must be >= 0, or -1')):
+                           (['--erode-px', '-2'], r'--erode-px must be >= 0, or -1'),
+                           (['--min-component', '-0.5'],
+                            r'--min-component must be in \[0, 1\], or -1')):
         base = [a for a in argv if a not in ('--boxes', '--box-jitter', '0.1')]
         assert cli.main(base + extra) == 2
         assert message.replace('\\', '') in capsys.readouterr().err

@@ -206,11 +206,11 @@ def test_estimates_carry_a_pose_covariance(estimator, frame):
 
 
 def test_the_small_components_follow_the_refinement(frame):
-    """COMPONENT_AUTO: 0.25 for the network's pose and ICP, none for the search."""
+    """COMPONENT_AUTO: 0.1 for the network's pose and ICP, none for the search."""
     from cloudaae_ros.geometry.backprojection import SegmentConfig
     from cloudaae_ros.inference.frame_estimation import min_component
     assert [min_component(SegmentConfig(), r) for r in ('none', 'icp', 'hypotheses')] == \
-        [0.25, 0.25, 0.0]
+        [0.1, 0.1, 0.0]
     assert min_component(SegmentConfig(min_component=0.5), 'hypotheses') == 0.5
     with pytest.raises(ValueError, match="unknown refinement 'fast'"):
         min_component(SegmentConfig(), 'fast')
@@ -218,7 +218,7 @@ def test_the_small_components_follow_the_refinement(frame):
     mask = np.zeros(depth.shape, bool)
     mask[100:160, 100:160] = True
     depth[100:160, 100:160] = 0.8
-    depth[150:160, 100:160] = 1.0  # the mask's last 10 rows show the wall 20 cm behind
+    depth[155:160, 100:160] = 1.0  # the mask's last 5 rows show the wall 20 cm behind
     config = EstimatorConfig(device='cpu', refinement='none',
                              segment=SegmentConfig(outlier_k=0, max_points=0, erode_px=0))
 
@@ -226,7 +226,7 @@ def test_the_small_components_follow_the_refinement(frame):
         prepared = estimator.prepare_frame(depth, frame.K, [(0, mask)])
         return prepared.segments[0][2][:, 2]
     with Estimator(config) as est:
-        assert np.allclose(cleaned_z(est), 0.8) and len(cleaned_z(est)) == 50 * 60
+        assert np.allclose(cleaned_z(est), 0.8) and len(cleaned_z(est)) == 55 * 60
         est.reconfigure(replace(config, refinement='hypotheses'))
         assert len(cleaned_z(est)) == 60 * 60
 

@@ -9,10 +9,15 @@ from cloudaae_ros.geometry import backprojection as bp
 from cloudaae_ros.geometry.point_components import component_labels, large_components_mask
 
 
-def _labels_naive(points, radius):
-    """Slow reference: breadth-first search over the full distance matrix."""
+def _labels_naive(points, voxel):
+    """Slow reference: breadth-first search over every pair of points.
+
+    Two points are linked when their voxels (edge ``voxel``, grid origin at the points'
+    minimum corner) touch: indices at most 1 apart on every axis.
+    """
     pts = np.asarray(points, np.float64)
-    linked = np.linalg.norm(pts[:, None] - pts[None], axis=2) <= radius  # (M, M)
+    cells = np.floor((pts - pts.min(axis=0)) / voxel).astype(int)
+    linked = np.abs(cells[:, None] - cells[None]).max(axis=2) <= 1  # (M, M)
     labels = -np.ones(len(pts), dtype=int)
     k = 0
     for start in range(len(pts)):
@@ -39,10 +44,24 @@ def _same_partition(a, b):
 def test_component_labels_match_the_naive_reference(dtype, seed):
     rng = np.random.default_rng(seed)
     pts = (rng.random((300, 3)) * 0.3).astype(dtype)
-    k, labels = component_labels(pts, 0.02)
-    k_ref, labels_ref = _labels_naive(pts, 0.02)
+    k, labels = component_labels(pts, 0.01)
+    k_ref, labels_ref = _labels_naive(pts, 0.01)
     assert k == k_ref > 1
     assert _same_partition(labels, labels_ref)
+
+
+def test_points_closer_than_a_voxel_share_a_component_and_far_ones_do_not():
+    rng = np.random.default_rng(7)
+    pts = rng.random((400, 3)) * 0.4
+    _k, labels = component_labels(pts, 0.02)
+    dist = np.linalg.norm(pts[:, None] - pts[None], axis=2)  # (M, M)
+    near = dist < 0.02
+    assert np.all((labels[:, None] == labels[None])[near])
+    alone = np.array([[1.0, 1.0, 1.0]])  # 2 sqrt(3) voxels and more from every point
+    k2, labels2 = component_labels(np.concatenate([pts, alone]), 0.02)
+    assert k2 == _k + 1 and np.sum(labels2 == labels2[-1]) == 1
+    shifted = component_labels(pts + 10.0, 0.02)[1]  # the grid follows the points
+    assert _same_partition(labels, shifted)
 
 
 def _patch(rng, centre, count, size=0.05):
@@ -56,11 +75,11 @@ def test_large_components_mask_keeps_both_halves_and_drops_a_patch_behind():
     left, right = _patch(rng, (-0.05, 0, 1.0), 400), _patch(rng, (0.04, 0, 1.0), 300)
     behind = _patch(rng, (0.0, 0.04, 1.12), 60)  # a background patch 12 cm farther
     pts = np.concatenate([left, right, behind]).astype(np.float32)
-    keep = large_components_mask(pts, 0.03, 0.25)
+    keep = large_components_mask(pts, 0.015, 0.25)
     assert keep[:700].all() and not keep[700:].any()  # the 300 are 0.75 of the 400
-    assert large_components_mask(pts, 0.03, 0.0).all()
-    assert keep.sum() == large_components_mask(pts, 0.03, 0.7).sum()
-    assert large_components_mask(pts, 0.03, 1.0).sum() == 400
+    assert large_components_mask(pts, 0.015, 0.0).all()
+    assert keep.sum() == large_components_mask(pts, 0.015, 0.7).sum()
+    assert large_components_mask(pts, 0.015, 1.0).sum() == 400
     assert large_components_mask(pts, 0.5, 1.0).all()  # one component
 
 
@@ -69,8 +88,10 @@ def test_component_functions_reject_bad_input():
         component_labels(np.zeros((4, 2)), 0.01)
     with pytest.raises(TypeError, match='points must be a float array'):
         component_labels(np.zeros((4, 3), int), 0.01)
-    with pytest.raises(ValueError, match='radius must be > 0'):
+    with pytest.raises(ValueError, match='voxel must be > 0'):
         component_labels(np.zeros((4, 3)), 0.0)
+    with pytest.raises(ValueError, match='points must be finite'):
+        component_labels(np.full((4, 3), np.nan), 0.01)
     with pytest.raises(ValueError, match=r'min_fraction must be in \[0, 1\]'):
         large_components_mask(np.zeros((4, 3)), 0.01, 1.5)
     assert component_labels(np.zeros((0, 3)), 0.01)[0] == 0
@@ -78,18 +99,20 @@ def test_component_functions_reject_bad_input():
 
 def test_clean_segment_drops_small_components_unless_disabled():
     rng = np.random.default_rng(4)
-    obj, behind = _patch(rng, (0, 0, 0.8), 500), _patch(rng, (0, 0.03, 0.95), 80)
+    obj, behind = _patch(rng, (0, 0, 0.8), 500), _patch(rng, (0, 0.03, 0.95), 40)
     pts = np.concatenate([obj, behind]).astype(np.float32)
-    cleaned, counts = bp.clean_segment(pts, bp.SegmentConfig(outlier_k=0))
-    assert counts['outlier'] == 580 and counts['component'] == len(cleaned) == 500
+    cleaned, counts = bp.clean_segment(pts, bp.SegmentConfig(outlier_k=0))  # 0.1: auto
+    assert counts['outlier'] == 540 and counts['component'] == len(cleaned) == 500
     assert np.all(cleaned[:, 2] < 0.85)
     kept, counts = bp.clean_segment(pts, bp.SegmentConfig(outlier_k=0, min_component=0.0))
-    assert len(kept) == counts['component'] == 580
+    assert len(kept) == counts['component'] == 540
+    assert len(bp.clean_segment(pts, bp.SegmentConfig(outlier_k=0, min_component=0.05))[0]) \
+        == 540
     assert bp.SegmentConfig().min_component == bp.COMPONENT_AUTO == -1.0
     with pytest.raises(ValueError, match=r'min_component must be in \[0, 1\], or -1.0'):
         bp.SegmentConfig(min_component=2.0)
-    with pytest.raises(ValueError, match='component_radius must be > 0'):
-        bp.SegmentConfig(component_radius=0.0)
+    with pytest.raises(ValueError, match='component_voxel must be > 0'):
+        bp.SegmentConfig(component_voxel=0.0)
 
 
 def test_prepare_segment_leaves_out_the_background_a_mask_bleeds_onto():
@@ -98,8 +121,8 @@ def test_prepare_segment_leaves_out_the_background_a_mask_bleeds_onto():
     depth[200:260, 200:260] = 0.9  # the object
     mask = np.zeros((480, 640), bool)
     mask[200:260, 200:260] = True
-    mask[260:272, 200:260] = True  # the mask bleeds 12 rows onto the wall
+    mask[260:265, 200:260] = True  # the mask bleeds 5 rows onto the wall
     config = bp.SegmentConfig(outlier_k=0, max_points=0, erode_px=0)
     seg = bp.prepare_segment(depth, K, mask, config, np.random.default_rng(0))
-    assert seg.counts['valid'] == 72 * 60 and seg.counts['component'] == 60 * 60
+    assert seg.counts['valid'] == 65 * 60 and seg.counts['component'] == 60 * 60
     assert np.allclose(seg.cleaned[:, 2], 0.9)

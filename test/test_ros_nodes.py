@@ -132,6 +132,15 @@ def test_params_validation():
         .estimator_config().segment.erode_px == 1
     with pytest.raises(ParameterError, match="'segment_erode_px' = 21 is out of range"):
         PoseEstimatorParams(segment_erode_px=21)
+    # the small components: by refinement (-1) unless set, to a fraction in [0, 1]
+    assert PoseEstimatorParams().estimator_config().segment.min_component == -1.0
+    assert PoseEstimatorParams(segment_min_component=0.5).estimator_config() \
+        .segment.min_component == 0.5
+    with pytest.raises(ParameterError, match=r"'segment_min_component' = -0.5 must be -1 "
+                       r'\(by refinement\) or in \[0, 1\]'):
+        PoseEstimatorParams(segment_min_component=-0.5)
+    with pytest.raises(ParameterError, match="'segment_min_component' = 1.5 is out of range"):
+        PoseEstimatorParams(segment_min_component=1.5)
     with pytest.raises(ParameterError, match="'sync_max_latency' = 0.0 is out of range"):
         PoseEstimatorParams(sync_max_latency=0.0)
     cfg = PoseEstimatorParams(refinement='icp', icp_iterations=5, num_hypotheses=32,

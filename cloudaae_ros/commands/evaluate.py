@@ -59,9 +59,9 @@ def build_parser():
                    'default -1: by refinement, 1 with none and icp, 0 with hypotheses and '
                    'with --boxes)')
     p.add_argument('--min-component', type=float, default=COMPONENT_AUTO, metavar='F',
-                   help='drop the connected components (3 cm links) of a cleaned segment '
+                   help='drop the connected components (1.5 cm voxels) of a cleaned segment '
                    "smaller than F times its largest (0 = none; default -1: by refinement, "
-                   '0.25 with none and icp, 0 with hypotheses)')
+                   '0.1 with none and icp, 0 with hypotheses)')
     p.add_argument('--mask-every', type=int, default=1, metavar='N', help='masks on every '
                    "N-th image of a scene only (the first included); the others are depth-only "
                    'frames, answered by the tracks (default: 1, every image)')
@@ -150,6 +150,7 @@ def _meta(args, estimator, result):
             'mask_every': args.mask_every, 'mask_drop': args.mask_drop,
             'mask_noise': args.mask_noise, 'seed': args.seed,
             'boxes': args.boxes, 'box_jitter': args.box_jitter,
+            'erode_px': args.erode_px, 'min_component': args.min_component,
             'objects': args.objects, 'no_network': args.no_network, 'color': args.color,
             'device': str(estimator.device), 'frames': result.frames,
             'seconds': result.seconds, 'seconds_per_image': mean_time,

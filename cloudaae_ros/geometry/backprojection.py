@@ -34,7 +34,7 @@ MIN_SPREAD = 0.001  # metres: a segment thinner than this about its second axis 
 ERODE_AUTO = -1  # SegmentConfig.erode_px: chosen by the estimator's refinement
 DEFAULT_ERODE_PX = 1  # pixels: what prepare_segment alone makes of ERODE_AUTO
 COMPONENT_AUTO = -1.0  # SegmentConfig.min_component: chosen by the estimator's refinement
-DEFAULT_MIN_COMPONENT = 0.25  # what clean_segment alone makes of COMPONENT_AUTO
+DEFAULT_MIN_COMPONENT = 0.1  # what clean_segment alone makes of COMPONENT_AUTO
 
 
 class SegmentRejected(ValueError):
@@ -97,8 +97,9 @@ class SegmentConfig:
             label pixels where the object's surface is rendered at its true pose have depth
             more than 1 cm off it, a third of the outermost pixel ring
             (``benchmarks/domain_gap.py``); a segmenter's masks err at the border too.
-        component_radius: metres; after outlier removal, points this close are linked into
-            connected components (:mod:`cloudaae_ros.geometry.point_components`).
+        component_voxel: metres; after outlier removal the points are linked into connected
+            components on a grid of voxels of this edge (touching voxels linked: points
+            closer than the edge always are; :mod:`cloudaae_ros.geometry.point_components`).
         min_component: components with fewer points than this fraction of the largest
             one's are dropped (0 = none: a background patch the mask bleeds onto, 1 to
             20 cm behind the object, is such a component; an object cut in two by an
@@ -118,7 +119,7 @@ class SegmentConfig:
     n: int = 256
     max_points: int = 2048
     erode_px: int = -1  # ERODE_AUTO
-    component_radius: float = 0.03
+    component_voxel: float = 0.015
     min_component: float = -1.0  # COMPONENT_AUTO
 
     def __post_init__(self):
@@ -136,9 +137,9 @@ class SegmentConfig:
             raise ValueError(f'SegmentConfig.erode_px must be >= 0, or {ERODE_AUTO} (auto), '
                              f'got {self.erode_px}')
         _check_range(self.depth_range)
-        if not (np.isfinite(self.component_radius) and self.component_radius > 0):
-            raise ValueError('SegmentConfig.component_radius must be > 0, got '
-                             f'{self.component_radius}')
+        if not (np.isfinite(self.component_voxel) and self.component_voxel > 0):
+            raise ValueError('SegmentConfig.component_voxel must be > 0, got '
+                             f'{self.component_voxel}')
         if not (self.min_component == COMPONENT_AUTO or 0 <= self.min_component <= 1):
             raise ValueError(f'SegmentConfig.min_component must be in [0, 1], or '
                              f'{COMPONENT_AUTO} (auto), got {self.min_component}')
@@ -345,7 +346,7 @@ def clean_segment(points, config):
     Args:
         points: (M, 3) float, metres, camera frame.
         config: :class:`SegmentConfig` (uses max_radius, centre, outlier_k,
-            outlier_std_ratio, component_radius, min_component).
+            outlier_std_ratio, component_voxel, min_component).
 
     Returns:
         (cleaned, counts): (M', 3) array of the input dtype, metres, and a dict with
@@ -366,7 +367,7 @@ def clean_segment(points, config):
     fraction = (DEFAULT_MIN_COMPONENT if config.min_component == COMPONENT_AUTO
                 else config.min_component)
     if fraction > 0 and len(pts) > 1:
-        pts = pts[large_components_mask(pts, config.component_radius, fraction)]
+        pts = pts[large_components_mask(pts, config.component_voxel, fraction)]
     counts['component'] = len(pts)
     return pts, counts
 

@@ -132,7 +132,7 @@ def erode_px(segment, refinement):
 #: the rendered test set, whole and with masks spoilt as a segmentation network's (model
 #: card, "The segments' small components"); the hypotheses search, which scores every
 #: segment point, keeps them all (its tables were measured without the filter).
-COMPONENT_BY_REFINEMENT = {'none': 0.25, 'icp': 0.25, 'hypotheses': 0.0}
+COMPONENT_BY_REFINEMENT = {'none': 0.1, 'icp': 0.1, 'hypotheses': 0.0}
 
 
 def min_component(segment, refinement):

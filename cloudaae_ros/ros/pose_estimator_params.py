@@ -100,10 +100,10 @@ class PoseEstimatorParams:
                                   'icp, 0 with hypotheses and for boxes (cut from the depth '
                                   'already).', range=(-1, 20))
     segment_min_component: float = param(SegmentConfig.min_component, 'A cleaned segment\'s '
-                                         'connected components (points 3 cm apart linked) '
+                                         'connected components (touching 1.5 cm voxels) '
                                          'smaller than this fraction of its largest are '
                                          'dropped (a background patch the mask bleeds onto); '
-                                         '0 = none, -1 = by refinement: 0.25 with none and '
+                                         '0 = none, -1 = by refinement: 0.1 with none and '
                                          'icp, 0 with hypotheses.', range=(-1.0, 1.0))
     depth_min: float = param(DEPTH_RANGE[0], 'Nearest valid depth, m.', range=(0.0, 100.0))
     depth_max: float = param(DEPTH_RANGE[1], 'Farthest valid depth, m.', range=(0.001, 100.0))
@@ -319,6 +319,10 @@ class PoseEstimatorParams:
         if not self.depth_min < self.depth_max:
             raise ParameterError(f"parameters 'depth_min' ({self.depth_min}) and 'depth_max' "
                                  f'({self.depth_max}) must satisfy depth_min < depth_max')
+        if -1.0 < self.segment_min_component < 0.0:
+            raise ParameterError(f"parameter 'segment_min_component' = "
+                                 f'{self.segment_min_component} must be -1 (by refinement) '
+                                 'or in [0, 1]')
         try:
             EstimatorConfig(device=self.device)
         except ValueError as exc:
