@@ -14,7 +14,11 @@ scored, on the CPU:
   card's rows up to and including step 86,002 were scored with whole masks, 0);
 - on the fixed validation segments of ``benchmarks/convergence.py`` (``--per-class`` per
   class, seed 12345): the median symmetry-aware rotation error over the classes without a
-  symmetry, network only.
+  symmetry, network only;
+- with ``--seeds``, each AUC and ADD(-S) is the mean over those seeds of the estimator's
+  resampling of the cleaned segments to 256 points (default: the estimator's own, seed 0,
+  as every row of the model card up to 2026-12-22); on the 60 real frames that draw alone
+  moves the AUC by about 0.4, so a margin below that needs several.
 
 Prints a markdown table and one ``key=value`` line per checkpoint.
 """
@@ -23,6 +27,8 @@ import dataclasses
 from pathlib import Path
 import sys
 import time
+
+import numpy as np
 
 from benchmarks.common import machine, parser, result_line
 from benchmarks.convergence import score_segments, validation_set
@@ -64,13 +70,39 @@ def scored_sets(args):
     return sets
 
 
-def dataset_scores(estimator, dataset):
-    """(AUC ADD-S, ADD(-S) < 10 %, seconds per image) of ``estimator`` on a BOP test split."""
+class SeededEstimator:
+    """An Estimator whose frames are resampled from a given seed (else seed 0 each frame)."""
+
+    def __init__(self, estimator, seed):
+        """Wrap ``estimator``; ``seed`` (int) seeds each frame's resampling."""
+        self._estimator, self._seed = estimator, int(seed)
+
+    def __getattr__(self, name):
+        """Everything but estimate_frame is the wrapped estimator's."""
+        return getattr(self._estimator, name)
+
+    def estimate_frame(self, *args, **kwargs):
+        """Estimate a frame, resampled from this seed."""
+        kwargs['rng'] = np.random.default_rng(self._seed)
+        return self._estimator.estimate_frame(*args, **kwargs)
+
+
+def dataset_scores(estimator, dataset, seeds=None):
+    """(AUC ADD-S, ADD(-S) < 10 %, seconds per image) of ``estimator`` on a BOP test split.
+
+    With ``seeds`` (list of int) the AUC and ADD(-S) are means over those resampling seeds.
+    """
     from cloudaae_ros.data.bop_dataset import BopDataset
     from cloudaae_ros.evaluation.dataset_evaluation import evaluate_dataset
-    result = evaluate_dataset(BopDataset(dataset, 'test'), estimator)
-    pooled = result.table()['all']
-    return pooled['auc_adds'], pooled['accuracy'], result.seconds / max(result.frames, 1)
+    runs = [estimator] if not seeds else [SeededEstimator(estimator, s) for s in seeds]
+    aucs, accs, seconds = [], [], []
+    for run in runs:
+        result = evaluate_dataset(BopDataset(dataset, 'test'), run)
+        pooled = result.table()['all']
+        aucs.append(pooled['auc_adds'])
+        accs.append(pooled['accuracy'])
+        seconds.append(result.seconds / max(result.frames, 1))
+    return float(np.mean(aucs)), float(np.mean(accs)), float(np.mean(seconds))
 
 
 def segment_config(args):
@@ -78,7 +110,7 @@ def segment_config(args):
     return SegmentConfig(erode_px=args.erode_px, min_component=args.min_component)
 
 
-def score(path, sets, val, table, points, segment=SegmentConfig()):
+def score(path, sets, val, table, points, segment=SegmentConfig(), seeds=None):
     """Every number of one checkpoint's row, from one estimator (weights loaded once)."""
     from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
     directory = ckpt.resolve_checkpoint(path)
@@ -89,7 +121,7 @@ def score(path, sets, val, table, points, segment=SegmentConfig()):
         for refine in ('none', 'icp'):
             estimator = estimator.reconfigure(dataclasses.replace(config, refinement=refine))
             for name, dataset in sets.items():
-                auc, acc, _seconds = dataset_scores(estimator, dataset)
+                auc, acc, _seconds = dataset_scores(estimator, dataset, seeds)
                 row[f'{name}_{refine}_auc'], row[f'{name}_{refine}_acc'] = auc, acc
         # the median rotation error of the no-symmetry classes on the validation segments
         row['val_rot_nosym_deg'] = score_segments(estimator.net, val, table,
@@ -104,6 +136,8 @@ def main(argv=None):
                    default=[str(share_directory() / 'models' / 'ycbv_default')])
     add_set_arguments(p)
     p.add_argument('--per-class', type=int, default=8)
+    p.add_argument('--seeds', type=int, nargs='+', default=None,
+                   help='resampling seeds to average over (default: the estimator\'s own)')
     args = p.parse_args(argv)
     sets = scored_sets(args)
     spec = load_train_spec(str(config_path('train_ycbv.yaml')))
@@ -116,7 +150,7 @@ def main(argv=None):
     rows = []
     for path in args.checkpoints:
         t0 = time.perf_counter()
-        row = score(path, sets, val, spec.classes, points, segment_config(args))
+        row = score(path, sets, val, spec.classes, points, segment_config(args), args.seeds)
         rows.append(row)
         cells = [f"{row[f'{n}_{r}_auc']:.1f} / {row[f'{n}_{r}_acc']:.1f} %"
                  for n in sets for r in ('none', 'icp')]
@@ -124,7 +158,7 @@ def main(argv=None):
               + f" | {row['val_rot_nosym_deg']:.1f} |  ({time.perf_counter() - t0:.0f} s)",
               flush=True)
     print(f'machine: {machine()}; real frames: {sets["real"]}; erode_px {args.erode_px}, '
-          f'min_component {args.min_component:g}')
+          f'min_component {args.min_component:g}; seeds {args.seeds or "estimator"}')
     for row in rows:
         print(result_line(**{k: v for k, v in row.items()}))
     return 0

@@ -154,13 +154,17 @@ def mask_rings(mask, rings):
 
 
 def residual_stats(diffs):
-    """(median mm, MAD mm, % off the surface) of (P,) depth differences (metres)."""
+    """(median mm, MAD mm, % off the surface, % of it behind) of (P,) depth differences (m).
+
+    Behind: the measured depth is farther than the surface (a background seen at the pixel).
+    """
     if len(diffs) == 0:
-        return float('nan'), float('nan'), float('nan')
+        return float('nan'), float('nan'), float('nan'), float('nan')
     med = float(np.median(diffs))
     mad = float(np.median(np.abs(diffs - med)))
     off = float(np.mean(np.abs(diffs) > OFF_SURFACE_M))
-    return med * 1e3, mad * 1e3, off * 100.0
+    behind = float(np.mean(diffs > OFF_SURFACE_M))
+    return med * 1e3, mad * 1e3, off * 100.0, behind * 100.0
 
 
 def print_residuals(root, twins, rings=None):
@@ -176,7 +180,7 @@ def print_residuals(root, twins, rings=None):
             ring = np.minimum(ring, rings - 1)
             ring_all += np.bincount(ring, minlength=rings)
             ring_off += np.bincount(ring[np.abs(real) > OFF_SURFACE_M], minlength=rings)
-    print('| obj | pixels | real: median / MAD mm, off % | twin: median / MAD mm, off % |')
+    print('| obj | pixels | real: median / MAD mm, off % (behind %) | twin: the same |')
     print('|---|---|---|---|')
     pooled = ([], [])
     for obj_id in sorted(per_obj):
@@ -184,7 +188,7 @@ def print_residuals(root, twins, rings=None):
         for k in (0, 1):
             d = np.concatenate(per_obj[obj_id][k])
             pooled[k].append(d)
-            cells.append('%.1f / %.1f, %.1f %%' % residual_stats(d))
+            cells.append('%.1f / %.1f, %.1f %% (%.1f %%)' % residual_stats(d))
         print(f'| {obj_id} | {len(np.concatenate(per_obj[obj_id][0])):,} | '
               + ' | '.join(cells) + ' |')
     print('real pixels off the surface, by pixel ring from the mask border (ring r: what '
@@ -241,19 +245,24 @@ def main(argv=None):
     p.add_argument('--erode-px', type=int, default=SegmentConfig.erode_px,
                    help="each mask's outer ring of this many pixels is left out of its "
                    'segment (default -1: as the estimator does for none and icp, 1 px)')
+    p.add_argument('--min-component', type=float, default=SegmentConfig.min_component,
+                   help="a segment's connected components smaller than this fraction of its "
+                   'largest are dropped (default -1: as the estimator does, 0.1 with none '
+                   'and icp; 0: none, as before 2026-12-22)')
     args = p.parse_args(argv)
     root = real_frames(args.real)
     twins = Twins(load_meshes(), RenderConfig(table=False), args.seed)
     (real_res, twin_res) = print_residuals(root, twins)
-    print('pooled residuals: real %.1f / %.1f mm, %.1f %%; twin %.1f / %.1f mm, %.1f %%'
-          % (*real_res, *twin_res))
+    print('pooled residuals: real %.1f / %.1f mm, %.1f %% (behind %.1f %%); twin %.1f / %.1f '
+          'mm, %.1f %% (behind %.1f %%)' % (*real_res, *twin_res))
     sets = {'real': BopDataset(root, 'test'),
             'twin': TwinDataset(root, twins, real_masks=False),
             'twin, real masks': TwinDataset(root, twins, real_masks=True),
             'real, oracle masks': OracleDataset(root, twins)}
     econf = EstimatorConfig(checkpoint=str(ckpt.resolve_checkpoint(args.checkpoint)),
                             device='cpu', refinement='none',
-                            segment=SegmentConfig(erode_px=args.erode_px))
+                            segment=SegmentConfig(erode_px=args.erode_px,
+                                                  min_component=args.min_component))
     scores = {}
     with Estimator(econf) as estimator:
         for refine in ('none', 'icp'):
@@ -267,7 +276,7 @@ def main(argv=None):
         print(f'| {obj} | ' + ' | '.join('%.1f / %.1f %%' % scores[k][obj] for k in keys)
               + ' |')
     print(f'machine: {machine()}; real frames: {root}; checkpoint: {args.checkpoint}; '
-          f'erode_px {args.erode_px}')
+          f'erode_px {args.erode_px}, min_component {args.min_component:g}')
     print(result_line(**{f'{n.replace(", ", "_").replace(" ", "_")}_{r}_auc':
                          scores[n, r]['all'][0] for n, r in keys}))
     return 0

@@ -34,6 +34,7 @@ from reference_ops import edge_conv_naive
 from cloudaae_ros.geometry.backprojection import prepare_segment
 from cloudaae_ros.data.bop_dataset import BopDataset, frame_segments
 from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
+from cloudaae_ros.inference.frame_estimation import erode_px, min_component
 from cloudaae_ros.model.device import synchronize
 from cloudaae_ros.geometry.icp import refine_pose, refine_pose_open3d
 from cloudaae_ros.data.bop_rendering import render_bop_dataset
@@ -187,7 +188,9 @@ def main(argv=None):
         frame = six_object_frame(tmp)
     segs = frame_segments(frame)
     rng = np.random.default_rng(0)
-    cfg = replace(est.config.segment, n=est.num_points)
+    cfg = replace(est.config.segment, n=est.num_points,  # the segments the estimator makes
+                  erode_px=erode_px(est.config.segment, est.config.refinement),
+                  min_component=min_component(est.config.segment, est.config.refinement))
     prepared = [(c, prepare_segment(frame.depth_raw, frame.K, m, cfg, rng,
                                     depth_scale=frame.depth_scale)) for c, m in segs]
     forward, naive = forward_costs(est, *prepared[0], args.repeats * 4)

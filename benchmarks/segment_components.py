@@ -5,7 +5,7 @@
 After outlier removal a segment's points are linked into connected components on a voxel
 grid (``geometry.point_components``), and the components with fewer points than a fraction
 of the largest one's are dropped. For each voxel edge of ``--voxels`` and each fraction of
-``--fractions`` (0: none, 1: only the largest component) the bundled model (or
+``--fractions`` (0: none, 1: the largest component and any of its size) the bundled model (or
 ``--checkpoint``) is scored network only and with the paper's ICP, AUC ADD-S, on:
 
 - the rendered test set (``--rendered``, required; the model card's seed-2026 set), with its
@@ -16,7 +16,7 @@ of the largest one's are dropped. For each voxel edge of ``--voxels`` and each f
 
 Each cell is the mean (and spread) over ``--seeds``, the seeds of the estimator's resampling
 of the cleaned segments to the network's 256 points: on the 60 real frames that draw alone
-moves the AUC by about 0.4, on the rendered set by under 0.1.
+moves the AUC by 0.3 to 1.0, on the rendered set by up to 0.3.
 """
 
 import dataclasses
@@ -26,27 +26,10 @@ import time
 
 import numpy as np
 
-from benchmarks.campaign import real_frames
+from benchmarks.campaign import real_frames, SeededEstimator
 from benchmarks.common import machine, parser, result_line
 from cloudaae_ros.geometry.backprojection import SegmentConfig
 from cloudaae_ros.resources import default_checkpoint
-
-
-class SeededEstimator:
-    """An Estimator whose frames are resampled from a given seed (else seed 0 each frame)."""
-
-    def __init__(self, estimator, seed):
-        """Wrap ``estimator``; ``seed`` (int) seeds each frame's resampling."""
-        self._estimator, self._seed = estimator, int(seed)
-
-    def __getattr__(self, name):
-        """Everything but estimate_frame is the wrapped estimator's."""
-        return getattr(self._estimator, name)
-
-    def estimate_frame(self, *args, **kwargs):
-        """Estimate a frame, resampled from this seed."""
-        kwargs['rng'] = np.random.default_rng(self._seed)
-        return self._estimator.estimate_frame(*args, **kwargs)
 
 
 def set_auc(estimator, root, noisy, seed):

@@ -218,7 +218,7 @@ def test_the_small_components_follow_the_refinement(frame):
     mask = np.zeros(depth.shape, bool)
     mask[100:160, 100:160] = True
     depth[100:160, 100:160] = 0.8
-    depth[155:160, 100:160] = 1.0  # the mask's last 5 rows show the wall 20 cm behind
+    depth[157:160, 100:160] = 1.0  # the mask's last 3 rows show the wall 20 cm behind
     config = EstimatorConfig(device='cpu', refinement='none',
                              segment=SegmentConfig(outlier_k=0, max_points=0, erode_px=0))
 
@@ -226,9 +226,14 @@ def test_the_small_components_follow_the_refinement(frame):
         prepared = estimator.prepare_frame(depth, frame.K, [(0, mask)])
         return prepared.segments[0][2][:, 2]
     with Estimator(config) as est:
-        assert np.allclose(cleaned_z(est), 0.8) and len(cleaned_z(est)) == 55 * 60
+        assert np.allclose(cleaned_z(est), 0.8) and len(cleaned_z(est)) == 57 * 60
         est.reconfigure(replace(config, refinement='hypotheses'))
         assert len(cleaned_z(est)) == 60 * 60
+        est.reconfigure(replace(config, refinement='hypotheses', segment=replace(
+            config.segment, min_component=0.1)))
+        assert len(cleaned_z(est)) == 57 * 60  # an explicit fraction holds for the search
+        est.reconfigure(replace(config, segment=replace(config.segment, min_component=0.0)))
+        assert len(cleaned_z(est)) == 60 * 60  # and 0 for the network's pose
 
 
 def test_the_mask_erosion_follows_the_refinement(frame):

@@ -43,7 +43,7 @@ def _same_partition(a, b):
 @pytest.mark.parametrize('seed', [0, 1, 2])
 def test_component_labels_match_the_naive_reference(dtype, seed):
     rng = np.random.default_rng(seed)
-    pts = (rng.random((300, 3)) * 0.3).astype(dtype)
+    pts = (rng.random((300, 3)) * 0.15).astype(dtype)  # long chains and some islands
     k, labels = component_labels(pts, 0.01)
     k_ref, labels_ref = _labels_naive(pts, 0.01)
     assert k == k_ref > 1
@@ -92,6 +92,12 @@ def test_component_functions_reject_bad_input():
         component_labels(np.zeros((4, 3)), 0.0)
     with pytest.raises(ValueError, match='points must be finite'):
         component_labels(np.full((4, 3), np.nan), 0.01)
+    with pytest.raises(TypeError, match='voxel must be a number'):
+        component_labels(np.zeros((4, 3)), True)
+    with pytest.raises(TypeError, match='min_fraction must be a number'):
+        large_components_mask(np.zeros((4, 3)), 0.01, '0.1')
+    with pytest.raises(ValueError, match='points span more than 1000000 voxels'):
+        component_labels(np.array([[0.0, 0, 0], [1.0, 0, 0]]), 1e-7)
     with pytest.raises(ValueError, match=r'min_fraction must be in \[0, 1\]'):
         large_components_mask(np.zeros((4, 3)), 0.01, 1.5)
     assert component_labels(np.zeros((0, 3)), 0.01)[0] == 0

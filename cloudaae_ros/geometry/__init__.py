@@ -14,6 +14,9 @@ from cloudaae_ros.geometry.backprojection import (  # noqa: F401
     backproject, project, statistical_outlier_mask, clean_segment, resample, prepare_segment,
     REASONS, DEPTH_RANGE)
 
+from cloudaae_ros.geometry.point_components import (  # noqa: F401
+    component_labels, large_components_mask)
+
 from cloudaae_ros.geometry.hpr import (  # noqa: F401
     flip_radius, spherical_flip, hpr_open3d, hpr_with_occluders, REFERENCE_GAMMA)
 

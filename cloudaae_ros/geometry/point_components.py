@@ -7,7 +7,7 @@ indices differ by at most 1 on every axis: the 26-neighbourhood) are linked, and
 is a maximal set of points whose voxels are joined by links. So two points closer than the
 voxel size are always in one component, and two points more than 2 sqrt(3) voxel sizes apart
 are linked only through others. A pair search within a radius gives nearly the same
-components but costs 20-90 ms on a dense 2048-point segment; the grid costs about 1 ms.
+components but costs 20-90 ms on a dense 2048-point segment; the grid costs 1-3 ms.
 
 A segment's background patch (a mask that bleeds onto the table or the wall behind the
 object, 1 to 20 cm farther) is a component of its own, and so is a clump of stray points
@@ -21,6 +21,9 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+#: the grid's bound per axis (its cell count, a product of three, must fit an int64)
+MAX_CELLS_PER_AXIS = 1_000_000
+
 #: the 13 voxel offsets that, with their negatives, make the 26-neighbourhood
 _FORWARD = np.array([o for o in itertools.product((-1, 0, 1), repeat=3) if o > (0, 0, 0)])
 
@@ -33,9 +36,15 @@ def _check(points, voxel):
         raise TypeError(f'points must be a float array, got dtype {pts.dtype}')
     if not np.all(np.isfinite(pts)):
         raise ValueError('points must be finite')
+    if isinstance(voxel, bool) or not isinstance(voxel, (int, float, np.integer, np.floating)):
+        raise TypeError(f'voxel must be a number, got {voxel!r}')
     if not (np.isfinite(voxel) and voxel > 0):
         raise ValueError(f'voxel must be > 0, got {voxel}')
-    return pts.astype(np.float64)
+    pts = pts.astype(np.float64)
+    if len(pts) and np.any((pts.max(axis=0) - pts.min(axis=0)) / voxel > MAX_CELLS_PER_AXIS):
+        raise ValueError(f'points span more than {MAX_CELLS_PER_AXIS} voxels of {voxel} m on '
+                         'an axis')
+    return pts
 
 
 def component_labels(points, voxel):
@@ -85,6 +94,9 @@ def large_components_mask(points, voxel, min_fraction):
         (M,) bool, True for the points kept.
 
     """
+    if isinstance(min_fraction, bool) or not isinstance(
+            min_fraction, (int, float, np.integer, np.floating)):
+        raise TypeError(f'min_fraction must be a number, got {min_fraction!r}')
     if not 0 <= min_fraction <= 1:
         raise ValueError(f'min_fraction must be in [0, 1], got {min_fraction}')
     k, labels = component_labels(points, voxel)

@@ -131,7 +131,9 @@ def erode_px(segment, refinement):
 #: ``SegmentConfig.min_component`` COMPONENT_AUTO by refinement. Chosen on 2026-12-22 on
 #: the rendered test set, whole and with masks spoilt as a segmentation network's (model
 #: card, "The segments' small components"); the hypotheses search, which scores every
-#: segment point, keeps them all (its tables were measured without the filter).
+#: segment point, keeps them all (its tables were measured without the filter). Resolved
+#: by the estimator's refinement, like the erosion: with ``none`` or ``icp``, mesh-only
+#: objects, which are always searched, get the filtered (and eroded) segments too.
 COMPONENT_BY_REFINEMENT = {'none': 0.1, 'icp': 0.1, 'hypotheses': 0.0}
 
 
