@@ -118,14 +118,18 @@ class FrameEstimation:
 ERODE_BY_REFINEMENT = {'none': 1, 'icp': 1, 'hypotheses': 0}
 
 
+def _by_refinement(value, auto, table, refinement):
+    """``value``, or when it is ``auto`` the ``table`` entry (dict) of ``refinement``."""
+    if value != auto:
+        return value
+    if refinement not in table:
+        raise ValueError(f'unknown refinement {refinement!r}: one of {sorted(table)}')
+    return table[refinement]
+
+
 def erode_px(segment, refinement):
     """The mask erosion of a SegmentConfig for a refinement (ERODE_AUTO resolved), pixels."""
-    if segment.erode_px != ERODE_AUTO:
-        return segment.erode_px
-    if refinement not in ERODE_BY_REFINEMENT:
-        raise ValueError(f'unknown refinement {refinement!r}: one of '
-                         f'{sorted(ERODE_BY_REFINEMENT)}')
-    return ERODE_BY_REFINEMENT[refinement]
+    return _by_refinement(segment.erode_px, ERODE_AUTO, ERODE_BY_REFINEMENT, refinement)
 
 
 #: ``SegmentConfig.min_component`` COMPONENT_AUTO by refinement. Chosen on 2026-12-22 on
@@ -139,12 +143,8 @@ COMPONENT_BY_REFINEMENT = {'none': 0.1, 'icp': 0.1, 'hypotheses': 0.0}
 
 def min_component(segment, refinement):
     """The small-component fraction of a SegmentConfig for a refinement (auto resolved)."""
-    if segment.min_component != COMPONENT_AUTO:
-        return segment.min_component
-    if refinement not in COMPONENT_BY_REFINEMENT:
-        raise ValueError(f'unknown refinement {refinement!r}: one of '
-                         f'{sorted(COMPONENT_BY_REFINEMENT)}')
-    return COMPONENT_BY_REFINEMENT[refinement]
+    return _by_refinement(segment.min_component, COMPONENT_AUTO, COMPONENT_BY_REFINEMENT,
+                          refinement)
 
 
 def _with_index(estimate, index):
