@@ -251,6 +251,7 @@ def test_cli_boxes(tmp_path, capsys):
     summary = json.loads(out.with_suffix('.json').read_text())
     assert (summary['boxes'], summary['box_jitter'], summary['seed']) == (True, 0.1, 3)
     assert (summary['erode_px'], summary['min_component']) == (-1, -1.0)
+    assert summary['segments_used'] == {'erode_px': 0, 'min_component': 0.0}  # boxes, search
     assert summary['all']['instances'] == 4
     for extra, message in ((['--box-jitter', '1.5'], r'--box-jitter must be in \[0, 1\)'),
                            (['--box-jitter', '0.1'], '--box-jitter needs --boxes'),

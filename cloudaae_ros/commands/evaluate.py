@@ -139,6 +139,13 @@ def _progress(quiet):
     return report
 
 
+def _segments_used(config):
+    """The erosion (px) and small-component fraction the estimator's segments get."""
+    from cloudaae_ros.inference.frame_estimation import erode_px, min_component
+    return {'erode_px': erode_px(config.segment, config.refinement),
+            'min_component': min_component(config.segment, config.refinement)}
+
+
 def _meta(args, estimator, result):
     times = {}
     for r in result.records:
@@ -151,6 +158,7 @@ def _meta(args, estimator, result):
             'mask_noise': args.mask_noise, 'seed': args.seed,
             'boxes': args.boxes, 'box_jitter': args.box_jitter,
             'erode_px': args.erode_px, 'min_component': args.min_component,
+            'segments_used': _segments_used(estimator.config),
             'objects': args.objects, 'no_network': args.no_network, 'color': args.color,
             'device': str(estimator.device), 'frames': result.frames,
             'seconds': result.seconds, 'seconds_per_image': mean_time,
