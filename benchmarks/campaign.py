@@ -18,7 +18,7 @@ scored, on the CPU:
 - with ``--seeds``, each AUC and ADD(-S) is the mean over those seeds of the estimator's
   resampling of the cleaned segments to 256 points (default: the estimator's own, seed 0,
   as every row of the model card up to 2026-12-22); on the 60 real frames that draw alone
-  moves the AUC by about 0.4, so a margin below that needs several.
+  moves the AUC by 0.3 to 1.0, so a margin below that needs several.
 
 Prints a markdown table and one ``key=value`` line per checkpoint.
 """
@@ -87,17 +87,18 @@ class SeededEstimator:
         return self._estimator.estimate_frame(*args, **kwargs)
 
 
-def dataset_scores(estimator, dataset, seeds=None):
+def dataset_scores(estimator, dataset, seeds=None, masks=None):
     """(AUC ADD-S, ADD(-S) < 10 %, seconds per image) of ``estimator`` on a BOP test split.
 
-    With ``seeds`` (list of int) the AUC and ADD(-S) are means over those resampling seeds.
+    With ``seeds`` (list of int) the AUC and ADD(-S) are means over those resampling seeds;
+    ``masks`` is ``evaluate_dataset``'s (a MaskSchedule, or None: the ground-truth masks).
     """
     from cloudaae_ros.data.bop_dataset import BopDataset
     from cloudaae_ros.evaluation.dataset_evaluation import evaluate_dataset
     runs = [estimator] if not seeds else [SeededEstimator(estimator, s) for s in seeds]
     aucs, accs, seconds = [], [], []
     for run in runs:
-        result = evaluate_dataset(BopDataset(dataset, 'test'), run)
+        result = evaluate_dataset(BopDataset(dataset, 'test'), run, masks=masks)
         pooled = result.table()['all']
         aucs.append(pooled['auc_adds'])
         accs.append(pooled['accuracy'])

@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from benchmarks.campaign import real_frames, SeededEstimator
+from benchmarks.campaign import dataset_scores, real_frames
 from benchmarks.common import machine, parser, result_line
 from cloudaae_ros.geometry.backprojection import SegmentConfig
 from cloudaae_ros.resources import default_checkpoint
@@ -34,13 +34,9 @@ from cloudaae_ros.resources import default_checkpoint
 
 def set_auc(estimator, root, noisy, seed):
     """AUC ADD-S of the ``all`` row on a BOP test split (spoilt masks when ``noisy``)."""
-    from cloudaae_ros.data.bop_dataset import BopDataset
-    from cloudaae_ros.evaluation.dataset_evaluation import evaluate_dataset
     from cloudaae_ros.evaluation.mask_schedule import MaskNoise, MaskSchedule
     masks = MaskSchedule(noise=MaskNoise(), seed=0) if noisy else None
-    result = evaluate_dataset(BopDataset(root, 'test'), SeededEstimator(estimator, seed),
-                              masks=masks)
-    return result.table()['all']['auc_adds']
+    return dataset_scores(estimator, root, [seed], masks)[0]
 
 
 def fraction_scores(estimator, config, sets, seeds):
