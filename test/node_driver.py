@@ -313,14 +313,30 @@ def overload(driver, frames, rate_hz, seconds, window, settle=5.0):
     Returns:
         dict: 'windows' (list of dicts start_s, sent, answered, p50_ms, p95_ms), 'sent',
         'answered', 'wrong_answers' (answers with the wrong pose count or frame_id),
-        'dropped' (mailbox drops from /diagnostics over the run), 'sync_dropped'.
+        'dropped' (mailbox drops from /diagnostics over the run), 'sync_dropped',
+        'received' (complete frames the node took in, ``frames_received`` over the run: what
+        the transport lost before the node saw it is ``sent - received - sync_dropped``),
+        'processed' (``frames_processed`` over the run: answered, unless lost on the way
+        back), 'counters' (every integer /diagnostics value that changed over the run, as
+        its change; the counts are read from reports written before and after it).
 
     """
     def diag_counts():
-        d = driver.last_diagnostics()
-        return (int(d.get('frames_dropped', 0)),
-                sum(int(v) for k, v in d.items() if k.startswith('sync_dropped_')))
-    dropped0, sync0 = diag_counts()
+        counts = {}
+        for k, v in driver.last_diagnostics().items():
+            try:
+                counts[k] = int(v)
+            except ValueError:
+                pass
+        return counts
+
+    def settled_counts():
+        with driver.lock:
+            reports = len(driver.diagnostics)
+        # the second report from now was written after the last frame: it holds its counts
+        driver.wait(lambda: len(driver.diagnostics) >= reports + 2, settle)
+        return diag_counts()
+    before = settled_counts()
     sent = []  # (stamp ns, expected poses, frame_id)
     period = 1.0 / rate_hz
     start = time.monotonic()
@@ -334,11 +350,8 @@ def overload(driver, frames, rate_hz, seconds, window, settle=5.0):
         time.sleep(max(0.0, next_t - time.monotonic()))
     last = sent[-1][0]
     driver.wait(lambda: last in driver.answers, settle)
-    with driver.lock:
-        reports = len(driver.diagnostics)
-    # the second report from now was written after the last frame: it holds the final counts
-    driver.wait(lambda: len(driver.diagnostics) >= reports + 2, settle)
-    dropped1, sync1 = diag_counts()
+    after = settled_counts()
+    delta = {k: v - before.get(k, 0) for k, v in after.items() if v != before.get(k, 0)}
     t0 = sent[0][0]
     windows, wrong = [], 0
     with driver.lock:
@@ -355,7 +368,10 @@ def overload(driver, frames, rate_hz, seconds, window, settle=5.0):
             wrong += 1
     return {'windows': windows, 'sent': len(sent),
             'answered': sum(1 for s, _, _ in sent if s in answers), 'wrong_answers': wrong,
-            'dropped': dropped1 - dropped0, 'sync_dropped': sync1 - sync0}
+            'dropped': delta.get('frames_dropped', 0),
+            'sync_dropped': sum(v for k, v in delta.items() if k.startswith('sync_dropped_')),
+            'received': delta.get('frames_received', 0),
+            'processed': delta.get('frames_processed', 0), 'counters': delta}
 
 
 def spawn_estimator(env, params):

@@ -440,11 +440,21 @@ def test_short_overload_latency_stays_bounded(dds):
                          window=max(5.0, 2 * per_frame))
     first, last = result['windows'][0], result['windows'][-1]
     print(f'\noverload: {1000 * per_frame:.0f} ms per frame; windows {result["windows"]}; '
-          f'dropped {result["dropped"]}, sync dropped {result["sync_dropped"]}')
+          f'dropped {result["dropped"]}, sync dropped {result["sync_dropped"]}, '
+          f'received {result["received"]} of {result["sent"]}, counters {result["counters"]}')
     assert proc.poll() is None
     assert first['answered'] and last['answered'], result
     assert last['p95_ms'] < 2 * first['p95_ms'] + 500, result
     assert result['wrong_answers'] == 0
     assert result['dropped'] >= 1, result  # the mailbox dropped (and counted) the excess
-    assert result['answered'] + result['dropped'] + result['sync_dropped'] >= \
-        0.8 * result['sent'], result
+    # every frame the node took in is processed, or counted: dropped from the mailbox, or a
+    # late mask (a masked frame that a depth-only one displaced, see FrameInputs._offer)
+    # ignored, or used on the tracks without an answer of its own
+    counters = result['counters']
+    accounted = result['processed'] + result['dropped'] + \
+        counters.get('late_masks_ignored', 0) + counters.get('late_masks_used', 0)
+    assert accounted >= result['received'] - 1, result
+    assert result['answered'] >= 0.9 * result['processed'], result  # few lost on the way back
+    # what the transport lost before the node saw it (a keep-last reader overwritten while
+    # the executor was starved on a loaded machine) is bounded separately
+    assert result['received'] + result['sync_dropped'] >= 0.5 * result['sent'], result
