@@ -234,3 +234,64 @@ def test_export_keeps_the_model_card(tmp_path):
     assert (out / 'README.md').read_text() == '# model card\n'
     assert not (out / 'stale.txt').exists()
     assert (out / 'model.safetensors').is_file() and (out / 'config.json').is_file()
+
+
+def test_average_weights_is_the_mean_and_refuses_mismatches():
+    a, b, c = (_model(seed).state_dict() for seed in (1, 2, 3))
+    mean = ckpt.average_weights([a, b, c])
+    for name, value in c.items():
+        if value.is_floating_point():
+            # a naive reference: the sum of the three, one tensor at a time, over three
+            torch.testing.assert_close(mean[name], (a[name] + b[name] + c[name]) / 3)
+            assert mean[name].dtype == torch.float32
+        else:  # batch-norm step counters: the last one's
+            assert torch.equal(mean[name], value)
+    one = ckpt.average_weights([a])
+    assert all(torch.equal(one[k].to(v.dtype), v) for k, v in a.items())  # identity
+    half = ckpt.average_weights([{k: v.half() if v.is_floating_point() else v
+                                  for k, v in a.items()}, b])
+    assert all(v.dtype == torch.float32 for v in half.values() if v.is_floating_point())
+    with pytest.raises(ValueError, match='at least one set of weights'):
+        ckpt.average_weights([])
+    with pytest.raises(TypeError, match=r'weights\[0\] is not a dict of tensors'):
+        ckpt.average_weights([[1, 2], b])
+    fewer = {k: v for k, v in a.items() if k != next(iter(a))}
+    with pytest.raises(ValueError, match=r'weights\[0\] and the last differ in names'):
+        ckpt.average_weights([fewer, b])
+    other = dict(a)
+    name = next(k for k, v in a.items() if v.dim() == 2)
+    other[name] = torch.zeros(3, 3)
+    with pytest.raises(ValueError, match=rf'weights\[0\] and the last differ in shape: {name}'):
+        ckpt.average_weights([other, b])
+
+
+def test_export_averages_checkpoints_and_writes_float32(tmp_path):
+    from cloudaae_ros.commands.export import export_checkpoint, main
+    paths = []
+    for step, seed in ((10, 1), (20, 2)):
+        model = _model(seed)
+        paths.append(ckpt.save_checkpoint(tmp_path / f'ckpt-{step}', model,
+                                          {'step': step, 'network': {'n': 1}}))
+    out = export_checkpoint(paths, tmp_path / 'avg', {'note': 'x'})
+    config = json.loads((out / ckpt.CONFIG).read_text())
+    assert config['step'] == 20 and config['weights_dtype'] == 'float32'
+    assert config['model_card'] == {'averaged_checkpoints': '2 (steps 10, 20)', 'note': 'x'}
+    mean = ckpt.load_weights(out)
+    a, b = (ckpt.load_weights(p) for p in paths)
+    for name, value in b.items():
+        if value.is_floating_point():
+            torch.testing.assert_close(mean[name], (a[name] + value) / 2)
+    # a float16 source exported without --half is stored as the float32 it says it is
+    assert main(['--checkpoint', str(paths[0]), '--output', str(tmp_path / 'h'),
+                 '--half']) == 0
+    assert main(['--checkpoint', str(tmp_path / 'h'), '--output', str(tmp_path / 'f')]) == 0
+    back = ckpt.load_weights(tmp_path / 'f')
+    assert all(v.dtype == torch.float32 for v in back.values() if v.is_floating_point())
+    assert json.loads((tmp_path / 'f' / ckpt.CONFIG).read_text())['weights_dtype'] == 'float32'
+    other = ckpt.save_checkpoint(tmp_path / 'ckpt-30', _model(3),
+                                 {'step': 30, 'network': {'n': 2}})
+    with pytest.raises(ValueError, match='their network configs differ'):
+        export_checkpoint([paths[0], other], tmp_path / 'bad')
+    assert not (tmp_path / 'bad').exists()
+    with pytest.raises(ValueError, match='at least one checkpoint'):
+        export_checkpoint([], tmp_path / 'none')

@@ -3,7 +3,8 @@
 """``python -m cloudaae_ros export``: turn a training checkpoint into a deployable model.
 
 The exported directory holds only ``model.safetensors`` and ``config.json`` (no optimizer
-state), which is what the estimator and the ROS node load.
+state), which is what the estimator and the ROS node load. Several checkpoints of one run
+are exported as the mean of their weights (:func:`cloudaae_ros.model.average_weights`).
 """
 
 import argparse
@@ -14,13 +15,16 @@ import shutil
 import tempfile
 
 from safetensors.torch import save_file
+import torch
 
 
 def build_parser():
     """Return the argument parser."""
     p = argparse.ArgumentParser(prog='python -m cloudaae_ros export',
                                 description='Export weights + config of a checkpoint.')
-    p.add_argument('--checkpoint', required=True, help='checkpoint or run directory')
+    p.add_argument('--checkpoint', required=True, nargs='+',
+                   help='checkpoint or run directory; several (of one run, the newest last): '
+                        'the mean of their weights, with the last one\'s config')
     p.add_argument('--output', required=True, help='model directory to (re)write')
     p.add_argument('--note', action='append', default=[], metavar='KEY=VALUE',
                    help='extra facts stored under "model_card" in config.json')
@@ -30,35 +34,69 @@ def build_parser():
     return p
 
 
-def export_checkpoint(checkpoint, output, notes=None, half=False):
-    """Copy weights and config of ``checkpoint`` into ``output`` atomically.
+def _read_sources(checkpoints):
+    """Return (config, weights) of one checkpoint, or of several averaged (the last's config)."""
+    from cloudaae_ros.model import checkpoint as ckpt
+    sources = [ckpt.resolve_checkpoint(c) for c in checkpoints]
+    configs = [ckpt.read_config(s) for s in sources]
+    weights = [ckpt.load_weights(s) for s in sources]  # refuse to export corrupt weights
+    config = configs[-1]
+    if len(sources) == 1:
+        return config, weights[0]
+    for source, other in zip(sources[:-1], configs[:-1]):
+        for key in ('network', 'classes'):
+            if other.get(key) != config.get(key):
+                raise ValueError(f'cannot average {source} with {sources[-1]}: their {key} '
+                                 'configs differ')
+    steps = ', '.join(str(c.get('step', '?')) for c in configs)
+    config['model_card'] = {**config.get('model_card', {}),
+                            'averaged_checkpoints': f'{len(sources)} (steps {steps})'}
+    return config, ckpt.average_weights(weights)
 
-    A ``README.md`` (the model card) already in ``output`` is kept. With ``half`` the
-    floating-point tensors are stored as float16 (``config.json`` says so under
-    ``weights_dtype``); integer tensors are kept as they are.
+
+def export_checkpoint(checkpoint, output, notes=None, half=False):
+    """Write the weights and config of ``checkpoint`` into ``output`` atomically.
+
+    A ``README.md`` (the model card) already in ``output`` is kept. The floating-point
+    tensors are stored as float32, or with ``half`` as float16 (``config.json`` says which
+    under ``weights_dtype``); integer tensors are kept as they are.
+
+    Args:
+        checkpoint: a checkpoint or run directory, or a list of them: the mean of their
+            weights (the run's newest last; its config is the one written, with
+            ``model_card.averaged_checkpoints`` naming their steps).
+        output: the model directory to (re)write.
+        notes: dict of extra facts stored under ``model_card`` in ``config.json``.
+        half: store float16 weights.
 
     Returns:
         Path of the written model directory.
 
+    Raises:
+        ValueError: checkpoints to average whose network or class configs differ.
+
     """
     from cloudaae_ros.model import checkpoint as ckpt
-    source = ckpt.resolve_checkpoint(checkpoint)
-    config = ckpt.read_config(source)
-    weights = ckpt.load_weights(source)  # refuse to export corrupt weights
+    sources = [checkpoint] if isinstance(checkpoint, (str, os.PathLike)) else list(checkpoint)
+    if not sources:
+        raise ValueError('export needs at least one checkpoint')
+    config, weights = _read_sources(sources)
     config['model_card'] = {**config.get('model_card', {}), **(notes or {})}
     config.pop('optimizer', None)
     config['weights_dtype'] = 'float16' if half else 'float32'
+    dtype = torch.float16 if half else torch.float32
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=output.parent, prefix=f'.{output.name}.'))
-    if half:
-        save_file({k: v.half() if v.is_floating_point() else v for k, v in weights.items()},
-                  str(tmp / ckpt.WEIGHTS))
-    else:
-        shutil.copy2(source / ckpt.WEIGHTS, tmp / ckpt.WEIGHTS)
-    (tmp / ckpt.CONFIG).write_text(json.dumps(config, indent=1))
-    if (output / 'README.md').is_file():
-        shutil.copy2(output / 'README.md', tmp / 'README.md')  # the model card stays
+    try:
+        save_file({k: v.to(dtype) if v.is_floating_point() else v
+                   for k, v in weights.items()}, str(tmp / ckpt.WEIGHTS))
+        (tmp / ckpt.CONFIG).write_text(json.dumps(config, indent=1))
+        if (output / 'README.md').is_file():
+            shutil.copy2(output / 'README.md', tmp / 'README.md')  # the model card stays
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     old = None
     if output.exists():
         old = output.with_name(f'.{output.name}.old')
@@ -80,5 +118,5 @@ def main(argv=None):
             raise ValueError(f'--note must be KEY=VALUE, got {item!r}')
         notes[key] = value
     out = export_checkpoint(args.checkpoint, args.output, notes, args.half)
-    print(f'exported {args.checkpoint} to {out}')
+    print(f'exported {" + ".join(args.checkpoint)} to {out}')
     return 0

@@ -19,5 +19,6 @@ from cloudaae_ros.model.losses import (  # noqa: F401
 
 from cloudaae_ros.model.checkpoint import (  # noqa: F401
     CheckpointError, save_checkpoint, resolve_checkpoint, read_config, load_weights,
-    load_training_state, apply_weights, write_latest, list_checkpoints, prune_checkpoints,
+    load_training_state, apply_weights, average_weights, write_latest, list_checkpoints,
+    prune_checkpoints,
     WEIGHTS, CONFIG, STATE, LATEST, FORMAT)

@@ -185,6 +185,45 @@ def apply_weights(model, weights, source='checkpoint'):
                            f'into it on {device}: {exc}') from exc
 
 
+def average_weights(weights):
+    """Return the mean of several checkpoints' weights (stochastic weight averaging).
+
+    The checkpoints of one run late in its schedule lie near one another; their mean is a
+    steadier model than any one of them (Izmailov et al., 2018). Floating-point tensors
+    (weights and batch-norm running statistics) are averaged in float32; integer ones
+    (batch-norm ``num_batches_tracked``) are taken from the last dict.
+
+    Args:
+        weights: sequence of dicts name -> tensor (e.g. from :func:`load_weights`), at
+            least one, all with the same names and shapes (any floating dtype).
+
+    Returns:
+        dict name -> tensor, float32 for the floating-point ones.
+
+    Raises:
+        ValueError: no dicts, or names or shapes that differ between them.
+        TypeError: an item is not a dict of tensors.
+
+    """
+    weights = list(weights)
+    if not weights:
+        raise ValueError('average_weights needs at least one set of weights')
+    for i, w in enumerate(weights):
+        if not isinstance(w, dict) or not all(torch.is_tensor(v) for v in w.values()):
+            raise TypeError(f'weights[{i}] is not a dict of tensors')
+    last = weights[-1]
+    for i, w in enumerate(weights[:-1]):
+        if set(w) != set(last):
+            diff = sorted(set(w) ^ set(last))
+            raise ValueError(f'weights[{i}] and the last differ in names: '
+                             f'{", ".join(diff[:5])}{" ..." if len(diff) > 5 else ""}')
+        shapes = [k for k in sorted(last) if w[k].shape != last[k].shape]
+        if shapes:
+            raise ValueError(f'weights[{i}] and the last differ in shape: {", ".join(shapes[:5])}')
+    return {k: torch.stack([w[k].float() for w in weights]).mean(0)  # (*shape,)
+            if v.is_floating_point() else v.clone() for k, v in last.items()}
+
+
 def write_latest(run_dir, name):
     """Point ``run_dir/latest`` at checkpoint ``name`` (atomic)."""
     _write_atomic_text(Path(run_dir) / LATEST, name + '\n')
