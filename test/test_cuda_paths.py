@@ -156,6 +156,7 @@ def test_an_estimated_frame_matches_the_cpu(estimator, gpu_estimator, frame, cud
     assert [e.segment_index for e in res.estimates] == list(range(len(segments)))
     cpu = estimator.estimate_frame(frame.depth_raw, frame.K, segments,
                                    depth_scale=frame.depth_scale)
+    angles = []
     for e, ref in zip(res.estimates, cpu.estimates):
         assert e.class_id == ref.class_id and 0.0 <= e.score <= 1.0
         gt = frame.gts[e.segment_index]
@@ -167,20 +168,19 @@ def test_an_estimated_frame_matches_the_cpu(estimator, gpu_estimator, frame, cud
         assert np.linalg.norm(e.t - ref.t) < 0.01, e.segment_index
         points, classes = _network_input(gpu, segments, frame, e)
         R_net, t_net = estimator.predict(points, classes)
-        # The same network pass, fused on the CPU, gather-based on the device (float32 sums
-        # in another order: rotations agree to 1e-3, 0.06 degrees). Where two neighbours
-        # of a point are equally far at the k-th place (depth is quantised), either
-        # search may keep either one: the pass differs a little more.
-        tie = _knn_tie(points[0], gpu.net.config.k)
-        np.testing.assert_allclose(e.R_network, R_net[0], atol=1e-2 if tie else 1e-3)
-        np.testing.assert_allclose(e.t_network, t_net[0], atol=1e-3 if tie else 1e-4)
-
-
-def _knn_tie(points, k):
-    """Whether a point of (n, 3) ``points`` has a tie at its k-th nearest neighbour."""
-    d = np.sort(np.linalg.norm(points[:, None] - points[None], axis=2), axis=1)  # (n, n)
-    return bool(np.any(np.isclose(d[:, k - 1], d[:, k], rtol=0, atol=1e-7)
-                       | np.isclose(d[:, k], d[:, k + 1], rtol=0, atol=1e-7)))
+        # The same network pass, fused on the CPU, gather-based on the device: float32 sums
+        # in another order. Each EdgeConv recomputes its k-nearest graph in feature space,
+        # where some point of a 256-point segment nearly always has two neighbours within
+        # 1e-5 (relative) of each other at the k-th place: the two passes may keep
+        # different ones, which moves the network's pose by up to about a degree (0.85
+        # degrees, 0.33 mm measured on one of these five segments). With one graph the
+        # two layers agree to float precision (test_fused_ops), and so do most segments'
+        # passes (0.06 degrees: four of the five here).
+        cos = (np.trace(e.R_network.T @ R_net[0]) - 1.0) / 2.0
+        angles.append(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        assert angles[-1] < 3.0, (e.segment_index, angles)
+        np.testing.assert_allclose(e.t_network, t_net[0], atol=2e-3)
+    assert sum(a < 0.06 for a in angles) >= len(angles) / 2, angles
 
 
 def _network_input(est, segments, frame, estimate):
