@@ -64,8 +64,8 @@ def main(argv=None):
               f'{w["p95_ms"]:>8.0f}')
     print(f'sent {result["sent"]}, answered {result["answered"]} (wrong '
           f'{result["wrong_answers"]}), dropped by the mailbox {result["dropped"]}, by the '
-          f'synchroniser {result["sync_dropped"]}, lost before the node '
-          f'{result["sent"] - result["received"] - result["sync_dropped"]}; '
+          f'synchroniser {result["sync_dropped"]} (messages), never in the mailbox '
+          f'{result["sent"] - result["received"]}; '
           f'estimator alive: {alive}; RSS '
           f'{rss0 / 2**20:.0f} -> {rss1 / 2**20:.0f} MiB')
     print(result_line(p95_ms_first=result['windows'][0]['p95_ms'],

@@ -312,10 +312,13 @@ def overload(driver, frames, rate_hz, seconds, window, settle=5.0):
 
     Returns:
         dict: 'windows' (list of dicts start_s, sent, answered, p50_ms, p95_ms), 'sent',
-        'answered', 'wrong_answers' (answers with the wrong pose count or frame_id),
+        'answered' (stamps answered), 'messages' (PoseArray messages of the sent stamps: a
+        late mask's frame can be answered twice), 'wrong_answers' (answers with the wrong
+        pose count or frame_id),
         'dropped' (mailbox drops from /diagnostics over the run), 'sync_dropped',
-        'received' (complete frames the node took in, ``frames_received`` over the run: what
-        the transport lost before the node saw it is ``sent - received - sync_dropped``),
+        'received' (complete frames the node took in, ``frames_received`` over the run;
+        ``sent - received`` never reached its mailbox: lost in transport, or incomplete
+        sets the synchroniser dropped, counted per topic in ``sync_dropped``),
         'processed' (``frames_processed`` over the run: answered, unless lost on the way
         back), 'counters' (every integer /diagnostics value that changed over the run, as
         its change; the counts are read from reports written before and after it).
@@ -334,7 +337,8 @@ def overload(driver, frames, rate_hz, seconds, window, settle=5.0):
         with driver.lock:
             reports = len(driver.diagnostics)
         # the second report from now was written after the last frame: it holds its counts
-        driver.wait(lambda: len(driver.diagnostics) >= reports + 2, settle)
+        if not driver.wait(lambda: len(driver.diagnostics) >= reports + 2, settle):
+            raise RuntimeError(f'no fresh /diagnostics report within {settle} s')
         return diag_counts()
     before = settled_counts()
     sent = []  # (stamp ns, expected poses, frame_id)
@@ -356,6 +360,8 @@ def overload(driver, frames, rate_hz, seconds, window, settle=5.0):
     windows, wrong = [], 0
     with driver.lock:
         answers = dict(driver.answers)
+        stamps = {s for s, _, _ in sent}
+        messages = sum(1 for s in driver.order if s in stamps)  # repeats included
     for w in range(max(1, int(np.ceil(seconds / window)))):
         lo, hi = t0 + w * window * 1e9, t0 + (w + 1) * window * 1e9
         rows = [s for s in sent if lo <= s[0] < hi]
@@ -367,7 +373,8 @@ def overload(driver, frames, rate_hz, seconds, window, settle=5.0):
         if s in answers and answers[s][1:] != (n, frame_id):
             wrong += 1
     return {'windows': windows, 'sent': len(sent),
-            'answered': sum(1 for s, _, _ in sent if s in answers), 'wrong_answers': wrong,
+            'answered': sum(1 for s, _, _ in sent if s in answers), 'messages': messages,
+            'wrong_answers': wrong,
             'dropped': delta.get('frames_dropped', 0),
             'sync_dropped': sum(v for k, v in delta.items() if k.startswith('sync_dropped_')),
             'received': delta.get('frames_received', 0),

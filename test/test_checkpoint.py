@@ -238,6 +238,7 @@ def test_export_keeps_the_model_card(tmp_path):
 
 def test_average_weights_is_the_mean_and_refuses_mismatches():
     a, b, c = (_model(seed).state_dict() for seed in (1, 2, 3))
+    c = {k: v + 5 if k.endswith('num_batches_tracked') else v for k, v in c.items()}
     mean = ckpt.average_weights([a, b, c])
     for name, value in c.items():
         if value.is_floating_point():
@@ -248,9 +249,12 @@ def test_average_weights_is_the_mean_and_refuses_mismatches():
             assert torch.equal(mean[name], value)
     one = ckpt.average_weights([a])
     assert all(torch.equal(one[k].to(v.dtype), v) for k, v in a.items())  # identity
-    half = ckpt.average_weights([{k: v.half() if v.is_floating_point() else v
-                                  for k, v in a.items()}, b])
-    assert all(v.dtype == torch.float32 for v in half.values() if v.is_floating_point())
+    a16 = {k: v.half() if v.is_floating_point() else v for k, v in a.items()}
+    half = ckpt.average_weights([a16, b])
+    for name, value in half.items():
+        if value.is_floating_point():
+            assert value.dtype == torch.float32
+            torch.testing.assert_close(value, (a16[name].float() + b[name]) / 2)
     with pytest.raises(ValueError, match='at least one set of weights'):
         ckpt.average_weights([])
     with pytest.raises(TypeError, match=r'weights\[0\] is not a dict of tensors'):
@@ -272,7 +276,8 @@ def test_export_averages_checkpoints_and_writes_float32(tmp_path):
         model = _model(seed)
         paths.append(ckpt.save_checkpoint(tmp_path / f'ckpt-{step}', model,
                                           {'step': step, 'network': {'n': 1}}))
-    out = export_checkpoint(paths, tmp_path / 'avg', {'note': 'x'})
+    # given newest first (a run directory names its newest): taken in the order of steps
+    out = export_checkpoint(paths[::-1], tmp_path / 'avg', {'note': 'x'})
     config = json.loads((out / ckpt.CONFIG).read_text())
     assert config['step'] == 20 and config['weights_dtype'] == 'float32'
     assert config['model_card'] == {'averaged_checkpoints': '2 (steps 10, 20)', 'note': 'x'}
@@ -292,6 +297,17 @@ def test_export_averages_checkpoints_and_writes_float32(tmp_path):
                                  {'step': 30, 'network': {'n': 2}})
     with pytest.raises(ValueError, match='their network configs differ'):
         export_checkpoint([paths[0], other], tmp_path / 'bad')
+    assert not (tmp_path / 'bad').exists()
+    classes = ckpt.save_checkpoint(tmp_path / 'ckpt-40', _model(4),
+                                   {'step': 40, 'network': {'n': 1}, 'classes': ['a']})
+    with pytest.raises(ValueError, match='their classes configs differ'):
+        export_checkpoint([paths[0], classes], tmp_path / 'bad')
+    with pytest.raises(ValueError, match='cannot average a checkpoint with itself'):
+        export_checkpoint([paths[0], tmp_path / 'ckpt-10'], tmp_path / 'bad')
+    wider = nn.Sequential(nn.Linear(4, 9))
+    shape = ckpt.save_checkpoint(tmp_path / 'ckpt-50', wider, {'step': 50, 'network': {'n': 1}})
+    with pytest.raises(ValueError, match=r'cannot average .*ckpt-10.*differ in names'):
+        export_checkpoint([paths[0], shape], tmp_path / 'bad')
     assert not (tmp_path / 'bad').exists()
     with pytest.raises(ValueError, match='at least one checkpoint'):
         export_checkpoint([], tmp_path / 'none')

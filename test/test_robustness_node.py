@@ -437,7 +437,7 @@ def test_short_overload_latency_stays_bounded(dds):
     frames = ov.demo_frames(frame_id='overload', step=2)
     per_frame = ov.measure_processing(driver, frames, count=3, timeout=30)
     result = ov.overload(driver, frames, 2.0 / per_frame, seconds=max(15.0, 6 * per_frame),
-                         window=max(5.0, 2 * per_frame))
+                         window=max(5.0, 2 * per_frame), settle=max(5.0, 4 * per_frame))
     first, last = result['windows'][0], result['windows'][-1]
     print(f'\noverload: {1000 * per_frame:.0f} ms per frame; windows {result["windows"]}; '
           f'dropped {result["dropped"]}, sync dropped {result["sync_dropped"]}, '
@@ -449,12 +449,13 @@ def test_short_overload_latency_stays_bounded(dds):
     assert result['dropped'] >= 1, result  # the mailbox dropped (and counted) the excess
     # every frame the node took in is processed, or counted: dropped from the mailbox, or a
     # late mask (a masked frame that a depth-only one displaced, see FrameInputs._offer)
-    # ignored, or used on the tracks without an answer of its own
+    # ignored, or used on the tracks without an answer of its own. A lower bound: a mask
+    # that comes after its frame was answered also counts as a late mask (a few a run).
     counters = result['counters']
     accounted = result['processed'] + result['dropped'] + \
         counters.get('late_masks_ignored', 0) + counters.get('late_masks_used', 0)
     assert accounted >= result['received'] - 1, result
-    assert result['answered'] >= 0.9 * result['processed'], result  # few lost on the way back
-    # what the transport lost before the node saw it (a keep-last reader overwritten while
-    # the executor was starved on a loaded machine) is bounded separately
-    assert result['received'] + result['sync_dropped'] >= 0.5 * result['sent'], result
+    assert result['messages'] >= 0.9 * result['processed'], result  # few lost on the way back
+    # what never reached the mailbox (a keep-last reader overwritten while the executor was
+    # starved on a loaded machine, or sets left incomplete) is bounded separately
+    assert result['received'] >= 0.7 * result['sent'], result

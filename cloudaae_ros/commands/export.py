@@ -23,8 +23,8 @@ def build_parser():
     p = argparse.ArgumentParser(prog='python -m cloudaae_ros export',
                                 description='Export weights + config of a checkpoint.')
     p.add_argument('--checkpoint', required=True, nargs='+',
-                   help='checkpoint or run directory; several (of one run, the newest last): '
-                        'the mean of their weights, with the last one\'s config')
+                   help='checkpoint or run directory; several (of one run): the mean of '
+                        'their weights, with the config of the highest step')
     p.add_argument('--output', required=True, help='model directory to (re)write')
     p.add_argument('--note', action='append', default=[], metavar='KEY=VALUE',
                    help='extra facts stored under "model_card" in config.json')
@@ -35,23 +35,36 @@ def build_parser():
 
 
 def _read_sources(checkpoints):
-    """Return (config, weights) of one checkpoint, or of several averaged (the last's config)."""
+    """Return (config, weights) of one checkpoint, or of several averaged.
+
+    Several are taken in the order of their ``step`` (the newest's config is written) and
+    must be different checkpoints with the same network and class table.
+    """
     from cloudaae_ros.model import checkpoint as ckpt
     sources = [ckpt.resolve_checkpoint(c) for c in checkpoints]
-    configs = [ckpt.read_config(s) for s in sources]
-    weights = [ckpt.load_weights(s) for s in sources]  # refuse to export corrupt weights
-    config = configs[-1]
     if len(sources) == 1:
-        return config, weights[0]
+        return ckpt.read_config(sources[0]), ckpt.load_weights(sources[0])
+    if len({s.resolve() for s in sources}) < len(sources):
+        raise ValueError('cannot average a checkpoint with itself: '
+                         f'{", ".join(str(s) for s in sources)}')
+    configs = [ckpt.read_config(s) for s in sources]
+    order = sorted(range(len(sources)), key=lambda i: configs[i].get('step', 0))
+    sources, configs = [sources[i] for i in order], [configs[i] for i in order]
+    config = configs[-1]
     for source, other in zip(sources[:-1], configs[:-1]):
         for key in ('network', 'classes'):
             if other.get(key) != config.get(key):
                 raise ValueError(f'cannot average {source} with {sources[-1]}: their {key} '
                                  'configs differ')
+    try:
+        weights = ckpt.average_weights([ckpt.load_weights(s) for s in sources])
+    except ValueError as exc:
+        raise ValueError(f'cannot average {", ".join(str(s) for s in sources)} (by step, '
+                         f'weights[i] in that order): {exc}') from exc
     steps = ', '.join(str(c.get('step', '?')) for c in configs)
     config['model_card'] = {**config.get('model_card', {}),
                             'averaged_checkpoints': f'{len(sources)} (steps {steps})'}
-    return config, ckpt.average_weights(weights)
+    return config, weights
 
 
 def export_checkpoint(checkpoint, output, notes=None, half=False):
@@ -63,7 +76,7 @@ def export_checkpoint(checkpoint, output, notes=None, half=False):
 
     Args:
         checkpoint: a checkpoint or run directory, or a list of them: the mean of their
-            weights (the run's newest last; its config is the one written, with
+            weights (the config written is that of the one with the highest ``step``, with
             ``model_card.averaged_checkpoints`` naming their steps).
         output: the model directory to (re)write.
         notes: dict of extra facts stored under ``model_card`` in ``config.json``.
@@ -73,7 +86,8 @@ def export_checkpoint(checkpoint, output, notes=None, half=False):
         Path of the written model directory.
 
     Raises:
-        ValueError: checkpoints to average whose network or class configs differ.
+        ValueError: checkpoints to average that are the same one, or whose network or
+            class configs, tensor names or shapes differ.
 
     """
     from cloudaae_ros.model import checkpoint as ckpt
