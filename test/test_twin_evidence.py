@@ -75,7 +75,12 @@ def test_twin_leads_favour_the_print_and_ignore_a_flat_model(rng):
 
 @pytest.mark.slow
 def test_tracker_moves_a_track_on_the_wrong_twin_back_by_colour(estimator):
-    """A cracker box track forced onto its half turn returns to the truth within 3 frames."""
+    """A cracker box track forced onto its wrong half turn is turned back by colour at once.
+
+    Both trackers' box tracks are put on the twin away from the truth, whichever twin the
+    first search took (that depends on the weights): without colour the track stays there
+    (depth cannot tell), with colour it returns on the first colour frame and stays.
+    """
     bop = BopDataset(data_path('ycbv_real_video'))
     frames = [bop.load_frame(1, i) for i in (1, 2, 3, 4, 5)]
     config = TrackerConfig(research_period=0)  # no scheduled search: the cheap path alone
@@ -86,20 +91,28 @@ def test_tracker_moves_a_track_on_the_wrong_twin_back_by_colour(estimator):
         args = (frame.depth_raw, frame.K, segments, n / 30.0, frame.depth_scale)
         a = plain.update(*args)
         b = coloured.update(*args, color=None if n == 0 else frame.color())
-        if n == 0:  # without colour nothing changes; then force the box onto its twin
+        gt = next(g for g in frame.gts if g.obj_id == 2)
+        if n == 0:  # without colour nothing changes; then force the boxes onto the wrong twin
             for x, y in zip(a.estimates, b.estimates):
                 np.testing.assert_array_equal(x.R, y.R)
-            box = next(tr for tr in coloured.tracks if tr.class_id == 1)
-            R_k, t_k = cc.twin_poses(estimator.twins(1), box.R, box.t)
-            flip = int(np.argmax([geodesic_angle(R, box.R) for R in R_k]))
-            box.R, box.t, box.velocity = R_k[flip], t_k[flip], None
+            for tracker in (plain, coloured):
+                _force_wrong_twin(estimator, tracker, gt)
             continue
-        gt = next(g for g in frame.gts if g.obj_id == 2)
         est = next(e for e in b.estimates if e.class_id == 1)
         angles.append(np.degrees(geodesic_angle(est.R, gt.R)))
         unseen = next(e for e in a.estimates if e.class_id == 1)
-        assert np.degrees(geodesic_angle(unseen.R, gt.R)) < 15  # the plain track is right
+        assert np.degrees(geodesic_angle(unseen.R, gt.R)) > 150  # depth alone keeps it there
     assert max(angles) < 15, angles  # colour turned the forced track back at once, and kept it
+
+
+def _force_wrong_twin(estimator, tracker, gt):
+    """Put ``tracker``'s cracker box track on its symmetry twin farthest from ``gt``."""
+    box = next(tr for tr in tracker.tracks if tr.class_id == 1)
+    R_k, t_k = cc.twin_poses(estimator.twins(1), box.R, box.t)
+    flip = int(np.argmax([geodesic_angle(R, gt.R) for R in R_k]))
+    box.R, box.t, box.velocity = R_k[flip], t_k[flip], None
+    assert np.degrees(geodesic_angle(box.R, gt.R)) > 150
+    return box
 
 
 def test_a_move_that_depth_separates_is_undone_and_its_evidence_restored(estimator, monkeypatch):
@@ -110,10 +123,7 @@ def test_a_move_that_depth_separates_is_undone_and_its_evidence_restored(estimat
     tracker = Tracker(estimator, TrackerConfig(research_period=0))
     segments = frame_segments(frames[0])
     tracker.update(frames[0].depth_raw, frames[0].K, segments, 0.0, frames[0].depth_scale)
-    box = next(tr for tr in tracker.tracks if tr.class_id == 1)
-    R_k, t_k = cc.twin_poses(estimator.twins(1), box.R, box.t)
-    flip = int(np.argmax([geodesic_angle(R, box.R) for R in R_k]))
-    box.R, box.t, box.velocity = R_k[flip], t_k[flip], None
+    box = _force_wrong_twin(estimator, tracker, next(g for g in frames[0].gts if g.obj_id == 2))
     separates = tracked_updates.depth_separates
     calls = []
 
