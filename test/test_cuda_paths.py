@@ -26,6 +26,7 @@ import torch
 from cloudaae_ros.data.bop_dataset import frame_segments
 from cloudaae_ros.data.object_models import model_diameter
 from cloudaae_ros.evaluation.metrics import adds
+from cloudaae_ros.geometry.rotations import geodesic_angle
 from cloudaae_ros.inference import estimator as estimator_module
 from cloudaae_ros.inference import hypotheses
 from cloudaae_ros.inference.estimator import Estimator, EstimatorConfig
@@ -176,8 +177,7 @@ def test_an_estimated_frame_matches_the_cpu(estimator, gpu_estimator, frame, cud
         # degrees, 0.33 mm measured on one of these five segments). With one graph the
         # two layers agree to float precision (test_fused_ops), and so do most segments'
         # passes (0.06 degrees: four of the five here).
-        cos = (np.trace(e.R_network.T @ R_net[0]) - 1.0) / 2.0
-        angles.append(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        angles.append(np.degrees(geodesic_angle(e.R_network, R_net[0])))
         assert angles[-1] < 3.0, (e.segment_index, angles)
         np.testing.assert_allclose(e.t_network, t_net[0], atol=2e-3)
     assert sum(a < 0.06 for a in angles) >= len(angles) / 2, angles

@@ -159,6 +159,11 @@ def load_training_state(directory):
                               f'or not weights-only): {exc}') from exc
 
 
+def _first_names(names, count=5):
+    """The first ``count`` of ``names`` joined by commas, with " ..." when there are more."""
+    return ', '.join(names[:count]) + (' ...' if len(names) > count else '')
+
+
 def apply_weights(model, weights, source='checkpoint'):
     """Load ``weights`` into ``model`` strictly.
 
@@ -173,7 +178,7 @@ def apply_weights(model, weights, source='checkpoint'):
     shapes = [f'{k}: {tuple(weights[k].shape)} for {tuple(own[k].shape)}' for k in sorted(own)
               if k in weights and tuple(weights[k].shape) != tuple(own[k].shape)]
     if missing or unexpected or shapes:
-        problems = [f'{label} {", ".join(items[:5])}{" ..." if len(items) > 5 else ""}'
+        problems = [f'{label} {_first_names(items)}'
                     for label, items in (('missing', missing), ('unexpected', unexpected),
                                          ('shape', shapes)) if items]
         raise CheckpointError(f'{source} does not match the network: {"; ".join(problems)}')
@@ -214,12 +219,12 @@ def average_weights(weights):
     last = weights[-1]
     for i, w in enumerate(weights[:-1]):
         if set(w) != set(last):
-            diff = sorted(set(w) ^ set(last))
             raise ValueError(f'weights[{i}] and the last differ in names: '
-                             f'{", ".join(diff[:5])}{" ..." if len(diff) > 5 else ""}')
+                             f'{_first_names(sorted(set(w) ^ set(last)))}')
         shapes = [k for k in sorted(last) if w[k].shape != last[k].shape]
         if shapes:
-            raise ValueError(f'weights[{i}] and the last differ in shape: {", ".join(shapes[:5])}')
+            raise ValueError(f'weights[{i}] and the last differ in shape: '
+                             f'{_first_names(shapes)}')
     return {k: torch.stack([w[k].float() for w in weights]).mean(0)  # (*shape,)
             if v.is_floating_point() else v.clone() for k, v in last.items()}
 
